@@ -1,0 +1,100 @@
+//! Boards (what energises electrodes) and droplet sensors (what sees droplets): the traits the
+//! engine drives, and their simulator implementation.
+
+use crate::chip::Coord;
+use crate::engine::interlock::CheckedFrame;
+use crate::sim::Simulator;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// Errors from a board backend.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BoardError {
+    /// The hardware link failed (SPI/GPIO).
+    #[error("board I/O failed: {0}")]
+    Io(String),
+    /// The backend cannot do this (e.g. lower a voltage without a mechanism).
+    #[error("{0}")]
+    Unsupported(String),
+}
+
+/// Errors from a droplet sensor.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SensorError {
+    /// No image could be taken.
+    #[error("camera lost: {0}")]
+    Lost(String),
+    /// Detection could not decide where droplets are.
+    #[error("detection ambiguous: {0}")]
+    Ambiguous(String),
+}
+
+/// Something that energises electrodes: the simulator or the relay driver on the Pi.
+pub trait Board: Send {
+    /// Energises a checked frame for one cycle, then de-energises it.
+    fn apply(&mut self, frame: &CheckedFrame) -> Result<(), BoardError>;
+    /// De-energises every electrode and reservoir relay.
+    fn all_off(&mut self) -> Result<(), BoardError>;
+    /// Sets electrode `c`'s drive to `ratio` = V/Va (1.0 = nominal). Callers check the limits.
+    fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) -> Result<(), BoardError>;
+    /// A short description for the console ("simulator", "pi: spi0.0, 6 registers").
+    fn describe(&self) -> String;
+}
+
+/// Something that reports where droplets are: the simulator or the camera pipeline.
+pub trait DropletSensor: Send {
+    /// Positions of every droplet on the array (unordered; ids are the engine's business).
+    fn observe(&mut self) -> Result<Vec<Coord>, SensorError>;
+    /// The simulator's true health, row-major, for the oracle and the true-health view. Returns
+    /// false when the sensor is not a simulator.
+    fn truth_into(&self, _out: &mut Vec<f64>) -> bool {
+        false
+    }
+}
+
+/// A shared handle on one simulator, used as the board and as the sensor.
+#[derive(Debug, Clone)]
+pub struct SimChip(Arc<Mutex<Simulator>>);
+
+impl SimChip {
+    /// Wraps a simulator.
+    pub fn new(sim: Simulator) -> Self {
+        Self(Arc::new(Mutex::new(sim)))
+    }
+
+    /// Locks the simulator (a poisoned lock is recovered: the simulator holds no invariants a
+    /// panic elsewhere could break half-way).
+    pub fn lock(&self) -> MutexGuard<'_, Simulator> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl Board for SimChip {
+    fn apply(&mut self, frame: &CheckedFrame) -> Result<(), BoardError> {
+        self.lock().apply(frame.frame());
+        Ok(())
+    }
+
+    fn all_off(&mut self) -> Result<(), BoardError> {
+        Ok(())
+    }
+
+    fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) -> Result<(), BoardError> {
+        self.lock().set_voltage_ratio(c, ratio);
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        "simulator".into()
+    }
+}
+
+impl DropletSensor for SimChip {
+    fn observe(&mut self) -> Result<Vec<Coord>, SensorError> {
+        Ok(self.lock().droplets().iter().map(|d| d.pos).collect())
+    }
+
+    fn truth_into(&self, out: &mut Vec<f64>) -> bool {
+        self.lock().true_health_into(out);
+        true
+    }
+}

@@ -1,0 +1,555 @@
+//! The control loop: observe → estimate → decide → check → actuate → verify → learn, over a
+//! [`Board`] and a [`DropletSensor`]. The console and the headless commands share it; the
+//! console drives it from a worker thread over channels ([`worker`]).
+
+pub mod interlock;
+
+use crate::board::{Board, BoardError, DropletSensor, SensorError};
+use crate::chip::{Coord, DropletId, Frame, Grid, Rect};
+use crate::health::HealthEstimate;
+use crate::profile::{Lowering, MoveModel, Profile};
+use crate::route::{DropletView, RouteError, RouteView, Router};
+use interlock::{Interlock, Refusal};
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// Errors that stop a cycle (after which the board is left all-off).
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// The board failed.
+    #[error(transparent)]
+    Board(#[from] BoardError),
+    /// The sensor failed; actuation pauses until it is back.
+    #[error(transparent)]
+    Sensor(#[from] SensorError),
+    /// The router could not decide.
+    #[error(transparent)]
+    Route(#[from] RouteError),
+}
+
+/// A droplet the engine tracks, with its current task.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackedDroplet {
+    /// Identifier (assigned by the engine when the droplet is first seen).
+    pub id: DropletId,
+    /// Where the sensor last saw it.
+    pub pos: Coord,
+    /// Where it is being routed, if anywhere.
+    pub dest: Option<Coord>,
+    /// Cycles spent on the current task.
+    pub task_cycles: u64,
+    /// Failed moves on the current task.
+    pub task_failed: u64,
+}
+
+/// Something that happened, for the event log.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Event {
+    /// A droplet was seen for the first time.
+    Appeared {
+        /// Its id.
+        id: DropletId,
+        /// Where.
+        at: Coord,
+    },
+    /// A tracked droplet is no longer seen.
+    Lost {
+        /// Its id.
+        id: DropletId,
+        /// Where it was last.
+        at: Coord,
+    },
+    /// A droplet reached its destination.
+    Arrived {
+        /// Its id.
+        id: DropletId,
+        /// Cycles the task took.
+        cycles: u64,
+        /// Failed moves on the way.
+        failed: u64,
+    },
+    /// A move did not happen.
+    MoveFailed {
+        /// The droplet.
+        id: DropletId,
+        /// Where it stayed.
+        at: Coord,
+        /// Where it was pulled.
+        toward: Coord,
+    },
+    /// The interlock refused a frame.
+    Refused(String),
+    /// Anything else worth a log line.
+    Note(String),
+}
+
+/// Running statistics of the session.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Stats {
+    /// Cycles run (frames applied).
+    pub cycles: u64,
+    /// Moves attempted.
+    pub moves: u64,
+    /// Moves that failed.
+    pub failed_moves: u64,
+    /// Tasks completed.
+    pub tasks_completed: u64,
+    /// Cycles of each completed task, oldest first.
+    pub task_cycles: Vec<u64>,
+    /// Frames refused by the interlock.
+    pub refusals: u64,
+}
+
+/// What one cycle did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CycleReport {
+    /// The frame that was applied (empty when refused).
+    pub frame: Frame,
+    /// Ids of droplets that arrived this cycle.
+    pub arrived: Vec<DropletId>,
+    /// The refusal, when the interlock stopped the frame.
+    pub refused: Option<Refusal>,
+}
+
+/// The control loop over one board, one sensor and one router.
+pub struct Engine {
+    profile: Profile,
+    grid: Grid,
+    interlock: Interlock,
+    board: Box<dyn Board>,
+    sensor: Box<dyn DropletSensor>,
+    router: Box<dyn Router>,
+    health: HealthEstimate,
+    fixed_blocked: Vec<bool>,
+    blocked: Vec<bool>,
+    task_modules: Vec<Rect>,
+    droplets: Vec<TrackedDroplet>,
+    next_id: DropletId,
+    voltages: Vec<f64>,
+    last_frame: Frame,
+    truth: Vec<f64>,
+    stats: Stats,
+    events: VecDeque<Event>,
+    move_model: MoveModel,
+}
+
+/// Most events kept for the log.
+const EVENT_CAP: usize = 1000;
+
+impl Engine {
+    /// An engine for `profile` over the given backends and router; observes once to find the
+    /// droplets already on the chip.
+    pub fn new(
+        profile: Profile,
+        board: Box<dyn Board>,
+        sensor: Box<dyn DropletSensor>,
+        router: Box<dyn Router>,
+    ) -> Result<Self, EngineError> {
+        let grid = profile.grid();
+        let mut fixed_blocked = grid.missing_mask().to_vec();
+        for m in profile.module_rects() {
+            for c in m.cells() {
+                if grid.in_bounds(c) {
+                    fixed_blocked[grid.index(c)] = true;
+                }
+            }
+        }
+        let mut engine = Self {
+            interlock: Interlock::new(&profile),
+            health: HealthEstimate::new(grid.len()),
+            blocked: fixed_blocked.clone(),
+            fixed_blocked,
+            task_modules: Vec::new(),
+            droplets: Vec::new(),
+            next_id: 1,
+            voltages: vec![profile.drive.vpp; grid.len()],
+            last_frame: Frame::empty(),
+            truth: Vec::new(),
+            stats: Stats::default(),
+            events: VecDeque::new(),
+            move_model: profile.simulator.move_model,
+            grid,
+            profile,
+            board,
+            sensor,
+            router,
+        };
+        engine.board.all_off()?;
+        engine.resync()?;
+        Ok(engine)
+    }
+
+    /// The chip profile.
+    pub fn profile(&self) -> &Profile {
+        &self.profile
+    }
+
+    /// The electrode grid.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// The tracked droplets.
+    pub fn droplets(&self) -> &[TrackedDroplet] {
+        &self.droplets
+    }
+
+    /// The health estimate.
+    pub fn health(&self) -> &HealthEstimate {
+        &self.health
+    }
+
+    /// Session statistics.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// Electrodes off limits now (missing, fixed modules, task modules), row-major.
+    pub fn blocked(&self) -> &[bool] {
+        &self.blocked
+    }
+
+    /// The concurrent modules of the current task.
+    pub fn task_modules(&self) -> &[Rect] {
+        &self.task_modules
+    }
+
+    /// The last frame applied.
+    pub fn last_frame(&self) -> &Frame {
+        &self.last_frame
+    }
+
+    /// Drive voltage per electrode, Vpp, row-major.
+    pub fn voltages(&self) -> &[f64] {
+        &self.voltages
+    }
+
+    /// The router's name.
+    pub fn router_name(&self) -> &str {
+        self.router.name()
+    }
+
+    /// The board's description.
+    pub fn board_name(&self) -> String {
+        self.board.describe()
+    }
+
+    /// The simulator's true health (empty when the sensor is not a simulator).
+    pub fn truth(&mut self) -> &[f64] {
+        if !self.sensor.truth_into(&mut self.truth) {
+            self.truth.clear();
+        }
+        &self.truth
+    }
+
+    /// Takes the events logged since the last call.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        self.events.drain(..).collect()
+    }
+
+    fn log(&mut self, e: Event) {
+        if self.events.len() >= EVENT_CAP {
+            self.events.pop_front();
+        }
+        self.events.push_back(e);
+    }
+
+    /// Replaces the router (e.g. the operator switched it in the console).
+    pub fn set_router(&mut self, router: Box<dyn Router>) -> Result<(), RouteError> {
+        if router.needs_truth() && !self.sensor.truth_into(&mut self.truth) {
+            return Err(RouteError::Unavailable {
+                router: router.name().to_string(),
+                reason: "it needs the simulator's true health".into(),
+            });
+        }
+        self.router = router;
+        Ok(())
+    }
+
+    /// Sets the concurrent modules of the running task (they join the fixed modules).
+    pub fn set_task_modules(&mut self, modules: Vec<Rect>) {
+        self.blocked = self.fixed_blocked.clone();
+        for m in &modules {
+            for c in m.cells() {
+                if self.grid.in_bounds(c) {
+                    self.blocked[self.grid.index(c)] = true;
+                }
+            }
+        }
+        self.task_modules = modules;
+    }
+
+    /// Sends droplet `id` to `dest`. Refused when `dest` is off limits or not an electrode.
+    pub fn route(&mut self, id: DropletId, dest: Coord) -> Result<(), String> {
+        if !self.grid.is_electrode(dest) {
+            return Err(format!("destination {dest} is not an electrode of this chip"));
+        }
+        if self.blocked[self.grid.index(dest)] {
+            return Err(format!("destination {dest} lies inside a module"));
+        }
+        let d = self
+            .droplets
+            .iter_mut()
+            .find(|d| d.id == id)
+            .ok_or_else(|| format!("no droplet #{id}"))?;
+        d.dest = Some(dest);
+        d.task_cycles = 0;
+        d.task_failed = 0;
+        Ok(())
+    }
+
+    /// Cancels droplet `id`'s task.
+    pub fn cancel(&mut self, id: DropletId) {
+        if let Some(d) = self.droplets.iter_mut().find(|d| d.id == id) {
+            d.dest = None;
+        }
+    }
+
+    /// Whether any droplet still has somewhere to go.
+    pub fn busy(&self) -> bool {
+        self.droplets.iter().any(|d| d.dest.is_some_and(|g| g != d.pos))
+    }
+
+    /// Sets electrode `c`'s drive voltage within the profile's mechanism and limits.
+    pub fn set_voltage(&mut self, c: Coord, vpp: f64) -> Result<(), String> {
+        if !self.grid.is_electrode(c) {
+            return Err(format!("electrode {c} is not on this chip"));
+        }
+        let d = &self.profile.drive;
+        let nominal = (vpp - d.vpp).abs() < 1e-9;
+        if !nominal {
+            match d.lowering {
+                Lowering::None => {
+                    return Err("this bench cannot lower an electrode's voltage (drive.lowering = 'none')".into());
+                }
+                Lowering::Rail { rail_vpp } => {
+                    if (vpp - rail_vpp).abs() > 1e-9 {
+                        return Err(format!(
+                            "'{vpp}' Vpp: this bench switches electrodes between {} and the {rail_vpp} Vpp rail only",
+                            d.vpp
+                        ));
+                    }
+                }
+                Lowering::DutyCycle => {
+                    if !(vpp.is_finite() && vpp >= d.vpp_min && vpp <= d.vpp) {
+                        return Err(format!(
+                            "'{vpp}' Vpp is outside the allowed {}..{} Vpp",
+                            d.vpp_min, d.vpp
+                        ));
+                    }
+                }
+            }
+        }
+        self.board
+            .set_voltage_ratio(c, vpp / d.vpp)
+            .map_err(|e| e.to_string())?;
+        let i = self.grid.index(c);
+        self.voltages[i] = vpp;
+        Ok(())
+    }
+
+    /// Re-reads droplet positions from the sensor and matches them to tracked droplets: a
+    /// droplet on or next to its last position keeps its id, a new one gets a new id, and a
+    /// tracked droplet that is no longer seen is dropped with an event.
+    pub fn resync(&mut self) -> Result<(), EngineError> {
+        let seen = self.sensor.observe()?;
+        self.match_observation(&seen, &[]);
+        Ok(())
+    }
+
+    fn match_observation(&mut self, seen: &[Coord], pulls: &[Option<Coord>]) -> Vec<Option<bool>> {
+        let mut taken = vec![false; seen.len()];
+        let mut outcomes = vec![None; self.droplets.len()];
+        let mut keep = vec![true; self.droplets.len()];
+        for (k, d) in self.droplets.iter_mut().enumerate() {
+            let target = pulls.get(k).copied().flatten();
+            let pick = |want: Coord, taken: &[bool]| seen.iter().enumerate().position(|(j, s)| !taken[j] && *s == want);
+            let found = target
+                .and_then(|t| pick(t, &taken).map(|j| (j, Some(true))))
+                .or_else(|| pick(d.pos, &taken).map(|j| (j, target.map(|_| false))))
+                .or_else(|| {
+                    seen.iter()
+                        .enumerate()
+                        .position(|(j, s)| !taken[j] && s.manhattan(d.pos) <= 1)
+                        .map(|j| (j, None))
+                });
+            match found {
+                Some((j, outcome)) => {
+                    taken[j] = true;
+                    d.pos = seen[j];
+                    outcomes[k] = outcome;
+                }
+                None => keep[k] = false,
+            }
+        }
+        let mut k = 0;
+        let mut lost = Vec::new();
+        self.droplets.retain(|d| {
+            let ok = keep[k];
+            k += 1;
+            if !ok {
+                lost.push(Event::Lost { id: d.id, at: d.pos });
+            }
+            ok
+        });
+        let outcomes: Vec<Option<bool>> = outcomes
+            .into_iter()
+            .zip(keep)
+            .filter(|(_, k)| *k)
+            .map(|(o, _)| o)
+            .collect();
+        for e in lost {
+            self.log(e);
+        }
+        for (j, s) in seen.iter().enumerate() {
+            if !taken[j] {
+                let id = self.next_id;
+                self.next_id += 1;
+                self.droplets.push(TrackedDroplet {
+                    id,
+                    pos: *s,
+                    dest: None,
+                    task_cycles: 0,
+                    task_failed: 0,
+                });
+                self.log(Event::Appeared { id, at: *s });
+            }
+        }
+        outcomes
+    }
+
+    /// One routing cycle: the router proposes moves, the interlock checks them, the board
+    /// applies them, the sensor verifies, and the health estimate learns.
+    pub fn step(&mut self) -> Result<CycleReport, EngineError> {
+        let views: Vec<DropletView> = self
+            .droplets
+            .iter()
+            .map(|d| DropletView {
+                id: d.id,
+                pos: d.pos,
+                dest: d.dest,
+            })
+            .collect();
+        let truth_ok = self.router.needs_truth() && self.sensor.truth_into(&mut self.truth);
+        let view = RouteView {
+            grid: &self.grid,
+            blocked: &self.blocked,
+            droplets: &views,
+            health: &self.health,
+            truth: truth_ok.then_some(self.truth.as_slice()),
+            move_model: self.move_model,
+        };
+        let moves = self.router.decide(&view)?;
+        let frame = Frame::of(moves.into_iter().flatten());
+        self.actuate(frame)
+    }
+
+    /// Applies an operator frame (manual actuation, dispensing) through the interlock.
+    pub fn actuate(&mut self, frame: Frame) -> Result<CycleReport, EngineError> {
+        let positions: Vec<Coord> = self.droplets.iter().map(|d| d.pos).collect();
+        let checked = match self.interlock.check(&frame, &positions, &self.blocked) {
+            Ok(c) => c,
+            Err(r) => {
+                self.stats.refusals += 1;
+                self.log(Event::Refused(r.to_string()));
+                return Ok(CycleReport {
+                    refused: Some(r),
+                    ..CycleReport::default()
+                });
+            }
+        };
+        if let Err(e) = self.board.apply(&checked) {
+            let _ = self.board.all_off();
+            return Err(e.into());
+        }
+        self.stats.cycles += 1;
+        for &e in &checked.frame().electrodes {
+            self.health.record_actuation(self.grid.index(e));
+        }
+        self.last_frame = checked.frame().clone();
+        let seen = match self.sensor.observe() {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = self.board.all_off();
+                return Err(e.into());
+            }
+        };
+        let before: Vec<Coord> = positions;
+        let outcomes = self.match_observation(&seen, checked.pulls());
+        let mut report = CycleReport {
+            frame: checked.frame().clone(),
+            ..CycleReport::default()
+        };
+        let mut log = Vec::new();
+        for (k, outcome) in outcomes.iter().enumerate() {
+            let d = &mut self.droplets[k];
+            if d.dest.is_some() {
+                d.task_cycles += 1;
+            }
+            if let (Some(success), Some(toward)) = (*outcome, checked.pulls().get(k).copied().flatten()) {
+                let from = before[k];
+                let i = match self.move_model {
+                    MoveModel::Source => self.grid.index(from),
+                    MoveModel::Target => self.grid.index(toward),
+                };
+                self.health.record_move(i, success);
+                self.stats.moves += 1;
+                if !success {
+                    self.stats.failed_moves += 1;
+                    d.task_failed += 1;
+                    log.push(Event::MoveFailed {
+                        id: d.id,
+                        at: from,
+                        toward,
+                    });
+                }
+            }
+            if d.dest == Some(d.pos) {
+                d.dest = None;
+                self.stats.tasks_completed += 1;
+                self.stats.task_cycles.push(d.task_cycles);
+                report.arrived.push(d.id);
+                log.push(Event::Arrived {
+                    id: d.id,
+                    cycles: d.task_cycles,
+                    failed: d.task_failed,
+                });
+            }
+        }
+        for e in log {
+            self.log(e);
+        }
+        Ok(report)
+    }
+
+    /// Dispenses a droplet from reservoir `index` onto its port (one cycle).
+    pub fn dispense(&mut self, index: usize) -> Result<CycleReport, EngineError> {
+        let Some(port) = self.profile.port(index) else {
+            let r = Refusal::NoReservoir(index);
+            self.stats.refusals += 1;
+            self.log(Event::Refused(r.to_string()));
+            return Ok(CycleReport {
+                refused: Some(r),
+                ..CycleReport::default()
+            });
+        };
+        self.actuate(Frame {
+            electrodes: vec![port],
+            reservoirs: vec![index],
+        })
+    }
+
+    /// De-energises everything now.
+    pub fn all_off(&mut self) -> Result<(), EngineError> {
+        self.last_frame = Frame::empty();
+        self.board.all_off()?;
+        Ok(())
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        // Safety: whatever ends the engine leaves the board de-energised.
+        let _ = self.board.all_off();
+    }
+}

@@ -1,0 +1,177 @@
+//! Per-electrode health estimate: actuation counts and a posterior of the move success rate,
+//! learned only from observed move outcomes (the chip cannot report its wear).
+//!
+//! The posterior is a mixture over wear hypotheses for each electrode: "healthy" (success
+//! ≈ 1 at any count) or "degrading with factor τ" for τ on a grid over the paper's fitted range,
+//! following the charge-trapping law d(n) = τ^(2n/c) with c = 500 (Dong et al., fitted in the
+//! paper). Each observed move reweights the hypotheses by the likelihood of its outcome at the
+//! electrode's count at that time, so the estimate both learns from failures and anticipates
+//! wear from the counts the console itself caused.
+
+use serde::{Deserialize, Serialize};
+
+/// τ values of the degrading hypotheses.
+pub const TAU_GRID: [f64; 5] = [0.5, 0.55, 0.6, 0.65, 0.7];
+/// c of the wear law d = τ^(2n/c).
+pub const WEAR_C: f64 = 500.0;
+/// Prior probability that an electrode degrades at all.
+pub const PRIOR_DEGRADING: f64 = 0.5;
+/// Success probability is clamped into [SLIP, 1 − SLIP]: real moves fail now and then for other
+/// reasons, and no single outcome may rule a hypothesis out for good.
+pub const SLIP: f64 = 0.01;
+
+const HYPOTHESES: usize = TAU_GRID.len() + 1;
+
+/// Health estimate of every electrode of one chip.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HealthEstimate {
+    counts: Vec<u64>,
+    /// Log posterior weights, `HYPOTHESES` per electrode; index 0 is "healthy".
+    log_w: Vec<f64>,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+    observed: Vec<u64>,
+    failed: Vec<u64>,
+}
+
+fn success_prob(h: usize, n: u64) -> f64 {
+    let p = if h == 0 {
+        1.0
+    } else {
+        TAU_GRID[h - 1].powf(2.0 * n as f64 / WEAR_C)
+    };
+    p.clamp(SLIP, 1.0 - SLIP)
+}
+
+impl HealthEstimate {
+    /// A fresh estimate for `cells` electrodes: every electrode at the prior, count 0.
+    pub fn new(cells: usize) -> Self {
+        let prior: Vec<f64> = (0..HYPOTHESES)
+            .map(|h| {
+                if h == 0 {
+                    (1.0 - PRIOR_DEGRADING).ln()
+                } else {
+                    (PRIOR_DEGRADING / TAU_GRID.len() as f64).ln()
+                }
+            })
+            .collect();
+        let mut est = Self {
+            counts: vec![0; cells],
+            log_w: prior.iter().copied().cycle().take(cells * HYPOTHESES).collect(),
+            mean: vec![0.0; cells],
+            std: vec![0.0; cells],
+            observed: vec![0; cells],
+            failed: vec![0; cells],
+        };
+        for i in 0..cells {
+            est.refresh(i);
+        }
+        est
+    }
+
+    fn refresh(&mut self, i: usize) {
+        let lw = &self.log_w[i * HYPOTHESES..(i + 1) * HYPOTHESES];
+        let top = lw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = lw.iter().map(|l| (l - top).exp()).collect();
+        let total: f64 = w.iter().sum();
+        let n = self.counts[i];
+        let (mut m, mut m2) = (0.0, 0.0);
+        for (h, wh) in w.iter().enumerate() {
+            let p = success_prob(h, n);
+            m += wh / total * p;
+            m2 += wh / total * p * p;
+        }
+        self.mean[i] = m;
+        self.std[i] = (m2 - m * m).max(0.0).sqrt();
+    }
+
+    /// Records that electrode `i` was energised for one cycle.
+    pub fn record_actuation(&mut self, i: usize) {
+        self.counts[i] += 1;
+        self.refresh(i);
+    }
+
+    /// Records the outcome of a move governed by electrode `i`.
+    pub fn record_move(&mut self, i: usize, success: bool) {
+        let n = self.counts[i];
+        for h in 0..HYPOTHESES {
+            let p = success_prob(h, n);
+            self.log_w[i * HYPOTHESES + h] += if success { p.ln() } else { (1.0 - p).ln() };
+        }
+        self.observed[i] += 1;
+        if !success {
+            self.failed[i] += 1;
+        }
+        self.refresh(i);
+    }
+
+    /// Posterior mean of electrode `i`'s move success rate at its current count.
+    pub fn mean(&self, i: usize) -> f64 {
+        self.mean[i]
+    }
+
+    /// Posterior standard deviation of electrode `i`'s move success rate.
+    pub fn std_dev(&self, i: usize) -> f64 {
+        self.std[i]
+    }
+
+    /// Times electrode `i` has been energised.
+    pub fn count(&self, i: usize) -> u64 {
+        self.counts[i]
+    }
+
+    /// Actuation counts, row-major.
+    pub fn counts(&self) -> &[u64] {
+        &self.counts
+    }
+
+    /// Moves observed from electrode `i` and how many of them failed.
+    pub fn observations(&self, i: usize) -> (u64, u64) {
+        (self.observed[i], self.failed[i])
+    }
+
+    /// Number of electrodes covered.
+    pub fn len(&self) -> usize {
+        self.counts.len()
+    }
+
+    /// Whether the estimate covers no electrodes.
+    pub fn is_empty(&self) -> bool {
+        self.counts.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fresh_electrode_is_believed_healthy() {
+        let h = HealthEstimate::new(1);
+        assert!((h.mean(0) - (1.0 - SLIP)).abs() < 1e-12, "{}", h.mean(0));
+    }
+
+    #[test]
+    fn failures_pull_the_mean_down_and_successes_back_up() {
+        let mut h = HealthEstimate::new(1);
+        for _ in 0..500 {
+            h.record_actuation(0);
+        }
+        let worn_prior = h.mean(0);
+        assert!(worn_prior < 0.8, "wear is expected from the count alone: {worn_prior}");
+        for _ in 0..3 {
+            h.record_move(0, false);
+        }
+        let after_failures = h.mean(0);
+        assert!(after_failures < worn_prior);
+        for _ in 0..30 {
+            h.record_move(0, true);
+        }
+        assert!(
+            h.mean(0) > 0.95,
+            "30 successes at n=500 outweigh 3 failures: {}",
+            h.mean(0)
+        );
+        assert_eq!(h.observations(0), (33, 3));
+    }
+}

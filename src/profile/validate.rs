@@ -1,0 +1,374 @@
+//! Range and consistency checks on a parsed profile; every error names the key and the value.
+
+use super::{Lowering, Profile, ProfileError};
+use crate::chip::Coord;
+
+/// Largest array a profile may describe, per side.
+pub const MAX_SIDE: usize = 64;
+/// Highest drive voltage any profile may set, Vpp (a safety ceiling for the relays).
+pub const MAX_VPP: f64 = 400.0;
+
+struct Checker<'a> {
+    file: &'a str,
+}
+
+impl Checker<'_> {
+    fn fail(&self, key: impl Into<String>, value: impl ToString, reason: impl Into<String>) -> ProfileError {
+        ProfileError::Invalid {
+            file: self.file.to_string(),
+            key: key.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+fn show(c: [usize; 2]) -> String {
+    format!("[{}, {}]", c[0], c[1])
+}
+
+/// Checks every range and cross-reference in `p`; `file` names the profile in the error.
+pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
+    let ck = Checker { file };
+    if p.name.trim().is_empty() {
+        return Err(ck.fail("name", &p.name, "must not be empty"));
+    }
+    let (rows, cols) = (p.grid.rows, p.grid.cols);
+    if !(2..=MAX_SIDE).contains(&rows) {
+        return Err(ck.fail("grid.rows", rows, format!("must be between 2 and {MAX_SIDE}")));
+    }
+    if !(2..=MAX_SIDE).contains(&cols) {
+        return Err(ck.fail("grid.cols", cols, format!("must be between 2 and {MAX_SIDE}")));
+    }
+    let in_bounds = |c: [usize; 2]| c[0] < rows && c[1] < cols;
+    for (i, m) in p.grid.missing.iter().enumerate() {
+        if !in_bounds(*m) {
+            return Err(ck.fail(
+                format!("grid.missing[{i}]"),
+                show(*m),
+                format!("outside the {rows}x{cols} array"),
+            ));
+        }
+        if p.grid.missing[..i].contains(m) {
+            return Err(ck.fail(format!("grid.missing[{i}]"), show(*m), "listed twice"));
+        }
+    }
+    let grid = p.grid();
+    check_reservoirs(p, &ck, &grid)?;
+    check_modules(p, &ck)?;
+    check_drive(p, &ck)?;
+    check_wiring(p, &ck, &grid)?;
+    check_camera(p, &ck)?;
+    check_simulator(p, &ck)
+}
+
+fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(), ProfileError> {
+    let (rows, cols) = (p.grid.rows, p.grid.cols);
+    for (i, r) in p.reservoirs.iter().enumerate() {
+        if r.id.trim().is_empty() {
+            return Err(ck.fail(format!("reservoirs[{i}].id"), &r.id, "must not be empty"));
+        }
+        if p.reservoirs[..i].iter().any(|o| o.id.eq_ignore_ascii_case(&r.id)) {
+            return Err(ck.fail(format!("reservoirs[{i}].id"), &r.id, "used by another reservoir"));
+        }
+        let port = Coord::new(r.port[0], r.port[1]);
+        if !grid.in_bounds(port) {
+            return Err(ck.fail(
+                format!("reservoirs[{i}].port"),
+                show(r.port),
+                format!("outside the {rows}x{cols} array"),
+            ));
+        }
+        if !grid.is_electrode(port) {
+            return Err(ck.fail(format!("reservoirs[{i}].port"), show(r.port), "is a missing electrode"));
+        }
+        let on_edge = port.row == 0 || port.col == 0 || port.row == rows - 1 || port.col == cols - 1;
+        if !on_edge {
+            return Err(ck.fail(
+                format!("reservoirs[{i}].port"),
+                show(r.port),
+                "must be an electrode on the array's edge",
+            ));
+        }
+        if !(1..=4).contains(&r.relays) {
+            return Err(ck.fail(format!("reservoirs[{i}].relays"), r.relays, "must be between 1 and 4"));
+        }
+    }
+    Ok(())
+}
+
+fn check_modules(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
+    let (rows, cols) = (p.grid.rows, p.grid.cols);
+    for (i, m) in p.modules.iter().enumerate() {
+        if m.size[0] == 0 || m.size[1] == 0 {
+            return Err(ck.fail(format!("modules[{i}].size"), show(m.size), "must be at least [1, 1]"));
+        }
+        if m.origin[0] + m.size[0] > rows || m.origin[1] + m.size[1] > cols {
+            return Err(ck.fail(
+                format!("modules[{i}]"),
+                format!("origin {} size {}", show(m.origin), show(m.size)),
+                format!("extends outside the {rows}x{cols} array"),
+            ));
+        }
+    }
+    let rects = p.module_rects();
+    for (i, r) in p.reservoirs.iter().enumerate() {
+        let port = Coord::new(r.port[0], r.port[1]);
+        if let Some(j) = rects.iter().position(|m| m.contains(port)) {
+            return Err(ck.fail(
+                format!("reservoirs[{i}].port"),
+                show(r.port),
+                format!("lies inside module '{}'", p.modules[j].name),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_drive(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
+    let d = &p.drive;
+    let finite_pos = |v: f64| v.is_finite() && v > 0.0;
+    if !finite_pos(d.vpp) || d.vpp > MAX_VPP {
+        return Err(ck.fail("drive.vpp", d.vpp, format!("must be above 0 and at most {MAX_VPP} Vpp")));
+    }
+    if !finite_pos(d.vpp_max) || d.vpp_max > MAX_VPP {
+        return Err(ck.fail(
+            "drive.vpp_max",
+            d.vpp_max,
+            format!("must be above 0 and at most {MAX_VPP} Vpp"),
+        ));
+    }
+    if !finite_pos(d.vpp_min) || d.vpp_min > d.vpp {
+        return Err(ck.fail(
+            "drive.vpp_min",
+            d.vpp_min,
+            format!("must be above 0 and at most drive.vpp ({})", d.vpp),
+        ));
+    }
+    if d.vpp > d.vpp_max {
+        return Err(ck.fail("drive.vpp", d.vpp, format!("exceeds drive.vpp_max ({})", d.vpp_max)));
+    }
+    if !finite_pos(d.frequency_hz) || d.frequency_hz > 100_000.0 {
+        return Err(ck.fail(
+            "drive.frequency_hz",
+            d.frequency_hz,
+            "must be above 0 and at most 100000 Hz",
+        ));
+    }
+    if !(1..=60_000).contains(&d.cycle_ms) {
+        return Err(ck.fail("drive.cycle_ms", d.cycle_ms, "must be between 1 and 60000 ms"));
+    }
+    if let Lowering::Rail { rail_vpp } = d.lowering
+        && !(rail_vpp.is_finite() && rail_vpp >= d.vpp_min && rail_vpp < d.vpp)
+    {
+        return Err(ck.fail(
+            "drive.lowering.rail_vpp",
+            rail_vpp,
+            format!(
+                "must be at least drive.vpp_min ({}) and below drive.vpp ({})",
+                d.vpp_min, d.vpp
+            ),
+        ));
+    }
+    let cells = p.grid.rows * p.grid.cols;
+    if d.max_energised > cells {
+        return Err(ck.fail(
+            "drive.max_energised",
+            d.max_energised,
+            format!("exceeds the {cells} electrodes of the array"),
+        ));
+    }
+    Ok(())
+}
+
+fn check_wiring(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(), ProfileError> {
+    let Some(w) = &p.wiring else { return Ok(()) };
+    if !(1..=64).contains(&w.registers) {
+        return Err(ck.fail("wiring.registers", w.registers, "must be between 1 and 64"));
+    }
+    let capacity = w.registers * 8;
+    let mut owner: Vec<Option<String>> = vec![None; capacity];
+    let claim = |owner: &mut Vec<Option<String>>, key: String, bit: usize, what: String| -> Result<(), ProfileError> {
+        if bit >= capacity {
+            return Err(ck.fail(
+                key,
+                bit,
+                format!("beyond the {capacity} outputs of {} registers", w.registers),
+            ));
+        }
+        if let Some(prev) = &owner[bit] {
+            return Err(ck.fail(key, bit, format!("already drives {prev}")));
+        }
+        owner[bit] = Some(what);
+        Ok(())
+    };
+    let mut next_bit = 0usize;
+    if w.electrode_bits.is_empty() {
+        for c in grid.coords().filter(|c| grid.is_electrode(*c)) {
+            claim(
+                &mut owner,
+                "wiring (row-major default)".into(),
+                next_bit,
+                format!("electrode {c}"),
+            )?;
+            next_bit += 1;
+        }
+    } else {
+        let mut seen = vec![false; grid.len()];
+        for (i, e) in w.electrode_bits.iter().enumerate() {
+            let c = Coord::new(e[0], e[1]);
+            if !grid.is_electrode(c) {
+                return Err(ck.fail(
+                    format!("wiring.electrode_bits[{i}]"),
+                    format!("[{}, {}, {}]", e[0], e[1], e[2]),
+                    "names no electrode of the array",
+                ));
+            }
+            if std::mem::replace(&mut seen[grid.index(c)], true) {
+                return Err(ck.fail(
+                    format!("wiring.electrode_bits[{i}]"),
+                    format!("[{}, {}, {}]", e[0], e[1], e[2]),
+                    "electrode mapped twice",
+                ));
+            }
+            claim(
+                &mut owner,
+                format!("wiring.electrode_bits[{i}]"),
+                e[2],
+                format!("electrode {c}"),
+            )?;
+            next_bit = next_bit.max(e[2] + 1);
+        }
+        if let Some(c) = grid.coords().find(|c| grid.is_electrode(*c) && !seen[grid.index(*c)]) {
+            return Err(ck.fail(
+                "wiring.electrode_bits",
+                format!("{} entries", w.electrode_bits.len()),
+                format!("electrode {c} has no bit"),
+            ));
+        }
+    }
+    for id in w.reservoir_bits.keys() {
+        if p.reservoir_index(id).is_none() {
+            return Err(ck.fail(
+                format!("wiring.reservoir_bits.{id}"),
+                id,
+                "names no reservoir of the profile",
+            ));
+        }
+    }
+    for r in &p.reservoirs {
+        match w.reservoir_bits.get(&r.id) {
+            Some(bits) => {
+                if bits.len() != r.relays {
+                    return Err(ck.fail(
+                        format!("wiring.reservoir_bits.{}", r.id),
+                        format!("{bits:?}"),
+                        format!("reservoir has {} relays", r.relays),
+                    ));
+                }
+                for &b in bits {
+                    claim(
+                        &mut owner,
+                        format!("wiring.reservoir_bits.{}", r.id),
+                        b,
+                        format!("reservoir {}", r.id),
+                    )?;
+                }
+            }
+            None => {
+                for _ in 0..r.relays {
+                    let b = (next_bit..capacity).find(|b| owner[*b].is_none()).unwrap_or(capacity);
+                    claim(
+                        &mut owner,
+                        format!("wiring (default bit for reservoir {})", r.id),
+                        b,
+                        format!("reservoir {}", r.id),
+                    )?;
+                }
+            }
+        }
+    }
+    for (i, e) in w.rail_bits.iter().enumerate() {
+        let c = Coord::new(e[0], e[1]);
+        if !matches!(p.drive.lowering, Lowering::Rail { .. }) {
+            return Err(ck.fail(
+                format!("wiring.rail_bits[{i}]"),
+                format!("[{}, {}, {}]", e[0], e[1], e[2]),
+                "drive.lowering is not 'rail'",
+            ));
+        }
+        if !grid.is_electrode(c) {
+            return Err(ck.fail(
+                format!("wiring.rail_bits[{i}]"),
+                format!("[{}, {}, {}]", e[0], e[1], e[2]),
+                "names no electrode of the array",
+            ));
+        }
+        claim(
+            &mut owner,
+            format!("wiring.rail_bits[{i}]"),
+            e[2],
+            format!("rail relay of {c}"),
+        )?;
+    }
+    Ok(())
+}
+
+fn check_camera(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
+    let Some(cam) = &p.camera else { return Ok(()) };
+    let [w, h] = cam.resolution;
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err(ck.fail(
+            "camera.resolution",
+            format!("[{w}, {h}]"),
+            "each side must be between 1 and 8192 pixels",
+        ));
+    }
+    for (i, c) in cam.corners.iter().enumerate() {
+        if !(c[0].is_finite() && c[1].is_finite() && c[0] >= 0.0 && c[1] >= 0.0 && c[0] <= w as f64 && c[1] <= h as f64)
+        {
+            return Err(ck.fail(
+                format!("camera.corners[{i}]"),
+                format!("[{}, {}]", c[0], c[1]),
+                format!("outside the {w}x{h} image"),
+            ));
+        }
+    }
+    // Shoelace area: the four corners must span a real quadrilateral.
+    let k = &cam.corners;
+    let area: f64 = (0..4)
+        .map(|i| k[i][0] * k[(i + 1) % 4][1] - k[(i + 1) % 4][0] * k[i][1])
+        .sum::<f64>()
+        / 2.0;
+    if area.abs() < 100.0 {
+        return Err(ck.fail(
+            "camera.corners",
+            format!("{:?}", cam.corners),
+            "the four corners enclose (almost) no area",
+        ));
+    }
+    Ok(())
+}
+
+fn check_simulator(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
+    let s = &p.simulator;
+    let [lo, hi] = s.tau_range;
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= 1.0) {
+        return Err(ck.fail(
+            "simulator.tau_range",
+            format!("[{lo}, {hi}]"),
+            "needs 0 < low <= high <= 1",
+        ));
+    }
+    let [clo, chi] = s.c_range;
+    if !(clo.is_finite() && chi.is_finite() && clo > 0.0 && clo <= chi) {
+        return Err(ck.fail("simulator.c_range", format!("[{clo}, {chi}]"), "needs 0 < low <= high"));
+    }
+    if s.actuations_per_step == 0 {
+        return Err(ck.fail("simulator.actuations_per_step", 0, "must be at least 1"));
+    }
+    if !(0.0..=1.0).contains(&s.degrade_frac) {
+        return Err(ck.fail("simulator.degrade_frac", s.degrade_frac, "must be between 0 and 1"));
+    }
+    Ok(())
+}

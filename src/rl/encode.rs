@@ -1,0 +1,138 @@
+//! The one observation encoder: a C×H×W image of the chip with channels for the droplet, its
+//! destination and blocked electrodes (modules, missing electrodes, other droplets' keep-out),
+//! and optionally the health estimate (1 − d̂). Cells beyond a smaller chip are padded as blocked.
+
+use crate::chip::{Coord, Grid};
+
+/// Channel of the routed droplet.
+pub const CH_DROPLET: usize = 0;
+/// Channel of its destination.
+pub const CH_DEST: usize = 1;
+/// Channel of blocked electrodes.
+pub const CH_BLOCKED: usize = 2;
+/// Channel of wear (1 − estimated health), present in 4-channel observations.
+pub const CH_WEAR: usize = 3;
+
+/// Shape of an encoded observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsShape {
+    /// Channels: 3, or 4 with the health channel.
+    pub channels: usize,
+    /// Rows of the image (≥ the chip's rows).
+    pub height: usize,
+    /// Columns of the image (≥ the chip's columns).
+    pub width: usize,
+}
+
+impl ObsShape {
+    /// Floats in one observation.
+    pub fn len(&self) -> usize {
+        self.channels * self.height * self.width
+    }
+
+    /// Whether the shape holds no cells.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Offset of cell (`ch`, `c`) in the flat CHW buffer.
+    pub fn at(&self, ch: usize, c: Coord) -> usize {
+        (ch * self.height + c.row) * self.width + c.col
+    }
+}
+
+/// What one droplet's observation is made of.
+#[derive(Debug, Clone, Copy)]
+pub struct ObsInput<'a> {
+    /// The chip.
+    pub grid: &'a Grid,
+    /// Electrodes off limits (modules, missing), row-major over the chip.
+    pub blocked: &'a [bool],
+    /// The droplet being routed.
+    pub droplet: Coord,
+    /// Its destination.
+    pub dest: Coord,
+    /// Other droplets: their 3×3 keep-out is marked blocked.
+    pub others: &'a [Coord],
+    /// Estimated health per electrode (used when the shape has 4 channels).
+    pub health: Option<&'a [f64]>,
+}
+
+/// Writes the observation of `input` into `out` (length `shape.len()`), overwriting it.
+pub fn encode(input: &ObsInput, shape: ObsShape, out: &mut [f32]) {
+    out.fill(0.0);
+    encode_static(input, shape, out);
+    out[shape.at(CH_DROPLET, input.droplet)] = 1.0;
+}
+
+/// Writes every channel except the droplet's (destination, blocked, padding, keep-out, wear).
+/// An environment that keeps its buffer between steps calls this once per episode and then
+/// only moves the droplet's cell with [`move_droplet`].
+pub fn encode_static(input: &ObsInput, shape: ObsShape, out: &mut [f32]) {
+    let g = input.grid;
+    for r in 0..shape.height {
+        for c in 0..shape.width {
+            let cell = Coord::new(r, c);
+            let blocked = if g.in_bounds(cell) {
+                input.blocked[g.index(cell)] || !g.is_electrode(cell)
+            } else {
+                true
+            };
+            out[shape.at(CH_BLOCKED, cell)] = f32::from(u8::from(blocked));
+        }
+    }
+    for o in input.others {
+        for r in o.row.saturating_sub(1)..=o.row + 1 {
+            for c in o.col.saturating_sub(1)..=o.col + 1 {
+                if r < shape.height && c < shape.width {
+                    out[shape.at(CH_BLOCKED, Coord::new(r, c))] = 1.0;
+                }
+            }
+        }
+    }
+    out[shape.at(CH_DEST, input.dest)] = 1.0;
+    if shape.channels > CH_WEAR {
+        for cell in g.coords() {
+            let h = input.health.map_or(1.0, |h| h[g.index(cell)]);
+            out[shape.at(CH_WEAR, cell)] = (1.0 - h).clamp(0.0, 1.0) as f32;
+        }
+    }
+}
+
+/// Moves the droplet's mark from `from` to `to` in an encoded observation.
+pub fn move_droplet(shape: ObsShape, out: &mut [f32], from: Coord, to: Coord) {
+    out[shape.at(CH_DROPLET, from)] = 0.0;
+    out[shape.at(CH_DROPLET, to)] = 1.0;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_small_chip_is_padded_with_blocked_cells() {
+        let grid = Grid::new(3, 3);
+        let blocked = vec![false; 9];
+        let input = ObsInput {
+            grid: &grid,
+            blocked: &blocked,
+            droplet: Coord::new(0, 0),
+            dest: Coord::new(2, 2),
+            others: &[],
+            health: None,
+        };
+        let shape = ObsShape {
+            channels: 3,
+            height: 5,
+            width: 5,
+        };
+        let mut out = vec![0.0; shape.len()];
+        encode(&input, shape, &mut out);
+        assert_eq!(out[shape.at(CH_DROPLET, Coord::new(0, 0))], 1.0);
+        assert_eq!(out[shape.at(CH_DEST, Coord::new(2, 2))], 1.0);
+        assert_eq!(out[shape.at(CH_BLOCKED, Coord::new(1, 1))], 0.0);
+        assert_eq!(out[shape.at(CH_BLOCKED, Coord::new(3, 0))], 1.0);
+        assert_eq!(out[shape.at(CH_BLOCKED, Coord::new(0, 4))], 1.0);
+        assert_eq!(out.iter().filter(|v| **v == 1.0).count(), 2 + 16);
+    }
+}

@@ -1,0 +1,113 @@
+//! Routers: one trait, several planners (`static`, `adaptive`, `oracle`) that propose one move
+//! per droplet per cycle, coordinated so the joint move keeps the fluidic rules.
+
+pub mod paths;
+mod planners;
+
+use crate::chip::{Coord, DropletId, Grid, rules};
+use crate::health::HealthEstimate;
+use crate::profile::MoveModel;
+pub use planners::{CostRouter, HealthSource, StaticRouter};
+
+/// Errors a router reports instead of a move.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RouteError {
+    /// The router name is not known.
+    #[error("unknown router '{0}' (known: {known})", known = ROUTER_NAMES.join(", "))]
+    Unknown(String),
+    /// The router needs something the backend does not give (e.g. true health off the simulator).
+    #[error("router '{router}' is unavailable: {reason}")]
+    Unavailable {
+        /// The router.
+        router: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Names accepted by [`make_router`].
+pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle"];
+
+/// A droplet as routers see it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DropletView {
+    /// Its identifier.
+    pub id: DropletId,
+    /// Where the engine believes it is.
+    pub pos: Coord,
+    /// Where it has been told to go, if anywhere.
+    pub dest: Option<Coord>,
+}
+
+/// Everything a router may read in one cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct RouteView<'a> {
+    /// The electrode array.
+    pub grid: &'a Grid,
+    /// Electrodes off limits this cycle (modules, missing electrodes), row-major.
+    pub blocked: &'a [bool],
+    /// The droplets on the chip.
+    pub droplets: &'a [DropletView],
+    /// The health estimate learned from outcomes.
+    pub health: &'a HealthEstimate,
+    /// The simulator's true health, row-major (simulation only).
+    pub truth: Option<&'a [f64]>,
+    /// Which electrode governs a move (for weighting costs).
+    pub move_model: MoveModel,
+}
+
+impl RouteView<'_> {
+    /// Index of the electrode whose health governs the move `from` → `to`.
+    pub fn governing(&self, from: Coord, to: Coord) -> usize {
+        match self.move_model {
+            MoveModel::Source => self.grid.index(from),
+            MoveModel::Target => self.grid.index(to),
+        }
+    }
+}
+
+/// A droplet router: proposes, per droplet (in `view.droplets` order), the electrode to move
+/// onto this cycle, or `None` to hold.
+pub trait Router: Send {
+    /// The router's name as given on the command line.
+    fn name(&self) -> &str;
+    /// The moves for this cycle. The engine still passes them through the interlock.
+    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError>;
+    /// Whether this router needs the simulator's true health.
+    fn needs_truth(&self) -> bool {
+        false
+    }
+}
+
+/// Builds a router by name.
+pub fn make_router(name: &str) -> Result<Box<dyn Router>, RouteError> {
+    match name {
+        "static" => Ok(Box::new(StaticRouter::default())),
+        "adaptive" => Ok(Box::new(CostRouter::new(HealthSource::Estimate))),
+        "oracle" => Ok(Box::new(CostRouter::new(HealthSource::Truth))),
+        other => Err(RouteError::Unknown(other.to_string())),
+    }
+}
+
+/// Picks one move per droplet from each droplet's ranked `candidates`, in priority order
+/// (lowest id first), so the joint move keeps the static and dynamic rules; a droplet whose
+/// candidates all conflict holds. Holding is always safe: every chosen move was checked against
+/// the current position of every droplet.
+pub fn coordinate(droplets: &[DropletView], candidates: &[Vec<Coord>]) -> Vec<Option<Coord>> {
+    let mut order: Vec<usize> = (0..droplets.len()).collect();
+    order.sort_by_key(|&i| droplets[i].id);
+    let mut next: Vec<Option<Coord>> = vec![None; droplets.len()];
+    let mut decided = vec![false; droplets.len()];
+    for &i in &order {
+        let choice = candidates[i].iter().copied().find(|&cand| {
+            (0..droplets.len()).filter(|&j| j != i).all(|j| {
+                let now_j = droplets[j].pos;
+                let next_j = if decided[j] { next[j].unwrap_or(now_j) } else { now_j };
+                rules::static_ok(cand, next_j) && rules::dynamic_ok(cand, now_j)
+            })
+        });
+        next[i] = choice;
+        decided[i] = true;
+    }
+    next
+}

@@ -1,0 +1,191 @@
+//! The simulated chip: per-electrode degradation, droplet transitions, dispensing and voltage.
+
+pub mod degradation;
+pub mod tasks;
+
+use crate::chip::{Coord, DropletId, Frame, Grid, rules};
+use crate::profile::{MoveModel, Profile, SimulatorSpec};
+use degradation::Wear;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+/// Errors from direct manipulation of the simulated chip.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// The electrode is outside the array or missing.
+    #[error("electrode {0} is not on the array")]
+    NotAnElectrode(Coord),
+    /// Placing a droplet there would break the static fluidic rule.
+    #[error("a droplet at {0} would touch another droplet")]
+    TooClose(Coord),
+}
+
+/// A droplet on the simulated chip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimDroplet {
+    /// Its identifier.
+    pub id: DropletId,
+    /// Where it is.
+    pub pos: Coord,
+}
+
+/// What one applied frame did on the simulated chip.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Transition {
+    /// Droplets that were pulled: (id, from, toward, moved).
+    pub pulls: Vec<(DropletId, Coord, Coord, bool)>,
+    /// A droplet dispensed this cycle.
+    pub dispensed: Option<SimDroplet>,
+}
+
+/// The simulated DMFB: ground truth for the board and the sensor in simulation.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    grid: Grid,
+    wear: Wear,
+    move_model: MoveModel,
+    /// (V/Va)² per electrode; 1.0 at nominal drive.
+    force: Vec<f64>,
+    droplets: Vec<SimDroplet>,
+    next_id: DropletId,
+    ports: Vec<Coord>,
+    rng: Pcg64Mcg,
+}
+
+/// Mixes a seed into a distinct stream (so wear, tasks and moves draw independently).
+pub fn stream_seed(seed: u64, stream: u64) -> u64 {
+    // SplitMix64 finaliser over seed and stream.
+    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Simulator {
+    /// A simulator for `profile`'s chip with its `[simulator]` settings, seeded with `seed`.
+    pub fn new(profile: &Profile, seed: u64) -> Self {
+        Self::with_spec(profile, &profile.simulator, seed)
+    }
+
+    /// A simulator with explicit degradation settings.
+    pub fn with_spec(profile: &Profile, spec: &SimulatorSpec, seed: u64) -> Self {
+        let grid = profile.grid();
+        let wear = Wear::draw(grid.len(), spec, stream_seed(seed, 1));
+        let ports = (0..profile.reservoirs.len()).filter_map(|i| profile.port(i)).collect();
+        Self {
+            force: vec![1.0; grid.len()],
+            grid,
+            wear,
+            move_model: spec.move_model,
+            droplets: Vec::new(),
+            next_id: 1,
+            ports,
+            rng: Pcg64Mcg::seed_from_u64(stream_seed(seed, 2)),
+        }
+    }
+
+    /// The electrode array.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// Droplets on the chip.
+    pub fn droplets(&self) -> &[SimDroplet] {
+        &self.droplets
+    }
+
+    /// True probability that a move governed by electrode `i` succeeds: wear × (V/Va)².
+    pub fn health_at(&self, i: usize) -> f64 {
+        self.wear.d(i) * self.force[i]
+    }
+
+    /// True health of every electrode, row-major.
+    pub fn true_health_into(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend((0..self.grid.len()).map(|i| self.health_at(i)));
+    }
+
+    /// Times each electrode has been energised, row-major.
+    pub fn counts(&self) -> &[u64] {
+        self.wear.counts()
+    }
+
+    /// Whether electrode `i` is one of the degrading electrodes.
+    pub fn is_degrading(&self, i: usize) -> bool {
+        self.wear.is_degrading(i)
+    }
+
+    /// Sets the drive of electrode `c` to `ratio` = V/Va (force scales by ratio²).
+    pub fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) {
+        if self.grid.is_electrode(c) {
+            let i = self.grid.index(c);
+            self.force[i] = (ratio * ratio).clamp(0.0, 1.0);
+        }
+    }
+
+    /// Puts a droplet on electrode `c` (simulation only: stands in for an earlier dispense).
+    pub fn place(&mut self, c: Coord) -> Result<DropletId, SimError> {
+        if !self.grid.is_electrode(c) {
+            return Err(SimError::NotAnElectrode(c));
+        }
+        if !rules::clear_of(c, self.droplets.iter().map(|d| d.pos)) {
+            return Err(SimError::TooClose(c));
+        }
+        let id = self.next_id;
+        self.next_id += 1;
+        self.droplets.push(SimDroplet { id, pos: c });
+        Ok(id)
+    }
+
+    /// Takes droplet `id` off the chip (e.g. it reached a waste reservoir or a module took it).
+    pub fn remove(&mut self, id: DropletId) -> bool {
+        let before = self.droplets.len();
+        self.droplets.retain(|d| d.id != id);
+        before != self.droplets.len()
+    }
+
+    /// Takes every droplet off the chip.
+    pub fn clear_droplets(&mut self) {
+        self.droplets.clear();
+    }
+
+    /// Energises `frame` for one cycle: droplets next to an energised electrode move onto it with
+    /// probability equal to the health of the governing electrode; energised electrodes wear.
+    /// The frame must have passed the interlock (at most one pull per droplet).
+    pub fn apply(&mut self, frame: &Frame) -> Transition {
+        let mut out = Transition::default();
+        for d in self.droplets.iter_mut() {
+            let Some(&target) = frame.electrodes.iter().find(|e| e.manhattan(d.pos) == 1) else {
+                continue;
+            };
+            let governing = match self.move_model {
+                MoveModel::Source => d.pos,
+                MoveModel::Target => target,
+            };
+            let i = self.grid.index(governing);
+            let p = self.wear.d(i) * self.force[i];
+            let moved = p >= 1.0 || self.rng.random::<f64>() < p;
+            out.pulls.push((d.id, d.pos, target, moved));
+            if moved {
+                d.pos = target;
+            }
+        }
+        for (r, port) in self.ports.iter().enumerate() {
+            if frame.reservoirs.contains(&r) && frame.contains(*port) && !self.droplets.iter().any(|d| d.pos == *port) {
+                let d = SimDroplet {
+                    id: self.next_id,
+                    pos: *port,
+                };
+                self.next_id += 1;
+                self.droplets.push(d);
+                out.dispensed = Some(d);
+            }
+        }
+        for &e in &frame.electrodes {
+            if self.grid.is_electrode(e) {
+                self.wear.actuate(self.grid.index(e));
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,130 @@
+//! Random routing tasks as in the paper: a start, a destination and a few concurrent 2×2/3×3
+//! modules that are off limits while the task runs.
+
+use crate::chip::{Coord, Grid, Rect};
+use crate::route::paths::{UNREACHABLE, bfs_distances};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+/// One routing task: move a droplet from `start` to `dest` while `modules` are busy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoutingTask {
+    /// Where the droplet starts.
+    pub start: Coord,
+    /// Where it must go.
+    pub dest: Coord,
+    /// Concurrent modules (off limits for this task).
+    pub modules: Vec<Rect>,
+}
+
+/// Seeded generator of routing tasks for one chip.
+#[derive(Debug, Clone)]
+pub struct TaskGenerator {
+    grid: Grid,
+    fixed: Vec<bool>,
+    rng: Pcg64Mcg,
+    /// Largest share of the array that concurrent modules may cover.
+    pub module_share: f64,
+}
+
+impl TaskGenerator {
+    /// A generator for `grid`, where `fixed` marks electrodes that are always off limits.
+    pub fn new(grid: Grid, fixed: Vec<bool>, seed: u64) -> Self {
+        Self {
+            grid,
+            fixed,
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            module_share: 0.2,
+        }
+    }
+
+    /// Draws concurrent modules: 2×2 or 3×3 blocks, not overlapping, covering at most
+    /// `module_share` of the array, at most one module per 25 electrodes.
+    pub fn draw_modules(&mut self) -> Vec<Rect> {
+        let (rows, cols) = (self.grid.rows(), self.grid.cols());
+        let budget = (self.module_share * self.grid.len() as f64) as usize;
+        let wanted = self.rng.random_range(0..=(self.grid.len() / 25).max(1));
+        let mut modules: Vec<Rect> = Vec::new();
+        let mut covered = 0;
+        for _ in 0..wanted * 4 {
+            if modules.len() >= wanted {
+                break;
+            }
+            let side = if self.rng.random_bool(0.5) { 2 } else { 3 };
+            if side > rows || side > cols || covered + side * side > budget {
+                continue;
+            }
+            let origin = Coord::new(
+                self.rng.random_range(0..=rows - side),
+                self.rng.random_range(0..=cols - side),
+            );
+            let m = Rect {
+                origin,
+                rows: side,
+                cols: side,
+            };
+            let clash = m.cells().any(|c| {
+                let i = self.grid.index(c);
+                self.fixed[i] || !self.grid.is_electrode(c) || modules.iter().any(|o| o.contains(c))
+            });
+            if !clash {
+                covered += side * side;
+                modules.push(m);
+            }
+        }
+        modules
+    }
+
+    /// Draws a task: modules, then a start and a reachable destination outside them.
+    pub fn next_task(&mut self) -> RoutingTask {
+        loop {
+            let modules = self.draw_modules();
+            let mut blocked = self.fixed.clone();
+            for m in &modules {
+                for c in m.cells() {
+                    blocked[self.grid.index(c)] = true;
+                }
+            }
+            let free: Vec<Coord> = self
+                .grid
+                .coords()
+                .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
+                .collect();
+            if free.len() < 2 {
+                continue;
+            }
+            let start = free[self.rng.random_range(0..free.len())];
+            let dist = bfs_distances(&self.grid, &blocked, start);
+            let reachable: Vec<Coord> = free
+                .iter()
+                .copied()
+                .filter(|c| *c != start && dist[self.grid.index(*c)] != UNREACHABLE)
+                .collect();
+            if reachable.is_empty() {
+                continue;
+            }
+            let dest = reachable[self.rng.random_range(0..reachable.len())];
+            return RoutingTask { start, dest, modules };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tasks_are_reproducible_and_avoid_modules() {
+        let grid = Grid::new(10, 10);
+        let mut a = TaskGenerator::new(grid.clone(), vec![false; 100], 42);
+        let mut b = TaskGenerator::new(grid, vec![false; 100], 42);
+        for _ in 0..200 {
+            let t = a.next_task();
+            assert_eq!(t, b.next_task());
+            assert_ne!(t.start, t.dest);
+            let covered: usize = t.modules.iter().map(|m| m.rows * m.cols).sum();
+            assert!(covered <= 20);
+            assert!(t.modules.iter().all(|m| !m.contains(t.start) && !m.contains(t.dest)));
+        }
+    }
+}
