@@ -3,6 +3,7 @@
 
 use crate::eval::{self, EvalConfig, RunConfig, RunError};
 use crate::profile::{Profile, ProfileError};
+use crate::tui::ConsoleOptions;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -18,6 +19,24 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Open the console.
+    Tui {
+        /// Chip profile (default: the embedded sim-10x10).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Backend: sim (the simulator) or pi (the bench).
+        #[arg(long, default_value = "sim")]
+        backend: String,
+        /// Router: static, adaptive, oracle.
+        #[arg(long, default_value = "adaptive")]
+        router: String,
+        /// ONNX policy for the rl router.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Cycle period in ms (default: the profile's, at most 250 ms on the simulator).
+        #[arg(long)]
+        period_ms: Option<u64>,
+    },
     /// Run N seeded routing tasks headless with one router.
     Sim {
         /// Chip profile (default: the embedded sim-10x10).
@@ -125,7 +144,35 @@ fn to_json<T: serde::Serialize>(v: &T) -> Result<String, Failure> {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        None => crate::tui::run_console(None, "sim", "adaptive"),
+        None => crate::tui::run_console(ConsoleOptions {
+            profile: None,
+            backend: "sim",
+            router: "adaptive",
+            period_ms: None,
+        }),
+        Some(Command::Tui {
+            profile,
+            backend,
+            router,
+            model,
+            period_ms,
+        }) => {
+            if let Some(m) = model {
+                return Err(Failure {
+                    code: 2,
+                    message: format!(
+                        "--model '{}': the rl router is not part of this build yet; use --router static|adaptive|oracle",
+                        m.display()
+                    ),
+                });
+            }
+            crate::tui::run_console(ConsoleOptions {
+                profile: profile.as_deref(),
+                backend: &backend,
+                router: &router,
+                period_ms,
+            })
+        }
         Some(Command::Sim {
             profile,
             router,

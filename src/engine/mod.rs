@@ -3,6 +3,7 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod interlock;
+pub mod worker;
 
 use crate::board::{Board, BoardError, DropletSensor, SensorError};
 use crate::chip::{Coord, DropletId, Frame, Grid, Rect};

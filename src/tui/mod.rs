@@ -1,11 +1,149 @@
-//! The operator console.
+//! The operator console: a ratatui TUI over the engine worker. The terminal is restored and the
+//! board left all-off on every way out: quit, error, panic, and SIGINT/SIGTERM/SIGHUP.
 
+pub mod app;
+pub mod draw;
+
+use crate::board::SimChip;
 use crate::cli::Failure;
+use crate::engine::Engine;
+use crate::engine::worker::{self, Telemetry, WorkerHandle};
+use crate::profile::Profile;
+use crate::route::make_router;
+use crate::sim::Simulator;
+use app::App;
+use ratatui::crossterm::event::{self, Event, KeyEventKind};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
-/// Opens the console.
-pub fn run_console(_profile: Option<std::path::PathBuf>, _backend: &str, _router: &str) -> Result<(), Failure> {
-    Err(Failure {
-        code: 1,
-        message: "the console is not built yet".into(),
-    })
+/// Smallest time between two redraws (~20 Hz).
+pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
+
+/// Options of `dmfb tui`.
+#[derive(Debug, Clone)]
+pub struct ConsoleOptions<'a> {
+    /// Profile path; `None` = the embedded default.
+    pub profile: Option<&'a Path>,
+    /// `sim` (or `pi` once the bench backend is built).
+    pub backend: &'a str,
+    /// Router name.
+    pub router: &'a str,
+    /// Cycle period override, ms.
+    pub period_ms: Option<u64>,
+}
+
+/// Whether the terminal advertises 24-bit colour.
+pub fn truecolor_terminal() -> bool {
+    std::env::var("COLORTERM").is_ok_and(|v| v == "truecolor" || v == "24bit")
+}
+
+/// Builds the engine for the console's backend.
+fn build_engine(profile: Profile, backend: &str, router: &str) -> Result<Engine, Failure> {
+    let router = make_router(router).map_err(|e| Failure {
+        code: 2,
+        message: e.to_string(),
+    })?;
+    match backend {
+        "sim" => {
+            let chip = SimChip::new(Simulator::new(&profile, profile.simulator.seed));
+            Engine::new(profile, Box::new(chip.clone()), Box::new(chip), router)
+                .map_err(|e| Failure { code: 1, message: e.to_string() })
+        }
+        "pi" => Err(Failure {
+            code: 2,
+            message: "backend 'pi' is not part of this build yet (the 74HC595 driver and camera pipeline are issue 5); use --backend sim".into(),
+        }),
+        other => Err(Failure { code: 2, message: format!("unknown backend '{other}' (known: sim, pi)") }),
+    }
+}
+
+/// Opens the console and runs it until the operator quits or a signal arrives.
+pub fn run_console(opts: ConsoleOptions) -> Result<(), Failure> {
+    let profile = Profile::load_or_default(opts.profile)?;
+    let period = opts.period_ms.unwrap_or(if opts.backend == "sim" {
+        profile.drive.cycle_ms.min(250)
+    } else {
+        profile.drive.cycle_ms
+    });
+    let engine = build_engine(profile, opts.backend, opts.router)?;
+    let signal = Arc::new(AtomicUsize::new(0));
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register_usize(sig, Arc::clone(&signal), sig as usize).map_err(|e| Failure {
+            code: 1,
+            message: format!("cannot install signal handler: {e}"),
+        })?;
+    }
+    let mut handle = worker::spawn(engine, period);
+    // ratatui::init installs a panic hook that restores the terminal before the message prints;
+    // unwinding then drops `handle`, which stops the engine (board all-off).
+    let mut terminal = ratatui::init();
+    let mut app = App::new(truecolor_terminal());
+    app.say("console ready: '?' lists the keys");
+    let outcome = event_loop(&mut terminal, &mut app, &handle, &signal);
+    ratatui::restore();
+    handle.shutdown();
+    let confirmed = handle.telemetry.try_iter().any(|t| t == Telemetry::Stopped);
+    let cycles = app.snap.as_ref().map_or(0, |s| s.stats.cycles);
+    if confirmed {
+        eprintln!("dmfb: board all-off ({cycles} cycles run)");
+    } else {
+        eprintln!("dmfb: WARNING: the engine did not confirm all-off; check the bench");
+    }
+    match (outcome, signal.load(Ordering::SeqCst)) {
+        (Err(e), _) => Err(Failure {
+            code: 1,
+            message: format!("terminal error: {e}"),
+        }),
+        (Ok(()), 0) => Ok(()),
+        (Ok(()), sig) => Err(Failure {
+            code: 128 + sig as i32,
+            message: format!("stopped by signal {sig}"),
+        }),
+    }
+}
+
+fn event_loop(
+    terminal: &mut ratatui::DefaultTerminal,
+    app: &mut App,
+    handle: &WorkerHandle,
+    signal: &AtomicUsize,
+) -> std::io::Result<()> {
+    let mut dirty = true;
+    let mut last_draw = Instant::now() - FRAME_INTERVAL;
+    while !app.quit && signal.load(Ordering::SeqCst) == 0 {
+        for t in handle.telemetry.try_iter() {
+            if t == Telemetry::Stopped {
+                app.say("engine stopped");
+                app.quit = true;
+            }
+            app.on_telemetry(t);
+            dirty = true;
+        }
+        if dirty && last_draw.elapsed() >= FRAME_INTERVAL {
+            terminal.draw(|f| draw::draw(f, app))?;
+            last_draw = Instant::now();
+            dirty = false;
+        }
+        if event::poll(Duration::from_millis(20))? {
+            match event::read()? {
+                Event::Key(k) if k.kind == KeyEventKind::Press => {
+                    for c in app.on_key(k) {
+                        if let Err(e) = handle.send(c) {
+                            app.say(e);
+                        }
+                    }
+                    dirty = true;
+                }
+                Event::Resize(..) => dirty = true,
+                _ => {}
+            }
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,404 @@
+//! The engine on its own thread: commands in over one channel, telemetry out over another, so
+//! the console never blocks on the board. The worker paces cycles, runs manual frames N times,
+//! and leaves the board all-off whenever it stops.
+
+use super::{Engine, Event, Stats};
+use crate::chip::{Coord, DropletId, Frame, Rect};
+use crate::route::make_router;
+use crate::sim::stream_seed;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// What the console asks of the engine.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Dispense a droplet from reservoir `0`.
+    Dispense(usize),
+    /// Route droplet `id` to an electrode.
+    Route(DropletId, Coord),
+    /// Give a free droplet (dispensing one if none) a random destination.
+    RandomTask,
+    /// Fire a manual frame `times` times at the cycle period.
+    Fire(Frame, u32),
+    /// Set an electrode's drive voltage (Vpp).
+    SetVoltage(Coord, f64),
+    /// Run cycles continuously.
+    Run,
+    /// Stop running cycles.
+    Pause,
+    /// Run one cycle now (also while paused).
+    Step,
+    /// Switch the router.
+    SetRouter(String),
+    /// Set the cycle period, milliseconds.
+    SetPeriod(u64),
+    /// Panic key: stop everything, cancel tasks and repeats, de-energise the board.
+    AllOff,
+    /// Stop the worker (the board is left all-off).
+    Quit,
+}
+
+/// A droplet as the console sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DropletInfo {
+    /// Id.
+    pub id: DropletId,
+    /// Position.
+    pub pos: Coord,
+    /// Destination, if routed.
+    pub dest: Option<Coord>,
+    /// Cycles on the current task.
+    pub cycles: u64,
+}
+
+/// Everything the console draws, copied out of the engine after each change.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// Chip name.
+    pub chip: String,
+    /// Board description.
+    pub backend: String,
+    /// Router name.
+    pub router: String,
+    /// Rows and columns.
+    pub size: (usize, usize),
+    /// Missing electrodes, row-major.
+    pub missing: Vec<bool>,
+    /// Off-limits electrodes (modules and missing), row-major.
+    pub blocked: Vec<bool>,
+    /// Fixed and task modules.
+    pub modules: Vec<(String, Rect)>,
+    /// Reservoirs: id, reagent, port.
+    pub reservoirs: Vec<(String, String, Coord)>,
+    /// Droplets.
+    pub droplets: Vec<DropletInfo>,
+    /// Electrodes energised in the last cycle.
+    pub energised: Vec<Coord>,
+    /// Drive voltage per electrode, Vpp.
+    pub voltages: Vec<f64>,
+    /// Nominal drive voltage, Vpp.
+    pub nominal_vpp: f64,
+    /// Actuation counts.
+    pub counts: Vec<u64>,
+    /// Estimated health (posterior mean), row-major.
+    pub health: Vec<f64>,
+    /// True health (simulator only; empty otherwise).
+    pub truth: Vec<f64>,
+    /// Session statistics.
+    pub stats: Stats,
+    /// Whether cycles run continuously.
+    pub running: bool,
+    /// Cycle period, ms.
+    pub period_ms: u64,
+    /// Manual repeats still to fire.
+    pub repeats_left: u32,
+}
+
+/// What the worker reports.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Telemetry {
+    /// The current state.
+    Snapshot(Box<Snapshot>),
+    /// Log lines (events, refusals, errors).
+    Log(Vec<String>),
+    /// The worker stopped; the board is all-off.
+    Stopped,
+}
+
+/// Renders an engine event as a log line.
+pub fn describe(e: &Event) -> String {
+    match e {
+        Event::Appeared { id, at } => format!("droplet #{id} appeared at {at}"),
+        Event::Lost { id, at } => format!("droplet #{id} lost (last seen at {at})"),
+        Event::Arrived { id, cycles, failed } => {
+            format!("droplet #{id} arrived in {cycles} cycles ({failed} failed moves)")
+        }
+        Event::MoveFailed { id, at, toward } => format!("droplet #{id} did not move {at} -> {toward}"),
+        Event::Refused(r) => format!("interlock refused: {r}"),
+        Event::Note(n) => n.clone(),
+    }
+}
+
+/// The console's handle on a running worker. Dropping it stops the worker and waits for it,
+/// so the board is all-off before the handle is gone (also when the console panics).
+pub struct WorkerHandle {
+    /// Commands to the engine.
+    pub commands: Sender<Command>,
+    /// Telemetry from the engine.
+    pub telemetry: Receiver<Telemetry>,
+    join: Option<JoinHandle<()>>,
+}
+
+impl WorkerHandle {
+    /// Sends a command; a stopped worker is reported as an error line.
+    pub fn send(&self, c: Command) -> Result<(), String> {
+        self.commands.send(c).map_err(|_| "the engine has stopped".to_string())
+    }
+
+    /// Stops the worker and waits for it.
+    pub fn shutdown(&mut self) {
+        let _ = self.commands.send(Command::Quit);
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+    }
+}
+
+impl Drop for WorkerHandle {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// Starts the engine on a worker thread with the given cycle period.
+pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
+    let (ctx, crx) = channel();
+    let (ttx, trx) = channel();
+    let join = std::thread::Builder::new()
+        .name("dmfb-engine".into())
+        .spawn(move || Worker::new(engine, period_ms, ttx).run(crx))
+        .ok();
+    WorkerHandle {
+        commands: ctx,
+        telemetry: trx,
+        join,
+    }
+}
+
+struct Worker {
+    engine: Engine,
+    out: Sender<Telemetry>,
+    period: Duration,
+    running: bool,
+    manual: Option<(Frame, u32)>,
+    rng: Pcg64Mcg,
+    last_cycle: Instant,
+}
+
+impl Worker {
+    fn new(engine: Engine, period_ms: u64, out: Sender<Telemetry>) -> Self {
+        let seed = stream_seed(engine.profile().simulator.seed, 11);
+        Self {
+            engine,
+            out,
+            period: Duration::from_millis(period_ms.max(1)),
+            running: true,
+            manual: None,
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            last_cycle: Instant::now(),
+        }
+    }
+
+    fn run(mut self, commands: Receiver<Command>) {
+        self.publish();
+        loop {
+            let wait = self.period.saturating_sub(self.last_cycle.elapsed());
+            match commands.recv_timeout(wait) {
+                Ok(Command::Quit) | Err(RecvTimeoutError::Disconnected) => break,
+                Ok(c) => {
+                    self.handle(c);
+                    self.publish();
+                    continue;
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+            if self.last_cycle.elapsed() >= self.period {
+                self.last_cycle = Instant::now();
+                if self.running && self.cycle_due() {
+                    self.cycle();
+                    self.publish();
+                }
+            }
+        }
+        let _ = self.engine.all_off();
+        drop(self.engine);
+        let _ = self.out.send(Telemetry::Stopped);
+    }
+
+    fn cycle_due(&self) -> bool {
+        self.manual.is_some() || self.engine.busy()
+    }
+
+    fn log(&self, line: String) {
+        let _ = self.out.send(Telemetry::Log(vec![line]));
+    }
+
+    /// One cycle: a pending manual repeat first, else a routing step.
+    fn cycle(&mut self) {
+        let result = if let Some((frame, left)) = self.manual.take() {
+            if left > 1 {
+                self.manual = Some((frame.clone(), left - 1));
+            }
+            self.engine.actuate(frame)
+        } else {
+            self.engine.step()
+        };
+        if let Err(e) = result {
+            self.running = false;
+            self.manual = None;
+            let _ = self.engine.all_off();
+            self.log(format!("paused, board all-off: {e}"));
+        } else if let Ok(r) = &result
+            && r.refused.is_some()
+        {
+            // A refused manual frame is not repeated.
+            self.manual = None;
+        }
+    }
+
+    fn handle(&mut self, c: Command) {
+        match c {
+            Command::Dispense(i) => {
+                if let Err(e) = self.engine.dispense(i) {
+                    self.log(format!("dispense failed: {e}"));
+                }
+            }
+            Command::Route(id, dest) => match self.engine.route(id, dest) {
+                Ok(()) => self.log(format!(
+                    "routing droplet #{id} to {dest} with {}",
+                    self.engine.router_name()
+                )),
+                Err(e) => self.log(format!("route refused: {e}")),
+            },
+            Command::RandomTask => self.random_task(),
+            Command::Fire(frame, times) => {
+                if times == 0 {
+                    self.log("fire refused: repeat count must be at least 1".into());
+                } else if frame.is_empty() {
+                    self.log("fire refused: the manual frame is empty (select electrodes with 'a')".into());
+                } else {
+                    self.log(format!("firing {} electrodes x{times}", frame.electrodes.len()));
+                    self.manual = Some((frame, times));
+                    self.cycle();
+                    self.last_cycle = Instant::now();
+                }
+            }
+            Command::SetVoltage(c, v) => match self.engine.set_voltage(c, v) {
+                Ok(()) => self.log(format!("electrode {c} drive set to {v} Vpp")),
+                Err(e) => self.log(format!("voltage refused: {e}")),
+            },
+            Command::Run => self.running = true,
+            Command::Pause => self.running = false,
+            Command::Step => self.cycle(),
+            Command::SetRouter(name) => match make_router(&name)
+                .map_err(|e| e.to_string())
+                .and_then(|r| self.engine.set_router(r).map_err(|e| e.to_string()))
+            {
+                Ok(()) => self.log(format!("router: {name}")),
+                Err(e) => self.log(format!("router not switched: {e}")),
+            },
+            Command::SetPeriod(ms) => self.period = Duration::from_millis(ms.clamp(10, 60_000)),
+            Command::AllOff => {
+                self.running = false;
+                self.manual = None;
+                let ids: Vec<DropletId> = self.engine.droplets().iter().map(|d| d.id).collect();
+                for id in ids {
+                    self.engine.cancel(id);
+                }
+                match self.engine.all_off() {
+                    Ok(()) => self.log("ALL OFF: board de-energised, tasks cancelled, paused".into()),
+                    Err(e) => self.log(format!("ALL OFF failed: {e}")),
+                }
+            }
+            Command::Quit => {}
+        }
+    }
+
+    fn random_task(&mut self) {
+        let free = self.engine.droplets().iter().find(|d| d.dest.is_none()).map(|d| d.id);
+        let Some(id) = free else {
+            let n = self.engine.profile().reservoirs.len();
+            if n == 0 {
+                self.log("random task: no free droplet and no reservoir to dispense from".into());
+                return;
+            }
+            let r = self.rng.random_range(0..n);
+            self.log(format!(
+                "random task: dispensing from {}",
+                self.engine.profile().reservoirs[r].id
+            ));
+            if let Err(e) = self.engine.dispense(r) {
+                self.log(format!("dispense failed: {e}"));
+            }
+            return;
+        };
+        let grid = self.engine.grid().clone();
+        let targets: Vec<Coord> = grid
+            .coords()
+            .filter(|c| grid.is_electrode(*c) && !self.engine.blocked()[grid.index(*c)])
+            .filter(|c| {
+                self.engine
+                    .droplets()
+                    .iter()
+                    .all(|d| d.id == id || d.pos.chebyshev(*c) > 2)
+            })
+            .collect();
+        if targets.is_empty() {
+            self.log("random task: no free destination".into());
+            return;
+        }
+        let dest = targets[self.rng.random_range(0..targets.len())];
+        self.handle(Command::Route(id, dest));
+    }
+
+    fn publish(&mut self) {
+        let events: Vec<String> = self.engine.take_events().iter().map(describe).collect();
+        if !events.is_empty() {
+            let _ = self.out.send(Telemetry::Log(events));
+        }
+        let snap = snapshot(
+            &mut self.engine,
+            self.running,
+            self.period,
+            self.manual.as_ref().map_or(0, |m| m.1),
+        );
+        let _ = self.out.send(Telemetry::Snapshot(Box::new(snap)));
+    }
+}
+
+/// Copies what the console draws out of the engine.
+pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_left: u32) -> Snapshot {
+    let p = engine.profile().clone();
+    let grid = engine.grid().clone();
+    let mut modules: Vec<(String, Rect)> = p.modules.iter().map(|m| m.name.clone()).zip(p.module_rects()).collect();
+    modules.extend(engine.task_modules().iter().map(|m| ("task module".to_string(), *m)));
+    let truth = engine.truth().to_vec();
+    Snapshot {
+        chip: p.name.clone(),
+        backend: engine.board_name(),
+        router: engine.router_name().to_string(),
+        size: (grid.rows(), grid.cols()),
+        missing: grid.missing_mask().to_vec(),
+        blocked: engine.blocked().to_vec(),
+        modules,
+        reservoirs: p
+            .reservoirs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| p.port(i).map(|c| (r.id.clone(), r.reagent.clone(), c)))
+            .collect(),
+        droplets: engine
+            .droplets()
+            .iter()
+            .map(|d| DropletInfo {
+                id: d.id,
+                pos: d.pos,
+                dest: d.dest,
+                cycles: d.task_cycles,
+            })
+            .collect(),
+        energised: engine.last_frame().electrodes.clone(),
+        voltages: engine.voltages().to_vec(),
+        nominal_vpp: p.drive.vpp,
+        counts: engine.health().counts().to_vec(),
+        health: (0..grid.len()).map(|i| engine.health().mean(i)).collect(),
+        truth,
+        stats: engine.stats().clone(),
+        running,
+        period_ms: period.as_millis() as u64,
+        repeats_left,
+    }
+}

@@ -1,0 +1,361 @@
+//! The console's state and its update: keys become engine commands, telemetry replaces the
+//! snapshot. No I/O here, so key sequences are unit-tested directly.
+
+use crate::chip::{Coord, DropletId, Frame};
+use crate::engine::worker::{Command, Snapshot, Telemetry};
+use crate::route::ROUTER_NAMES;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use std::collections::{BTreeSet, VecDeque};
+
+/// Lines kept in the event log.
+pub const LOG_CAP: usize = 200;
+
+/// What the grid shades.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum View {
+    /// Droplets, destinations, energised electrodes.
+    Live,
+    /// Estimated health (heat shading).
+    Health,
+    /// Actuation counts.
+    Counts,
+    /// True health (simulator only).
+    Truth,
+}
+
+impl View {
+    /// The view's name for the title bar.
+    pub fn name(self) -> &'static str {
+        match self {
+            View::Live => "live",
+            View::Health => "estimated health",
+            View::Counts => "actuation counts",
+            View::Truth => "true health",
+        }
+    }
+}
+
+/// What a typed number is for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Prompt {
+    /// Times to fire the manual frame.
+    Repeat,
+    /// Drive voltage of an electrode.
+    Voltage(Coord),
+}
+
+/// Input mode.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Mode {
+    /// Moving the cursor, single-key actions.
+    Normal,
+    /// The help overlay.
+    Help,
+    /// Choosing a reservoir to dispense from (digit keys).
+    PickReservoir,
+    /// Choosing droplet `0`'s destination with the cursor.
+    RouteDest(DropletId),
+    /// Typing a number.
+    Typing(Prompt, String),
+}
+
+/// The console's state.
+#[derive(Debug, Clone)]
+pub struct App {
+    /// The latest engine snapshot.
+    pub snap: Option<Snapshot>,
+    /// The cursor electrode.
+    pub cursor: Coord,
+    /// Input mode.
+    pub mode: Mode,
+    /// What the grid shades.
+    pub view: View,
+    /// Electrodes selected for a manual frame.
+    pub manual: BTreeSet<Coord>,
+    /// Event log, newest last.
+    pub log: VecDeque<String>,
+    /// Set when the operator quits.
+    pub quit: bool,
+    /// Whether the terminal renders 24-bit colour.
+    pub truecolor: bool,
+}
+
+impl App {
+    /// A console with no snapshot yet.
+    pub fn new(truecolor: bool) -> Self {
+        Self {
+            snap: None,
+            cursor: Coord::new(0, 0),
+            mode: Mode::Normal,
+            view: View::Live,
+            manual: BTreeSet::new(),
+            log: VecDeque::new(),
+            quit: false,
+            truecolor,
+        }
+    }
+
+    /// Appends a log line.
+    pub fn say(&mut self, line: impl Into<String>) {
+        if self.log.len() >= LOG_CAP {
+            self.log.pop_front();
+        }
+        self.log.push_back(line.into());
+    }
+
+    /// Takes in telemetry from the worker.
+    pub fn on_telemetry(&mut self, t: Telemetry) {
+        match t {
+            Telemetry::Snapshot(s) => {
+                let (rows, cols) = s.size;
+                self.cursor = Coord::new(
+                    self.cursor.row.min(rows.saturating_sub(1)),
+                    self.cursor.col.min(cols.saturating_sub(1)),
+                );
+                self.snap = Some(*s);
+            }
+            Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
+            Telemetry::Stopped => self.say("engine stopped; board all-off"),
+        }
+    }
+
+    fn droplet_at(&self, c: Coord) -> Option<DropletId> {
+        self.snap.as_ref()?.droplets.iter().find(|d| d.pos == c).map(|d| d.id)
+    }
+
+    fn move_cursor(&mut self, key: KeyCode) -> bool {
+        let (rows, cols) = self.snap.as_ref().map_or((1, 1), |s| s.size);
+        let c = self.cursor;
+        self.cursor = match key {
+            KeyCode::Up | KeyCode::Char('k') => Coord::new(c.row.saturating_sub(1), c.col),
+            KeyCode::Down | KeyCode::Char('j') => Coord::new((c.row + 1).min(rows - 1), c.col),
+            KeyCode::Left | KeyCode::Char('h') => Coord::new(c.row, c.col.saturating_sub(1)),
+            KeyCode::Right | KeyCode::Char('l') => Coord::new(c.row, (c.col + 1).min(cols - 1)),
+            _ => return false,
+        };
+        true
+    }
+
+    /// Handles one key; returns the commands to send to the engine.
+    pub fn on_key(&mut self, key: KeyEvent) -> Vec<Command> {
+        if key.modifiers.contains(KeyModifiers::CONTROL) && key.code == KeyCode::Char('c') {
+            self.quit = true;
+            return vec![Command::Quit];
+        }
+        match self.mode.clone() {
+            Mode::Help => {
+                self.mode = Mode::Normal;
+                Vec::new()
+            }
+            Mode::PickReservoir => self.key_pick_reservoir(key.code),
+            Mode::RouteDest(id) => self.key_route(id, key.code),
+            Mode::Typing(prompt, text) => self.key_typing(prompt, text, key.code),
+            Mode::Normal => self.key_normal(key.code),
+        }
+    }
+
+    fn key_pick_reservoir(&mut self, code: KeyCode) -> Vec<Command> {
+        self.mode = Mode::Normal;
+        let n = self.snap.as_ref().map_or(0, |s| s.reservoirs.len());
+        match code {
+            KeyCode::Char(ch @ '1'..='9') if (ch as usize - '1' as usize) < n => {
+                vec![Command::Dispense(ch as usize - '1' as usize)]
+            }
+            KeyCode::Esc => Vec::new(),
+            _ => {
+                self.say(format!("dispense cancelled: choose a reservoir 1..{n}"));
+                Vec::new()
+            }
+        }
+    }
+
+    fn key_route(&mut self, id: DropletId, code: KeyCode) -> Vec<Command> {
+        if self.move_cursor(code) {
+            return Vec::new();
+        }
+        match code {
+            KeyCode::Enter | KeyCode::Char('g') => {
+                self.mode = Mode::Normal;
+                vec![Command::Route(id, self.cursor)]
+            }
+            KeyCode::Tab => {
+                let ids: Vec<DropletId> = self
+                    .snap
+                    .as_ref()
+                    .map(|s| s.droplets.iter().map(|d| d.id).collect())
+                    .unwrap_or_default();
+                if let Some(k) = ids.iter().position(|i| *i == id) {
+                    self.mode = Mode::RouteDest(ids[(k + 1) % ids.len()]);
+                }
+                Vec::new()
+            }
+            KeyCode::Esc => {
+                self.mode = Mode::Normal;
+                Vec::new()
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    fn key_typing(&mut self, prompt: Prompt, mut text: String, code: KeyCode) -> Vec<Command> {
+        match code {
+            KeyCode::Char(ch) if ch.is_ascii_digit() || (ch == '.' && matches!(prompt, Prompt::Voltage(_))) => {
+                if text.len() < 8 {
+                    text.push(ch);
+                }
+                self.mode = Mode::Typing(prompt, text);
+                Vec::new()
+            }
+            KeyCode::Backspace => {
+                text.pop();
+                self.mode = Mode::Typing(prompt, text);
+                Vec::new()
+            }
+            KeyCode::Esc => {
+                self.mode = Mode::Normal;
+                Vec::new()
+            }
+            KeyCode::Enter => {
+                self.mode = Mode::Normal;
+                match prompt {
+                    Prompt::Repeat => match text.parse::<u32>() {
+                        Ok(n) if n >= 1 => vec![Command::Fire(Frame::of(self.manual.iter().copied()), n)],
+                        _ => {
+                            self.say(format!("fire refused: '{text}' is not a repeat count of at least 1"));
+                            Vec::new()
+                        }
+                    },
+                    Prompt::Voltage(c) => match text.parse::<f64>() {
+                        Ok(v) if v.is_finite() => vec![Command::SetVoltage(c, v)],
+                        _ => {
+                            self.say(format!("voltage refused: '{text}' is not a number"));
+                            Vec::new()
+                        }
+                    },
+                }
+            }
+            _ => {
+                self.mode = Mode::Typing(prompt, text);
+                Vec::new()
+            }
+        }
+    }
+
+    fn key_normal(&mut self, code: KeyCode) -> Vec<Command> {
+        if self.move_cursor(code) {
+            return Vec::new();
+        }
+        let Some(snap) = self.snap.as_ref() else {
+            return Vec::new();
+        };
+        let (running, period, router, nominal) = (snap.running, snap.period_ms, snap.router.clone(), snap.nominal_vpp);
+        let reservoirs = snap.reservoirs.len();
+        let first_droplet = snap
+            .droplets
+            .iter()
+            .find(|d| d.dest.is_none())
+            .or(snap.droplets.first())
+            .map(|d| d.id);
+        match code {
+            KeyCode::Char('q') => {
+                self.quit = true;
+                vec![Command::Quit]
+            }
+            KeyCode::Char('?') => {
+                self.mode = Mode::Help;
+                Vec::new()
+            }
+            KeyCode::Char('d') => {
+                if reservoirs == 0 {
+                    self.say("dispense refused: this chip has no reservoirs");
+                } else {
+                    self.mode = Mode::PickReservoir;
+                }
+                Vec::new()
+            }
+            KeyCode::Char('r') => {
+                match self.droplet_at(self.cursor).or(first_droplet) {
+                    Some(id) => self.mode = Mode::RouteDest(id),
+                    None => self.say("route refused: no droplet on the chip (dispense one with 'd')"),
+                }
+                Vec::new()
+            }
+            KeyCode::Char('t') => vec![Command::RandomTask],
+            KeyCode::Char('a') => {
+                let c = self.cursor;
+                if !self.manual.remove(&c) {
+                    self.manual.insert(c);
+                }
+                Vec::new()
+            }
+            KeyCode::Char('c') => {
+                self.manual.clear();
+                Vec::new()
+            }
+            KeyCode::Char('f') => vec![Command::Fire(Frame::of(self.manual.iter().copied()), 1)],
+            KeyCode::Char('F') => {
+                self.mode = Mode::Typing(Prompt::Repeat, String::new());
+                Vec::new()
+            }
+            KeyCode::Char('v') => {
+                self.mode = Mode::Typing(Prompt::Voltage(self.cursor), String::new());
+                Vec::new()
+            }
+            KeyCode::Char('V') => vec![Command::SetVoltage(self.cursor, nominal)],
+            KeyCode::Char(' ') => vec![if running { Command::Pause } else { Command::Run }],
+            KeyCode::Char('s') => vec![Command::Step],
+            KeyCode::Char('R') => {
+                let k = ROUTER_NAMES
+                    .iter()
+                    .position(|r| *r == router)
+                    .map_or(0, |k| (k + 1) % ROUTER_NAMES.len());
+                vec![Command::SetRouter(ROUTER_NAMES[k].to_string())]
+            }
+            KeyCode::Char('o') => {
+                self.say(
+                    "online learning refused: no learning router is loaded (the RL router is not part of this build)",
+                );
+                Vec::new()
+            }
+            KeyCode::Char('m') => {
+                self.view = match self.view {
+                    View::Live => View::Health,
+                    View::Health => View::Counts,
+                    View::Counts => View::Truth,
+                    View::Truth => View::Live,
+                };
+                Vec::new()
+            }
+            KeyCode::Char('+') => vec![Command::SetPeriod((period / 2).max(10))],
+            KeyCode::Char('-') => vec![Command::SetPeriod((period * 2).min(60_000))],
+            KeyCode::Char('x') | KeyCode::Char('!') => {
+                self.manual.clear();
+                vec![Command::AllOff]
+            }
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// The help overlay's lines: every key the console knows.
+pub const HELP: &[(&str, &str)] = &[
+    ("arrows / hjkl", "move the cursor"),
+    ("d then 1-9", "dispense from a reservoir"),
+    ("r", "route: the droplet under the cursor (or the first idle one)"),
+    ("  arrows, Tab", "  choose the destination / the next droplet"),
+    ("  Enter / Esc", "  go / cancel"),
+    ("t", "random task (dispenses a droplet when none is idle)"),
+    ("a", "add/remove the cursor electrode to the manual frame"),
+    ("f / F", "fire the manual frame once / N times at the cycle period"),
+    ("c", "clear the manual frame"),
+    ("v / V", "set / reset the cursor electrode's drive voltage"),
+    ("space", "run / pause"),
+    ("s", "single step (one cycle)"),
+    ("R", "switch router (static, adaptive, oracle)"),
+    ("o", "toggle online learning"),
+    ("m", "view: live, estimated health, counts, true health"),
+    ("+ / -", "faster / slower cycles"),
+    ("x or !", "ALL OFF: de-energise, cancel tasks, pause"),
+    ("q / Ctrl-C", "quit (board left all-off)"),
+    ("?", "this help"),
+];
