@@ -8,6 +8,8 @@ use crate::route::make_router;
 use crate::sim::stream_seed;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -130,9 +132,16 @@ pub struct WorkerHandle {
     /// Telemetry from the engine.
     pub telemetry: Receiver<Telemetry>,
     join: Option<JoinHandle<()>>,
+    stopped: Arc<AtomicBool>,
 }
 
 impl WorkerHandle {
+    /// A flag the worker sets once it has stopped and the board is all-off; another thread
+    /// (the signal watcher) can wait on it while this handle is busy elsewhere.
+    pub fn stopped_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stopped)
+    }
+
     /// Sends a command; a stopped worker is reported as an error line.
     pub fn send(&self, c: Command) -> Result<(), String> {
         self.commands.send(c).map_err(|_| "the engine has stopped".to_string())
@@ -157,14 +166,20 @@ impl Drop for WorkerHandle {
 pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
     let (ctx, crx) = channel();
     let (ttx, trx) = channel();
+    let stopped = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stopped);
     let join = std::thread::Builder::new()
         .name("dmfb-engine".into())
-        .spawn(move || Worker::new(engine, period_ms, ttx).run(crx))
+        .spawn(move || {
+            Worker::new(engine, period_ms, ttx).run(crx);
+            flag.store(true, Ordering::SeqCst);
+        })
         .ok();
     WorkerHandle {
         commands: ctx,
         telemetry: trx,
         join,
+        stopped,
     }
 }
 

@@ -28,8 +28,8 @@ impl View {
     pub fn name(self) -> &'static str {
         match self {
             View::Live => "live",
-            View::Health => "estimated health",
-            View::Counts => "actuation counts",
+            View::Health => "health est.",
+            View::Counts => "counts",
             View::Truth => "true health",
         }
     }
@@ -341,7 +341,7 @@ impl App {
 pub const HELP: &[(&str, &str)] = &[
     ("arrows / hjkl", "move the cursor"),
     ("d then 1-9", "dispense from a reservoir"),
-    ("r", "route: the droplet under the cursor (or the first idle one)"),
+    ("r", "route the droplet under the cursor (or the first idle one)"),
     ("  arrows, Tab", "  choose the destination / the next droplet"),
     ("  Enter / Esc", "  go / cancel"),
     ("t", "random task (dispenses a droplet when none is idle)"),

@@ -416,7 +416,7 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
 
 fn draw_help(f: &mut TermFrame, area: Rect) {
     let h = (HELP.len() as u16 + 2).min(area.height);
-    let w = 72.min(area.width);
+    let w = 78.min(area.width);
     let popup = Rect {
         x: area.x + (area.width - w) / 2,
         y: area.y + (area.height - h) / 2,

@@ -68,18 +68,8 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), Failure> {
         profile.drive.cycle_ms
     });
     let engine = build_engine(profile, opts.backend, opts.router)?;
-    let signal = Arc::new(AtomicUsize::new(0));
-    for sig in [
-        signal_hook::consts::SIGINT,
-        signal_hook::consts::SIGTERM,
-        signal_hook::consts::SIGHUP,
-    ] {
-        signal_hook::flag::register_usize(sig, Arc::clone(&signal), sig as usize).map_err(|e| Failure {
-            code: 1,
-            message: format!("cannot install signal handler: {e}"),
-        })?;
-    }
     let mut handle = worker::spawn(engine, period);
+    let signal = watch_signals(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
     let mut terminal = ratatui::init();
@@ -88,7 +78,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), Failure> {
     let outcome = event_loop(&mut terminal, &mut app, &handle, &signal);
     ratatui::restore();
     handle.shutdown();
-    let confirmed = handle.telemetry.try_iter().any(|t| t == Telemetry::Stopped);
+    let confirmed = handle.stopped_flag().load(Ordering::SeqCst);
     let cycles = app.snap.as_ref().map_or(0, |s| s.stats.cycles);
     if confirmed {
         eprintln!("dmfb: board all-off ({cycles} cycles run)");
@@ -106,6 +96,50 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), Failure> {
             message: format!("stopped by signal {sig}"),
         }),
     }
+}
+
+/// How long the console's own loop gets to exit after a signal before the watcher shuts the
+/// engine down itself (the loop may be blocked on a terminal that has gone away).
+pub const SIGNAL_GRACE: Duration = Duration::from_millis(1500);
+
+/// Starts a thread that records SIGINT/SIGTERM/SIGHUP for the event loop and, if the loop does
+/// not finish in [`SIGNAL_GRACE`], stops the engine, waits for the board to be all-off,
+/// restores the terminal and exits with 128 + the signal.
+fn watch_signals(handle: &WorkerHandle) -> Result<Arc<AtomicUsize>, Failure> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]).map_err(|e| Failure {
+        code: 1,
+        message: format!("cannot install signal handlers: {e}"),
+    })?;
+    let flag = Arc::new(AtomicUsize::new(0));
+    let seen = Arc::clone(&flag);
+    let commands = handle.commands.clone();
+    let stopped = handle.stopped_flag();
+    std::thread::Builder::new()
+        .name("dmfb-signals".into())
+        .spawn(move || {
+            let Some(sig) = signals.forever().next() else { return };
+            seen.store(sig as usize, Ordering::SeqCst);
+            std::thread::sleep(SIGNAL_GRACE);
+            let _ = commands.send(worker::Command::Quit);
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while !stopped.load(Ordering::SeqCst) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            ratatui::restore();
+            if stopped.load(Ordering::SeqCst) {
+                eprintln!("dmfb: board all-off (engine stopped by signal {sig})");
+            } else {
+                eprintln!("dmfb: WARNING: the engine did not confirm all-off; check the bench");
+            }
+            eprintln!("dmfb: stopped by signal {sig}");
+            std::process::exit(128 + sig);
+        })
+        .map_err(|e| Failure {
+            code: 1,
+            message: format!("cannot start the signal watcher: {e}"),
+        })?;
+    Ok(flag)
 }
 
 fn event_loop(

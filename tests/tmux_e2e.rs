@@ -1,0 +1,224 @@
+//! End to end in a real terminal (tmux): start the console, dispense, route a droplet to a chosen
+//! electrode, see it arrive and the statistics change, quit with exit code 0 and a restored
+//! terminal; then SIGHUP (as when an SSH session drops): terminal restored, board all-off.
+//! Skipped with a message when tmux is missing, unless DMFB_REQUIRE_TMUX=1 (CI sets it).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn tmux(args: &[&str]) -> String {
+    let out = Command::new("tmux").args(args).output().expect("run tmux");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn have_tmux() -> bool {
+    let ok = Command::new("tmux")
+        .arg("-V")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("DMFB_REQUIRE_TMUX").is_err(),
+            "tmux is required (DMFB_REQUIRE_TMUX is set)"
+        );
+        eprintln!("SKIPPED: tmux not found; install tmux to run the terminal end-to-end tests");
+    }
+    ok
+}
+
+struct Session {
+    name: String,
+    dir: PathBuf,
+}
+
+impl Session {
+    /// A tmux session running an interactive shell, 100×30.
+    fn start(tag: &str) -> Self {
+        let name = format!("dmfb-e2e-{tag}-{}", std::process::id());
+        let dir = std::env::temp_dir().join(&name);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        tmux(&["kill-session", "-t", &name]);
+        tmux(&["new-session", "-d", "-s", &name, "-x", "100", "-y", "30", "sh"]);
+        Self { name, dir }
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        for k in keys {
+            tmux(&["send-keys", "-t", &self.name, k]);
+            std::thread::sleep(Duration::from_millis(40));
+        }
+    }
+
+    fn type_line(&self, line: &str) {
+        tmux(&["send-keys", "-t", &self.name, "-l", line]);
+        tmux(&["send-keys", "-t", &self.name, "Enter"]);
+    }
+
+    fn screen(&self) -> String {
+        tmux(&["capture-pane", "-p", "-t", &self.name])
+    }
+
+    fn wait_for(&self, what: &str) -> String {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let s = self.screen();
+            if s.contains(what) {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for '{what}'; screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn wait_file(&self, name: &str) -> String {
+        let p = self.dir.join(name);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Ok(s) = std::fs::read_to_string(&p)
+                && !s.is_empty()
+            {
+                std::thread::sleep(Duration::from_millis(100));
+                return std::fs::read_to_string(&p).unwrap_or(s);
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {}; screen:\n{}",
+                p.display(),
+                self.screen()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Runs the console in the shell; afterwards the shell records the exit code and the tty modes.
+    fn run_console(&self) {
+        let bin = env!("CARGO_BIN_EXE_dmfb");
+        let d = self.dir.display();
+        self.type_line(&format!(
+            "{bin} tui --period-ms 30 2>{d}/stderr; echo $? >{d}/rc; stty -a >{d}/stty; echo DONE"
+        ));
+    }
+
+    fn alternate_screen(&self) -> bool {
+        tmux(&["display", "-p", "-t", &self.name, "#{alternate_on}"]).trim() == "1"
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        tmux(&["kill-session", "-t", &self.name]);
+    }
+}
+
+fn restored(s: &Session) {
+    let stty = s.wait_file("stty");
+    // Raw mode off again: canonical input and echo are back.
+    assert!(
+        stty.contains(" icanon") && stty.contains(" echo "),
+        "terminal still raw:\n{stty}"
+    );
+    assert!(!s.alternate_screen(), "still on the alternate screen");
+    s.wait_for("DONE");
+}
+
+#[test]
+fn route_a_droplet_and_quit_in_a_real_terminal() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("quit");
+    s.run_console();
+    s.wait_for("console ready");
+    assert!(s.alternate_screen());
+    s.keys(&["d", "1"]);
+    s.wait_for("appeared at (0,4)");
+    // Route the droplet under the cursor: the cursor goes to it, then to (6,3).
+    s.keys(&["Right", "Right", "Right", "Right", "r"]);
+    s.keys(&["Down", "Down", "Down", "Down", "Down", "Down", "Left", "Enter"]);
+    s.wait_for("routing droplet #1 to (6,3)");
+    let screen = s.wait_for("arrived in");
+    assert!(
+        screen.contains("#1 (6,3) idle"),
+        "droplet at its destination:\n{screen}"
+    );
+    assert!(screen.contains("tasks 1"), "statistics changed:\n{screen}");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+    let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
+    assert!(stderr.contains("board all-off"), "stderr: {stderr}");
+}
+
+fn console_pid(s: &Session) -> String {
+    let shell = tmux(&["display", "-p", "-t", &s.name, "#{pane_pid}"]);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let out = Command::new("pgrep")
+            .args(["-P", shell.trim()])
+            .output()
+            .expect("pgrep");
+        let pid = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_string();
+        if !pid.is_empty() {
+            return pid;
+        }
+        assert!(Instant::now() < deadline, "console process not found");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn sighup_restores_the_terminal_and_leaves_the_board_all_off() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("hup");
+    s.run_console();
+    s.wait_for("console ready");
+    s.keys(&["t"]);
+    s.wait_for("appeared at");
+    s.keys(&["t"]);
+    s.wait_for("routing droplet #1");
+    let pid = console_pid(&s);
+    Command::new("kill").args(["-HUP", &pid]).status().expect("kill");
+    assert_eq!(s.wait_file("rc").trim(), "129", "exit code 128 + SIGHUP");
+    restored(&s);
+    let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
+    assert!(stderr.contains("board all-off"), "stderr: {stderr}");
+    assert!(stderr.contains("stopped by signal 1"), "stderr: {stderr}");
+}
+
+#[test]
+fn a_dropped_session_still_leaves_the_board_all_off() {
+    if !have_tmux() {
+        return;
+    }
+    // The whole terminal goes away (tmux kill-session: SIGHUP and a dead pty), as over SSH.
+    let s = Session::start("drop");
+    let bin = env!("CARGO_BIN_EXE_dmfb");
+    let d = s.dir.display();
+    s.type_line(&format!("{bin} tui --period-ms 30 2>{d}/stderr; echo $? >{d}/rc"));
+    s.wait_for("console ready");
+    s.keys(&["t"]);
+    s.wait_for("appeared at");
+    tmux(&["kill-session", "-t", &s.name]);
+    let stderr_path = Path::new(&s.dir).join("stderr");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let stderr = std::fs::read_to_string(&stderr_path).unwrap_or_default();
+        if stderr.contains("board all-off") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no all-off confirmation; stderr: {stderr}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

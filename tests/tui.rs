@@ -1,0 +1,262 @@
+//! The console without a terminal: TestBackend snapshots of every view at 80×24 and 120×40,
+//! colour checks on the cells that carry meaning, and key sequences through the real engine
+//! worker (dispense → route → arrive).
+
+use dmfb::board::SimChip;
+use dmfb::chip::{Coord, Frame};
+use dmfb::engine::Engine;
+use dmfb::engine::worker::{self, Command, Telemetry};
+use dmfb::profile::Profile;
+use dmfb::route::make_router;
+use dmfb::sim::Simulator;
+use dmfb::tui::app::{App, Mode, View};
+use dmfb::tui::draw::{Palette, draw};
+use ratatui::Terminal;
+use ratatui::backend::TestBackend;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::style::Color;
+use std::time::{Duration, Instant};
+
+fn engine(profile: Profile) -> Engine {
+    let chip = SimChip::new(Simulator::new(&profile, 1));
+    Engine::new(
+        profile,
+        Box::new(chip.clone()),
+        Box::new(chip),
+        make_router("adaptive").expect("router"),
+    )
+    .expect("engine")
+}
+
+/// A scene with a routed droplet, an energised electrode, a lowered electrode and a manual frame.
+fn scene(profile: Profile, truecolor: bool) -> App {
+    let mut e = engine(profile);
+    e.dispense(0).expect("dispense");
+    let id = e.droplets()[0].id;
+    e.route(id, Coord::new(5, 5)).expect("route");
+    for _ in 0..3 {
+        e.step().expect("step");
+    }
+    e.set_voltage(Coord::new(2, 7), 150.0).expect("lower");
+    e.actuate(Frame::of([Coord::new(7, 2)])).expect("manual frame");
+    let mut app = App::new(truecolor);
+    app.on_telemetry(Telemetry::Snapshot(Box::new(worker::snapshot(
+        &mut e,
+        false,
+        Duration::from_millis(250),
+        0,
+    ))));
+    for line in e.take_events().iter().map(worker::describe) {
+        app.say(line);
+    }
+    app.manual.insert(Coord::new(6, 6));
+    app.cursor = Coord::new(1, 1);
+    app
+}
+
+fn render(app: &App, w: u16, h: u16) -> Terminal<TestBackend> {
+    let mut t = Terminal::new(TestBackend::new(w, h)).expect("terminal");
+    t.draw(|f| draw(f, app)).expect("draw");
+    t
+}
+
+fn default_profile() -> Profile {
+    Profile::default_embedded()
+}
+
+#[test]
+fn every_view_at_both_sizes_matches_its_snapshot() {
+    for view in [View::Live, View::Health, View::Counts, View::Truth] {
+        for (w, h) in [(80, 24), (120, 40)] {
+            let mut app = scene(default_profile(), false);
+            app.view = view;
+            let t = render(&app, w, h);
+            let name = format!("{:?}_{w}x{h}", view).to_lowercase();
+            insta::assert_snapshot!(name, t.backend().to_string());
+        }
+    }
+}
+
+#[test]
+fn the_help_overlay_and_a_35x35_chip_match_their_snapshots() {
+    let mut app = scene(default_profile(), false);
+    app.mode = Mode::Help;
+    insta::assert_snapshot!("help_80x24", render(&app, 80, 24).backend().to_string());
+    let big = Profile::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/sim-35x35.toml"
+    )))
+    .expect("35x35");
+    let app = scene(big, false);
+    insta::assert_snapshot!("live_35x35_80x24", render(&app, 80, 24).backend().to_string());
+}
+
+/// The terminal cell (x, y) where electrode `c` is drawn in the wide layout (grid block at 0,1).
+fn wide_cell(c: Coord) -> (u16, u16) {
+    (1 + 2 * c.col as u16, 2 + c.row as u16)
+}
+
+#[test]
+fn meaningful_cells_have_their_colours_in_16_and_24_bit() {
+    for truecolor in [false, true] {
+        let app = scene(default_profile(), truecolor);
+        let pal = Palette::new(truecolor);
+        let t = render(&app, 80, 24);
+        let buf = t.backend().buffer();
+        let snap = app.snap.as_ref().expect("snapshot");
+        let droplet = snap.droplets[0].pos;
+        let bg = |c: Coord| buf[wide_cell(c)].bg;
+        assert_eq!(bg(droplet), pal.droplet, "droplet at {droplet}");
+        assert_eq!(bg(Coord::new(7, 2)), pal.energised, "energised electrode");
+        assert_eq!(bg(Coord::new(2, 7)), pal.lowered, "lowered voltage");
+        assert_eq!(bg(Coord::new(5, 5)), pal.dest, "destination");
+        assert_eq!(bg(Coord::new(8, 8)), pal.module, "detector module");
+        assert_eq!(bg(Coord::new(0, 0)), pal.electrode, "plain electrode");
+        assert_eq!(
+            buf[wide_cell(Coord::new(6, 6))].fg,
+            pal.manual,
+            "manual frame selection"
+        );
+        let digit = buf[(wide_cell(droplet).0 + 1, wide_cell(droplet).1)]
+            .symbol()
+            .to_string();
+        assert_eq!(digit, snap.droplets[0].id.to_string(), "droplet id shown");
+        if !truecolor {
+            for y in 0..24 {
+                for x in 0..80 {
+                    let c = &buf[(x, y)];
+                    assert!(
+                        !matches!(c.fg, Color::Rgb(..)) && !matches!(c.bg, Color::Rgb(..)),
+                        "24-bit colour at ({x},{y})"
+                    );
+                }
+            }
+        }
+    }
+}
+
+fn key(code: KeyCode) -> KeyEvent {
+    KeyEvent::new(code, KeyModifiers::NONE)
+}
+
+#[test]
+fn keys_map_to_commands() {
+    let mut app = scene(default_profile(), false);
+    assert_eq!(app.on_key(key(KeyCode::Char('d'))), vec![]);
+    assert_eq!(app.mode, Mode::PickReservoir);
+    assert_eq!(app.on_key(key(KeyCode::Char('2'))), vec![Command::Dispense(1)]);
+    assert_eq!(app.on_key(key(KeyCode::Char('d'))), vec![]);
+    assert_eq!(
+        app.on_key(key(KeyCode::Char('9'))),
+        vec![],
+        "a reservoir the chip lacks"
+    );
+    assert!(app.log.back().is_some_and(|l| l.contains("choose a reservoir 1..4")));
+    app.cursor = Coord::new(3, 3);
+    assert_eq!(app.on_key(key(KeyCode::Char('a'))), vec![]);
+    assert_eq!(app.on_key(key(KeyCode::Char('F'))), vec![]);
+    for ch in ['1', '2'] {
+        app.on_key(key(KeyCode::Char(ch)));
+    }
+    let manual = Frame::of([Coord::new(3, 3), Coord::new(6, 6)]);
+    assert_eq!(app.on_key(key(KeyCode::Enter)), vec![Command::Fire(manual, 12)]);
+    assert_eq!(app.on_key(key(KeyCode::Char('v'))), vec![]);
+    for ch in ['1', '5', '0'] {
+        app.on_key(key(KeyCode::Char(ch)));
+    }
+    assert_eq!(
+        app.on_key(key(KeyCode::Enter)),
+        vec![Command::SetVoltage(Coord::new(3, 3), 150.0)]
+    );
+    assert_eq!(app.on_key(key(KeyCode::Char('x'))), vec![Command::AllOff]);
+    assert!(app.manual.is_empty(), "the panic key clears the manual frame");
+    assert_eq!(
+        app.on_key(key(KeyCode::Char('R'))),
+        vec![Command::SetRouter("oracle".into())]
+    );
+    assert_eq!(app.on_key(key(KeyCode::Char(' '))), vec![Command::Run]);
+    assert_eq!(
+        app.on_key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
+        vec![Command::Quit]
+    );
+    assert!(app.quit);
+}
+
+#[test]
+fn no_key_panics_in_any_mode() {
+    let codes = [
+        KeyCode::Char('z'),
+        KeyCode::Char('0'),
+        KeyCode::Char('.'),
+        KeyCode::Enter,
+        KeyCode::Esc,
+        KeyCode::Tab,
+        KeyCode::Backspace,
+        KeyCode::Up,
+        KeyCode::Down,
+        KeyCode::Left,
+        KeyCode::Right,
+        KeyCode::F(5),
+        KeyCode::Delete,
+    ];
+    for start in ['d', 'r', 'F', 'v', '?', 'm', 'q'] {
+        let mut app = scene(default_profile(), false);
+        app.on_key(key(KeyCode::Char(start)));
+        for _ in 0..40 {
+            for c in codes {
+                app.on_key(key(c));
+                render(&app, 80, 24);
+            }
+        }
+    }
+    let mut empty = App::new(false);
+    for c in codes {
+        empty.on_key(key(c));
+        render(&empty, 80, 24);
+    }
+}
+
+/// Waits for telemetry until `done` says so, or fails after a timeout.
+fn pump(handle: &worker::WorkerHandle, app: &mut App, done: impl Fn(&App) -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !done(app) {
+        assert!(Instant::now() < deadline, "timed out; log: {:?}", app.log);
+        if let Ok(t) = handle.telemetry.recv_timeout(Duration::from_millis(100)) {
+            app.on_telemetry(t);
+        }
+    }
+}
+
+#[test]
+fn dispense_route_arrive_through_the_worker() {
+    let handle = worker::spawn(engine(default_profile()), 10);
+    let mut app = App::new(false);
+    pump(&handle, &mut app, |a| a.snap.is_some());
+    let mut send = |app: &mut App, code: KeyCode| {
+        for c in app.on_key(key(code)) {
+            handle.send(c).expect("send");
+        }
+    };
+    send(&mut app, KeyCode::Char('d'));
+    send(&mut app, KeyCode::Char('1'));
+    pump(&handle, &mut app, |a| {
+        a.snap.as_ref().is_some_and(|s| s.droplets.len() == 1)
+    });
+    let at = app.snap.as_ref().expect("snap").droplets[0].pos;
+    assert_eq!(at, Coord::new(0, 4), "dispensed onto R1's port");
+    app.cursor = at;
+    send(&mut app, KeyCode::Char('r'));
+    assert!(matches!(app.mode, Mode::RouteDest(_)));
+    for _ in 0..6 {
+        send(&mut app, KeyCode::Down);
+    }
+    send(&mut app, KeyCode::Left);
+    send(&mut app, KeyCode::Enter);
+    pump(&handle, &mut app, |a| {
+        a.snap.as_ref().is_some_and(|s| s.stats.tasks_completed == 1)
+    });
+    let s = app.snap.as_ref().expect("snap");
+    assert_eq!(s.droplets[0].pos, Coord::new(6, 3));
+    assert!(s.stats.moves >= 7 && s.stats.cycles >= 7);
+    assert!(app.log.iter().any(|l| l.contains("arrived")), "{:?}", app.log);
+}
