@@ -232,7 +232,7 @@ fn dispense_route_arrive_through_the_worker() {
     let handle = worker::spawn(engine(default_profile()), 10);
     let mut app = App::new(false);
     pump(&handle, &mut app, |a| a.snap.is_some());
-    let mut send = |app: &mut App, code: KeyCode| {
+    let send = |app: &mut App, code: KeyCode| {
         for c in app.on_key(key(code)) {
             handle.send(c).expect("send");
         }
