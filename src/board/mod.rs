@@ -1,6 +1,12 @@
 //! Boards (what energises electrodes) and droplet sensors (what sees droplets): the traits the
 //! engine drives, and their simulator implementation.
 
+pub mod chain;
+#[cfg(feature = "pi")]
+pub mod pi;
+pub mod shift_register;
+pub mod virtual_chain;
+
 use crate::chip::Coord;
 use crate::engine::interlock::CheckedFrame;
 use crate::sim::Simulator;
