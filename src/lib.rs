@@ -12,3 +12,4 @@ pub mod rl;
 pub mod route;
 pub mod sim;
 pub mod tui;
+pub mod vision;

@@ -1,0 +1,40 @@
+//! The camera pipeline: frame sources (image files, the simulator's synthetic frames, a V4L2
+//! camera with feature `camera`), registration of the electrode array from its four image
+//! corners, and per-electrode droplet detection.
+
+pub mod detect;
+pub mod register;
+pub mod sensor;
+pub mod source;
+pub mod synth;
+
+use crate::profile::{Camera, Profile};
+
+/// Errors of the camera pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum VisionError {
+    /// An image could not be read or written.
+    #[error("{path}: {reason}")]
+    Image {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The four corners do not define a usable mapping.
+    #[error("camera.corners {0:?} do not define a perspective mapping")]
+    BadCorners([[f64; 2]; 4]),
+    /// The camera could not deliver a frame.
+    #[error("camera lost: {0}")]
+    Lost(String),
+}
+
+/// The camera settings of `profile`, or a default view of its array for simulated chips: a
+/// 640×480 frame with a slight perspective, as from a camera a little off-axis.
+pub fn camera_or_default(profile: &Profile) -> Camera {
+    profile.camera.clone().unwrap_or_else(|| Camera {
+        device: "simulated".into(),
+        resolution: [640, 480],
+        corners: [[150.0, 60.0], [500.0, 75.0], [520.0, 430.0], [130.0, 415.0]],
+    })
+}

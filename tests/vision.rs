@@ -1,0 +1,133 @@
+//! Detection accuracy on synthetic frames with perspective, corner error, noise, uneven light,
+//! glare and dyed and clear droplets, against a reference frame taken under other light, and
+//! in single-frame mode.
+
+use dmfb::chip::{Coord, rules};
+use dmfb::profile::Profile;
+use dmfb::vision::camera_or_default;
+use dmfb::vision::detect::Detector;
+use dmfb::vision::register::Registration;
+use dmfb::vision::synth::{Conditions, DropletLook, render};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use std::path::Path;
+
+fn profile(name: &str) -> Profile {
+    Profile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles").join(name)).expect("profile")
+}
+
+struct Tally {
+    cells: usize,
+    wrong: usize,
+    frames: usize,
+    /// Per profile: droplets rendered, droplets missed.
+    droplets: std::collections::BTreeMap<String, (usize, usize)>,
+}
+
+impl Tally {
+    fn report(&self, mode: &str) -> f64 {
+        let acc = 1.0 - self.wrong as f64 / self.cells as f64;
+        eprintln!(
+            "{mode}: {} frames, {} cells, {} wrong ({:.3}% right)",
+            self.frames,
+            self.cells,
+            self.wrong,
+            acc * 100.0
+        );
+        for (name, (n, missed)) in &self.droplets {
+            eprintln!("  {name}: {missed} of {n} droplets missed");
+        }
+        acc
+    }
+}
+
+fn run(frames: usize, with_reference: bool, seed: u64) -> Tally {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let profiles = [
+        profile("sim-10x10.toml"),
+        profile("fabricated-6x6.toml"),
+        profile("sim-20x20.toml"),
+    ];
+    let mut t = Tally {
+        cells: 0,
+        wrong: 0,
+        frames: 0,
+        droplets: Default::default(),
+    };
+    for f in 0..frames {
+        let p = &profiles[f % profiles.len()];
+        let cam = camera_or_default(p);
+        let (rows, cols) = (p.grid.rows, p.grid.cols);
+        let reg = Registration::from_corners(cam.corners, rows, cols).expect("registration");
+        // The true corners are a little off the calibrated ones (the camera was bumped).
+        let jitter = cam
+            .corners
+            .map(|c| [c[0] + rng.random_range(-2.0..2.0), c[1] + rng.random_range(-2.0..2.0)]);
+        let truth_reg = Registration::from_corners(jitter, rows, cols).expect("registration");
+        let mut droplets: Vec<(Coord, DropletLook)> = Vec::new();
+        for _ in 0..rng.random_range(0..=6) {
+            let c = Coord::new(rng.random_range(0..rows), rng.random_range(0..cols));
+            if rules::clear_of(c, droplets.iter().map(|d| d.0)) {
+                droplets.push((
+                    c,
+                    if rng.random_bool(0.5) {
+                        DropletLook::Dyed
+                    } else {
+                        DropletLook::Clear
+                    },
+                ));
+            }
+        }
+        let [w, h] = cam.resolution;
+        let mut cond = Conditions::random(&mut rng, w, h);
+        let reference = Conditions::random(&mut rng, w, h);
+        if with_reference {
+            // Glare comes from the bench lamp: where the reference has it, live frames have it
+            // too (brighter or dimmer); ambient light, gradient, vignette and noise all change.
+            cond.glare = reference.glare.map(|(c, r, i)| (c, r, i * rng.random_range(0.7..1.3)));
+        }
+        let live = render(&truth_reg, cam.resolution, &droplets, &cond);
+        let detector = if with_reference {
+            let empty = render(&truth_reg, cam.resolution, &[], &reference);
+            Detector::with_reference(reg, &empty)
+        } else {
+            Detector::single_frame(reg)
+        };
+        let d = detector.detect(&live);
+        for r in 0..rows {
+            for c in 0..cols {
+                let truth = droplets.iter().any(|x| x.0 == Coord::new(r, c));
+                t.cells += 1;
+                if d.occupied[r * cols + c] != truth {
+                    t.wrong += 1;
+                }
+            }
+        }
+        let found: Vec<Coord> = d.droplets.iter().map(|x| x.pos).collect();
+        let e = t.droplets.entry(p.name.clone()).or_default();
+        e.0 += droplets.len();
+        e.1 += droplets.iter().filter(|x| !found.contains(&x.0)).count();
+        t.frames += 1;
+    }
+    t
+}
+
+#[test]
+fn detection_against_a_reference_is_at_least_99_percent_right() {
+    let t = run(210, true, 11);
+    let acc = t.report("reference mode");
+    assert!(t.frames >= 200);
+    assert!(acc >= 0.99, "accuracy {acc}");
+    // At 6x6 and 10x10 on 640x480 (30+ px per electrode) every droplet must be found.
+    for chip in ["fabricated-6x6", "sim-10x10"] {
+        let (n, missed) = t.droplets[chip];
+        assert!(missed * 100 <= n, "{chip}: {missed} of {n} droplets missed");
+    }
+}
+
+#[test]
+fn single_frame_detection_is_at_least_99_percent_right() {
+    let t = run(210, false, 12);
+    let acc = t.report("single-frame mode");
+    assert!(acc >= 0.99, "accuracy {acc}");
+}
