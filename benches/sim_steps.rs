@@ -4,7 +4,7 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dmfb::profile::Profile;
-use dmfb::rl::env::RoutingEnv;
+use dmfb::rl::env::{RoutingEnv, WearMode};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use std::hint::black_box;
@@ -17,7 +17,12 @@ fn steps(c: &mut Criterion) {
     for size in [10usize, 30] {
         for degrading in [false, true] {
             let profile = Profile::minimal(size, size);
-            let mut env = RoutingEnv::new(&profile, size, degrading, 1);
+            let mode = if degrading {
+                WearMode::Degrading
+            } else {
+                WearMode::Healthy
+            };
+            let mut env = RoutingEnv::new(&profile, size, mode, 3, 1);
             let mut rng = Pcg64Mcg::seed_from_u64(9);
             let name = format!("{size}x{size}/{}", if degrading { "degrading" } else { "healthy" });
             group.bench_function(name, |b| {

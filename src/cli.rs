@@ -1,7 +1,8 @@
 //! The command line (clap): `dmfb` opens the console; subcommands run headless. Exit codes:
 //! 0 ok, 1 runtime failure, 2 bad input.
 
-use crate::eval::{self, EvalConfig, RunConfig, RunError};
+use crate::bench;
+use crate::eval::{self, EvalConfig, Models, RunConfig, RunError};
 use crate::profile::{Profile, ProfileError};
 use crate::tui::ConsoleOptions;
 use clap::{Parser, Subcommand};
@@ -27,10 +28,10 @@ pub enum Command {
         /// Backend: sim (the simulator) or pi (the bench).
         #[arg(long, default_value = "sim")]
         backend: String,
-        /// Router: static, adaptive, oracle.
+        /// Router: static, adaptive, oracle, rl, rl-health.
         #[arg(long, default_value = "adaptive")]
         router: String,
-        /// ONNX policy for the rl router.
+        /// ONNX policy for the rl or rl-health router.
         #[arg(long)]
         model: Option<PathBuf>,
         /// Cycle period in ms (default: the profile's, at most 250 ms on the simulator).
@@ -42,9 +43,15 @@ pub enum Command {
         /// Chip profile (default: the embedded sim-10x10).
         #[arg(long)]
         profile: Option<PathBuf>,
-        /// Router: static, adaptive, oracle.
+        /// Router: static, adaptive, oracle, rl, rl-health.
         #[arg(long, default_value = "adaptive")]
         router: String,
+        /// ONNX policy for rl (default: the smallest fitting models/rl-NxN.onnx).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// ONNX policy for rl-health (default: models/rl-health-NxN.onnx).
+        #[arg(long)]
+        health_model: Option<PathBuf>,
         /// Number of routing tasks.
         #[arg(long, default_value_t = 100)]
         tasks: usize,
@@ -66,6 +73,12 @@ pub enum Command {
         /// Comma-separated routers.
         #[arg(long, default_value = "static,adaptive,oracle", value_delimiter = ',')]
         routers: Vec<String>,
+        /// ONNX policy for rl (default: the smallest fitting models/rl-NxN.onnx).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// ONNX policy for rl-health (default: models/rl-health-NxN.onnx).
+        #[arg(long)]
+        health_model: Option<PathBuf>,
         /// Tasks per seed.
         #[arg(long, default_value_t = 5000)]
         tasks: usize,
@@ -84,6 +97,102 @@ pub enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// Train a routing policy with PPO and export it as ONNX.
+    Train {
+        /// Model input side (serves chips up to this size).
+        #[arg(long)]
+        size: usize,
+        /// Environment steps.
+        #[arg(long, default_value_t = 300_000)]
+        steps: u64,
+        /// Output model, e.g. models/rl-10x10.onnx (sidecar, curve and checkpoint beside it).
+        #[arg(long)]
+        out: PathBuf,
+        /// Observation channels: 3 (rl) or 4 with the health channel (rl-health).
+        #[arg(long, default_value_t = 3)]
+        channels: usize,
+        /// Wear while training: healthy, degrading, randomised.
+        #[arg(long, default_value = "healthy")]
+        wear: String,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Evaluate and checkpoint every this many steps.
+        #[arg(long, default_value_t = 20_000)]
+        eval_every: u64,
+        /// Continue from the checkpoint beside --out.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Fire electrodes N times for degradation studies (counts before and after).
+    Actuate {
+        /// Chip profile (default: the embedded sim-10x10).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Electrode ROW,COL (repeat for a frame of several).
+        #[arg(long = "electrode", required = true)]
+        electrodes: Vec<String>,
+        /// Times to fire.
+        #[arg(long, default_value_t = 1)]
+        times: u32,
+        /// Period between firings, ms (the board holds each for the profile's cycle).
+        #[arg(long, default_value_t = 0)]
+        period_ms: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Detect droplets in one camera image.
+    Detect {
+        /// Chip profile (its [camera] corners register the array).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// The image (PNG or JPEG).
+        #[arg(long)]
+        image: PathBuf,
+        /// A frame of the empty chip to compare with (default: single-frame mode).
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Render a synthetic camera frame of the simulated chip.
+    Render {
+        /// Chip profile.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Droplet at ROW,COL (repeatable; dyed and clear alternate).
+        #[arg(long = "droplet")]
+        droplets: Vec<String>,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of light, glare and noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Even light, no glare.
+        #[arg(long)]
+        plain: bool,
+    },
+    /// Find (or set) the array's corners in a camera frame and write them into a profile.
+    Calibrate {
+        /// Chip profile to update.
+        #[arg(long)]
+        profile: PathBuf,
+        /// A camera frame of the chip.
+        #[arg(long)]
+        image: PathBuf,
+        /// Corners "x,y;x,y;x,y;x,y" (TL, TR, BR, BL) instead of finding them.
+        #[arg(long)]
+        corners: Option<String>,
+        /// Where to write the updated profile (default: print it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Where to write the frame with the registered grid drawn on it.
+        #[arg(long)]
+        overlay: Option<PathBuf>,
     },
     /// Chip profile tools.
     Profile {
@@ -141,6 +250,25 @@ fn to_json<T: serde::Serialize>(v: &T) -> Result<String, Failure> {
     })
 }
 
+fn parse_corners(text: &str) -> Result<[[f64; 2]; 4], String> {
+    let pts: Vec<[f64; 2]> = text
+        .split(';')
+        .map(|p| {
+            let (x, y) = p
+                .split_once(',')
+                .ok_or_else(|| format!("--corners: '{p}' is not x,y"))?;
+            let f = |v: &str| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("--corners: '{v}' is not a number"))
+            };
+            Ok([f(x)?, f(y)?])
+        })
+        .collect::<Result<_, String>>()?;
+    pts.try_into()
+        .map_err(|v: Vec<[f64; 2]>| format!("--corners needs 4 points (TL;TR;BR;BL), got {}", v.len()))
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
@@ -148,6 +276,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             profile: None,
             backend: "sim",
             router: "adaptive",
+            model: None,
             period_ms: None,
         }),
         Some(Command::Tui {
@@ -156,26 +285,18 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             router,
             model,
             period_ms,
-        }) => {
-            if let Some(m) = model {
-                return Err(Failure {
-                    code: 2,
-                    message: format!(
-                        "--model '{}': the rl router is not part of this build yet; use --router static|adaptive|oracle",
-                        m.display()
-                    ),
-                });
-            }
-            crate::tui::run_console(ConsoleOptions {
-                profile: profile.as_deref(),
-                backend: &backend,
-                router: &router,
-                period_ms,
-            })
-        }
+        }) => crate::tui::run_console(ConsoleOptions {
+            profile: profile.as_deref(),
+            backend: &backend,
+            router: &router,
+            model: model.as_deref(),
+            period_ms,
+        }),
         Some(Command::Sim {
             profile,
             router,
+            model,
+            health_model,
             tasks,
             seed,
             degrade_frac,
@@ -184,6 +305,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             let profile = Profile::load_or_default(profile.as_deref())?;
             let mut cfg = RunConfig::for_profile(&profile, tasks, seed);
             cfg.degrade_frac = degrade_frac;
+            cfg.models = Models {
+                rl: model,
+                rl_health: health_model,
+            };
             let r = eval::run_routing(&profile, &router, &cfg)?;
             if json {
                 println!("{}", to_json(&r)?);
@@ -205,6 +330,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Some(Command::Eval {
             profile,
             routers,
+            model,
+            health_model,
             tasks,
             seeds,
             seed,
@@ -213,6 +340,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             json,
         }) => {
             let profile = Profile::load_or_default(profile.as_deref())?;
+            let models = Models {
+                rl: model,
+                rl_health: health_model,
+            };
             let cfg = EvalConfig {
                 routers,
                 tasks,
@@ -220,12 +351,172 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 base_seed: seed,
                 buckets,
                 degrade_frac,
+                models,
             };
             let report = eval::evaluate(&profile, &cfg)?;
             if json {
                 println!("{}", to_json(&report)?);
             } else {
                 print!("{}", eval::render_table(&report));
+            }
+            Ok(())
+        }
+        Some(Command::Train {
+            size,
+            steps,
+            out,
+            channels,
+            wear,
+            seed,
+            eval_every,
+            resume,
+        }) => {
+            let bad = |m: String| Failure { code: 2, message: m };
+            if !(5..=64).contains(&size) {
+                return Err(bad(format!("--size '{size}' must be between 5 and 64")));
+            }
+            if channels != 3 && channels != 4 {
+                return Err(bad(format!("--channels '{channels}' must be 3 or 4")));
+            }
+            let wear = crate::rl::train::wear_mode(&wear).map_err(bad)?;
+            let command: Vec<String> = std::iter::once("dmfb".to_string())
+                .chain(std::env::args().skip(1))
+                .collect();
+            let spec = crate::rl::ppo::TrainSpec {
+                size,
+                channels,
+                wear,
+                steps,
+                seed,
+                eval_every: eval_every.max(1),
+            };
+            let last = crate::rl::train::train(spec, &out, resume, &command.join(" "))
+                .map_err(|m| Failure { code: 1, message: m })?;
+            println!(
+                "{}: {} steps, greedy success {:.1}%, path length x{:.3} of shortest",
+                out.display(),
+                last.steps,
+                last.success * 100.0,
+                last.path_ratio
+            );
+            Ok(())
+        }
+        Some(Command::Actuate {
+            profile,
+            electrodes,
+            times,
+            period_ms,
+            json,
+        }) => {
+            let profile = Profile::load_or_default(profile.as_deref())?;
+            let bad = |m: String| Failure { code: 2, message: m };
+            let coords = electrodes
+                .iter()
+                .map(|e| bench::parse_coord(e))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(bad)?;
+            let r =
+                bench::actuate(&profile, &coords, times, std::time::Duration::from_millis(period_ms)).map_err(bad)?;
+            if json {
+                println!("{}", to_json(&r)?);
+            } else {
+                for (k, c) in r.electrodes.iter().enumerate() {
+                    println!("electrode {c}: {} -> {} actuations", r.before[k], r.after[k]);
+                }
+                println!("{} firings in {:.2} s, board all-off", r.times, r.seconds);
+            }
+            Ok(())
+        }
+        Some(Command::Detect {
+            profile,
+            image,
+            reference,
+            json,
+        }) => {
+            let profile = Profile::load_or_default(profile.as_deref())?;
+            let d =
+                bench::detect(&profile, &image, reference.as_deref()).map_err(|m| Failure { code: 2, message: m })?;
+            if json {
+                println!("{}", to_json(&d)?);
+            } else {
+                print!("{}", bench::picture(&d));
+                for x in &d.droplets {
+                    println!("droplet at {} (confidence {:.2})", x.pos, x.confidence);
+                }
+                if !d.ambiguous.is_empty() {
+                    let cells: Vec<String> = d.ambiguous.iter().map(|c| c.to_string()).collect();
+                    println!("ambiguous: {}", cells.join(" "));
+                }
+            }
+            Ok(())
+        }
+        Some(Command::Render {
+            profile,
+            droplets,
+            out,
+            seed,
+            plain,
+        }) => {
+            let profile = Profile::load_or_default(profile.as_deref())?;
+            let bad = |m: String| Failure { code: 2, message: m };
+            let coords = droplets
+                .iter()
+                .map(|e| bench::parse_coord(e))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(bad)?;
+            let grid = profile.grid();
+            if let Some(c) = coords.iter().find(|c| !grid.is_electrode(**c)) {
+                return Err(bad(format!("--droplet {c} is not an electrode of {}", profile.name)));
+            }
+            let img = bench::render_frame(&profile, &coords, seed, plain).map_err(bad)?;
+            img.save(&out).map_err(|e| Failure {
+                code: 1,
+                message: format!("{}: {e}", out.display()),
+            })?;
+            println!(
+                "{}: {}x{} frame, {} droplets",
+                out.display(),
+                img.width(),
+                img.height(),
+                coords.len()
+            );
+            Ok(())
+        }
+        Some(Command::Calibrate {
+            profile,
+            image,
+            corners,
+            out,
+            overlay,
+        }) => {
+            let bad = |m: String| Failure { code: 2, message: m };
+            let p = Profile::load(&profile)?;
+            let frame = crate::vision::source::load_image(&image).map_err(|e| bad(e.to_string()))?;
+            let corners = match corners {
+                Some(text) => parse_corners(&text).map_err(bad)?,
+                None => bench::find_corners(&frame).map_err(|m| bad(format!("{}: {m}", image.display())))?,
+            };
+            let reg = crate::vision::register::Registration::from_corners(corners, p.grid.rows, p.grid.cols)
+                .map_err(|e| bad(e.to_string()))?;
+            if let Some(o) = overlay {
+                bench::overlay(&frame, &reg).save(&o).map_err(|e| Failure {
+                    code: 1,
+                    message: format!("{}: {e}", o.display()),
+                })?;
+                eprintln!("grid overlay written to {}", o.display());
+            }
+            let text = std::fs::read_to_string(&profile).map_err(|e| bad(format!("{}: {e}", profile.display())))?;
+            let updated = bench::with_corners(&text, corners, [frame.width(), frame.height()]).map_err(bad)?;
+            Profile::from_toml(&updated, &profile.display().to_string())?;
+            match out {
+                Some(o) => {
+                    std::fs::write(&o, &updated).map_err(|e| Failure {
+                        code: 1,
+                        message: format!("{}: {e}", o.display()),
+                    })?;
+                    println!("corners {corners:?} written to {}", o.display());
+                }
+                None => print!("{updated}"),
             }
             Ok(())
         }

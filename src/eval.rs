@@ -5,7 +5,7 @@ use crate::board::SimChip;
 use crate::chip::rules;
 use crate::engine::{Engine, EngineError};
 use crate::profile::Profile;
-use crate::route::make_router;
+use crate::route::make_router_for;
 use crate::sim::tasks::TaskGenerator;
 use crate::sim::{Simulator, stream_seed};
 use serde::Serialize;
@@ -39,6 +39,28 @@ pub struct RunConfig {
     pub degrade_frac: Option<f64>,
     /// Cycles after which a task is abandoned (counted as incomplete, at this many cycles).
     pub cycle_cap: u64,
+    /// Models for the learned routers.
+    pub models: Models,
+}
+
+/// Model files for `rl` and `rl-health` (defaults from `models/` when `None`).
+#[derive(Debug, Clone, Default)]
+pub struct Models {
+    /// The `rl` policy.
+    pub rl: Option<std::path::PathBuf>,
+    /// The `rl-health` policy.
+    pub rl_health: Option<std::path::PathBuf>,
+}
+
+impl Models {
+    /// The model for router `name`, if one was given.
+    pub fn for_router(&self, name: &str) -> Option<&std::path::Path> {
+        match name {
+            "rl" => self.rl.as_deref(),
+            "rl-health" => self.rl_health.as_deref(),
+            _ => None,
+        }
+    }
 }
 
 impl RunConfig {
@@ -49,6 +71,7 @@ impl RunConfig {
             seed,
             degrade_frac: None,
             cycle_cap: 20 * (profile.grid.rows + profile.grid.cols) as u64,
+            models: Models::default(),
         }
     }
 }
@@ -98,7 +121,12 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
         profile.clone(),
         Box::new(chip.clone()),
         Box::new(chip.clone()),
-        make_router(router)?,
+        make_router_for(
+            router,
+            cfg.models.for_router(router),
+            profile.grid.rows,
+            profile.grid.cols,
+        )?,
     )?;
     let fixed = engine.blocked().to_vec();
     let mut tasks = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 3));
@@ -173,6 +201,8 @@ pub struct EvalConfig {
     pub buckets: usize,
     /// Overrides the profile's fraction of degrading electrodes.
     pub degrade_frac: Option<f64>,
+    /// Models for the learned routers.
+    pub models: Models,
 }
 
 /// One router's evaluation figures, averaged over seeds.
@@ -217,7 +247,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
         ));
     }
     for r in &cfg.routers {
-        make_router(r)?;
+        make_router_for(r, cfg.models.for_router(r), profile.grid.rows, profile.grid.cols)?;
     }
     let buckets: Vec<[usize; 2]> = (0..cfg.buckets)
         .map(|b| {
@@ -239,6 +269,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
                             let mut rc =
                                 RunConfig::for_profile(profile, cfg.tasks, stream_seed(cfg.base_seed, k as u64 + 100));
                             rc.degrade_frac = cfg.degrade_frac;
+                            rc.models = cfg.models.clone();
                             run_routing(profile, r, &rc)
                         })
                         .collect()

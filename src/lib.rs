@@ -1,6 +1,7 @@
 //! dmfb: a bench console for digital microfluidic biochips — chip model, profiles, simulator,
 //! routers, the control-loop engine, and the console on top.
 
+pub mod bench;
 pub mod board;
 pub mod chip;
 pub mod cli;

@@ -4,7 +4,7 @@
 
 use super::{Engine, Event, Stats};
 use crate::chip::{Coord, DropletId, Frame, Rect};
-use crate::route::make_router;
+use crate::route::make_router_for;
 use crate::sim::stream_seed;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -298,13 +298,15 @@ impl Worker {
             Command::Run => self.running = true,
             Command::Pause => self.running = false,
             Command::Step => self.cycle(),
-            Command::SetRouter(name) => match make_router(&name)
-                .map_err(|e| e.to_string())
-                .and_then(|r| self.engine.set_router(r).map_err(|e| e.to_string()))
-            {
-                Ok(()) => self.log(format!("router: {name}")),
-                Err(e) => self.log(format!("router not switched: {e}")),
-            },
+            Command::SetRouter(name) => {
+                match make_router_for(&name, None, self.engine.grid().rows(), self.engine.grid().cols())
+                    .map_err(|e| e.to_string())
+                    .and_then(|r| self.engine.set_router(r).map_err(|e| e.to_string()))
+                {
+                    Ok(()) => self.log(format!("router: {name}")),
+                    Err(e) => self.log(format!("router not switched: {e}")),
+                }
+            }
             Command::SetPeriod(ms) => self.period = Duration::from_millis(ms.clamp(10, 60_000)),
             Command::AllOff => {
                 self.running = false;

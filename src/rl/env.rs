@@ -21,6 +21,18 @@ pub const REWARD_SAME: f32 = -0.3;
 /// Reward for a step that lengthens it.
 pub const REWARD_FARTHER: f32 = -0.8;
 
+/// How electrodes wear in the environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WearMode {
+    /// Every move succeeds.
+    Healthy,
+    /// The paper's degrading mode: the profile's wear law, accumulating over episodes.
+    Degrading,
+    /// A fresh random wear map each episode (some electrodes weak, a few nearly dead), shown in
+    /// the health channel when the observation has one: what `rl-health` is trained on.
+    Randomised,
+}
+
 /// Result of one environment step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step {
@@ -39,6 +51,9 @@ pub struct RoutingEnv {
     fixed: Vec<bool>,
     tasks: TaskGenerator,
     wear: Option<Wear>,
+    mode: WearMode,
+    /// Per-episode move success per electrode (randomised mode).
+    health: Vec<f64>,
     rng: Pcg64Mcg,
     shape: ObsShape,
     blocked: Vec<bool>,
@@ -51,9 +66,9 @@ pub struct RoutingEnv {
 }
 
 impl RoutingEnv {
-    /// An environment on `profile`'s chip with a `channels`-channel observation padded to
-    /// `size`×`size`; `degrading` selects the degrading mode (wear from the profile).
-    pub fn new(profile: &Profile, size: usize, degrading: bool, seed: u64) -> Self {
+    /// An environment on `profile`'s chip with a `channels`-channel observation (3, or 4 with
+    /// the health channel) padded to `size`×`size`.
+    pub fn new(profile: &Profile, size: usize, mode: WearMode, channels: usize, seed: u64) -> Self {
         let grid = profile.grid();
         let mut fixed = grid.missing_mask().to_vec();
         for m in profile.module_rects() {
@@ -62,11 +77,12 @@ impl RoutingEnv {
             }
         }
         let shape = ObsShape {
-            channels: 3,
+            channels,
             height: size.max(grid.rows()),
             width: size.max(grid.cols()),
         };
-        let wear = degrading.then(|| Wear::draw(grid.len(), &profile.simulator, stream_seed(seed, 1)));
+        let wear =
+            (mode == WearMode::Degrading).then(|| Wear::draw(grid.len(), &profile.simulator, stream_seed(seed, 1)));
         let cap = 2 * (grid.rows() + grid.cols());
         let mut env = Self {
             tasks: TaskGenerator::new(grid.clone(), fixed.clone(), stream_seed(seed, 3)),
@@ -78,9 +94,11 @@ impl RoutingEnv {
             dest: Coord::new(0, 0),
             steps: 0,
             cap,
+            health: vec![1.0; grid.len()],
             fixed,
             grid,
             wear,
+            mode,
             shape,
         };
         env.reset();
@@ -110,16 +128,45 @@ impl RoutingEnv {
         self.dest = task.dest;
         self.steps = 0;
         self.dist = bfs_distances(&self.grid, &self.blocked, self.dest);
+        if self.mode == WearMode::Randomised {
+            self.randomise_health();
+        }
+        let health = (self.shape.channels > 3).then_some(self.health.as_slice());
         let input = ObsInput {
             grid: &self.grid,
             blocked: &self.blocked,
             droplet: self.pos,
             dest: self.dest,
             others: &[],
-            health: None,
+            health,
         };
         encode(&input, self.shape, &mut self.obs);
         &self.obs
+    }
+
+    /// Half the episodes stay healthy; the others get a random share (up to 40%) of worn
+    /// electrodes with success rates between 0.05 and 0.9.
+    fn randomise_health(&mut self) {
+        self.health.fill(1.0);
+        if self.rng.random_bool(0.5) {
+            return;
+        }
+        let share = self.rng.random_range(0.05..0.4);
+        for h in self.health.iter_mut() {
+            if self.rng.random_bool(share) {
+                *h = self.rng.random_range(0.05..0.9);
+            }
+        }
+    }
+
+    /// Current droplet position and destination.
+    pub fn task(&self) -> (Coord, Coord) {
+        (self.pos, self.dest)
+    }
+
+    /// Shortest-path length from the current position to the destination.
+    pub fn distance(&self) -> u32 {
+        self.dist[self.grid.index(self.pos)]
     }
 
     /// Takes action `a` (index into [`Dir::ALL`]); the observation is updated in place.
@@ -133,14 +180,15 @@ impl RoutingEnv {
             .filter(|t| self.grid.is_electrode(*t) && !self.blocked[self.grid.index(*t)]);
         let before = self.dist[self.grid.index(self.pos)];
         if let Some(t) = target {
-            let moved = match &mut self.wear {
-                None => true,
+            let p = match &mut self.wear {
+                None => self.health[self.grid.index(self.pos)],
                 Some(w) => {
                     let p = w.d(self.grid.index(self.pos));
                     w.actuate(self.grid.index(t));
-                    p >= 1.0 || self.rng.random::<f64>() < p
+                    p
                 }
             };
+            let moved = p >= 1.0 || self.rng.random::<f64>() < p;
             if moved {
                 move_droplet(self.shape, &mut self.obs, self.pos, t);
                 self.pos = t;
@@ -174,7 +222,7 @@ mod tests {
     #[test]
     fn greedy_steps_along_the_distance_field_always_arrive() {
         let profile = Profile::minimal(10, 10);
-        let mut env = RoutingEnv::new(&profile, 10, false, 5);
+        let mut env = RoutingEnv::new(&profile, 10, WearMode::Healthy, 3, 5);
         for _ in 0..50 {
             env.reset();
             loop {

@@ -3,3 +3,7 @@
 
 pub mod encode;
 pub mod env;
+pub mod export;
+pub mod policy;
+pub mod ppo;
+pub mod train;

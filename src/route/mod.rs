@@ -3,6 +3,7 @@
 
 pub mod paths;
 mod planners;
+pub mod rl;
 
 use crate::chip::{Coord, DropletId, Grid, rules};
 use crate::health::HealthEstimate;
@@ -15,6 +16,14 @@ pub enum RouteError {
     /// The router name is not known.
     #[error("unknown router '{0}' (known: {known})", known = ROUTER_NAMES.join(", "))]
     Unknown(String),
+    /// A policy model could not be used.
+    #[error("model {path}: {reason}")]
+    Model {
+        /// The model file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The router needs something the backend does not give (e.g. true health off the simulator).
     #[error("router '{router}' is unavailable: {reason}")]
     Unavailable {
@@ -26,7 +35,69 @@ pub enum RouteError {
 }
 
 /// Names accepted by [`make_router`].
-pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle"];
+pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle", "rl", "rl-health"];
+
+/// Where `rl` and `rl-health` look for their default models: `$DMFB_MODELS`, else `models/`
+/// in the working directory, else the `models/` of the source tree the binary was built from.
+pub fn models_dir() -> std::path::PathBuf {
+    if let Ok(d) = std::env::var("DMFB_MODELS") {
+        return d.into();
+    }
+    let local = std::path::PathBuf::from("models");
+    if local.is_dir() {
+        local
+    } else {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
+    }
+}
+
+/// The smallest shipped model of `kind` (`rl` or `rl-health`) that serves a `rows`×`cols` chip.
+pub fn default_model(kind: &str, rows: usize, cols: usize) -> Result<std::path::PathBuf, RouteError> {
+    let side = rows.max(cols);
+    let dir = models_dir();
+    for size in [10, 20, 30, 35] {
+        let p = dir.join(format!("{kind}-{size}x{size}.onnx"));
+        if size >= side && p.exists() {
+            return Ok(p);
+        }
+    }
+    Err(RouteError::Unavailable {
+        router: kind.to_string(),
+        reason: format!(
+            "no {kind} model for a {rows}x{cols} chip in {} (train one with dmfb train, or pass --model)",
+            dir.display()
+        ),
+    })
+}
+
+/// Builds any router, loading a policy for `rl`/`rl-health` from `model` or the default.
+pub fn make_router_for(
+    name: &str,
+    model: Option<&std::path::Path>,
+    rows: usize,
+    cols: usize,
+) -> Result<Box<dyn Router>, RouteError> {
+    match name {
+        "rl" | "rl-health" => {
+            let path = match model {
+                Some(p) => p.to_path_buf(),
+                None => default_model(name, rows, cols)?,
+            };
+            let policy = rl::Policy::load(&path)?;
+            if policy.shape.height < rows || policy.shape.width < cols {
+                return Err(RouteError::Model {
+                    path: path.display().to_string(),
+                    reason: format!(
+                        "serves chips up to {}x{}, this chip is {rows}x{cols}",
+                        policy.shape.height, policy.shape.width
+                    ),
+                });
+            }
+            Ok(Box::new(rl::RlRouter::new(policy)))
+        }
+        other => make_router(other),
+    }
+}
 
 /// A droplet as routers see it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +156,10 @@ pub fn make_router(name: &str) -> Result<Box<dyn Router>, RouteError> {
         "static" => Ok(Box::new(StaticRouter::default())),
         "adaptive" => Ok(Box::new(CostRouter::new(HealthSource::Estimate))),
         "oracle" => Ok(Box::new(CostRouter::new(HealthSource::Truth))),
+        "rl" | "rl-health" => Err(RouteError::Unavailable {
+            router: name.to_string(),
+            reason: "it needs a model: use make_router_for".into(),
+        }),
         other => Err(RouteError::Unknown(other.to_string())),
     }
 }

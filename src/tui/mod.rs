@@ -9,7 +9,7 @@ use crate::cli::Failure;
 use crate::engine::Engine;
 use crate::engine::worker::{self, Telemetry, WorkerHandle};
 use crate::profile::Profile;
-use crate::route::make_router;
+use crate::route::make_router_for;
 use crate::sim::Simulator;
 use app::App;
 use ratatui::crossterm::event::{self, Event, KeyEventKind};
@@ -30,6 +30,8 @@ pub struct ConsoleOptions<'a> {
     pub backend: &'a str,
     /// Router name.
     pub router: &'a str,
+    /// Policy model for rl / rl-health.
+    pub model: Option<&'a Path>,
     /// Cycle period override, ms.
     pub period_ms: Option<u64>,
 }
@@ -40,23 +42,56 @@ pub fn truecolor_terminal() -> bool {
 }
 
 /// Builds the engine for the console's backend.
-fn build_engine(profile: Profile, backend: &str, router: &str) -> Result<Engine, Failure> {
-    let router = make_router(router).map_err(|e| Failure {
+fn build_engine(profile: Profile, backend: &str, router: &str, model: Option<&Path>) -> Result<Engine, Failure> {
+    let router = make_router_for(router, model, profile.grid.rows, profile.grid.cols).map_err(|e| Failure {
         code: 2,
         message: e.to_string(),
     })?;
     match backend {
         "sim" => {
             let chip = SimChip::new(Simulator::new(&profile, profile.simulator.seed));
-            Engine::new(profile, Box::new(chip.clone()), Box::new(chip), router)
-                .map_err(|e| Failure { code: 1, message: e.to_string() })
+            Engine::new(profile, Box::new(chip.clone()), Box::new(chip), router).map_err(|e| Failure {
+                code: 1,
+                message: e.to_string(),
+            })
         }
-        "pi" => Err(Failure {
+        "pi" => pi_engine(profile, router),
+        other => Err(Failure {
             code: 2,
-            message: "backend 'pi' is not part of this build yet (the 74HC595 driver and camera pipeline are issue 5); use --backend sim".into(),
+            message: format!("unknown backend '{other}' (known: sim, pi)"),
         }),
-        other => Err(Failure { code: 2, message: format!("unknown backend '{other}' (known: sim, pi)") }),
     }
+}
+
+/// The bench: relay driver on the Pi's SPI/GPIO, droplets seen by the camera.
+#[cfg(all(feature = "pi", feature = "camera"))]
+fn pi_engine(profile: Profile, router: Box<dyn crate::route::Router>) -> Result<Engine, Failure> {
+    use crate::vision::camera::V4l2Camera;
+    use crate::vision::sensor::CameraSensor;
+    let fail = |m: String| Failure { code: 1, message: m };
+    let cam = profile.camera.clone().ok_or_else(|| Failure {
+        code: 2,
+        message: format!(
+            "{}: backend 'pi' needs a [camera] section (run dmfb calibrate)",
+            profile.source.display()
+        ),
+    })?;
+    let board = crate::board::pi::open(&profile).map_err(|e| fail(e.to_string()))?;
+    let source = V4l2Camera::open(&cam.device, cam.resolution).map_err(|e| fail(e.to_string()))?;
+    let reg = crate::vision::register::Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols)
+        .map_err(|e| fail(e.to_string()))?;
+    let sensor = CameraSensor::new(source, crate::vision::detect::Detector::single_frame(reg));
+    Engine::new(profile, Box::new(board), Box::new(sensor), router).map_err(|e| fail(e.to_string()))
+}
+
+/// Without the bench features, `--backend pi` is a clear refusal.
+#[cfg(not(all(feature = "pi", feature = "camera")))]
+fn pi_engine(_profile: Profile, _router: Box<dyn crate::route::Router>) -> Result<Engine, Failure> {
+    Err(Failure {
+        code: 2,
+        message: "backend 'pi' needs a build with the bench features: cargo build --release --features pi,camera"
+            .into(),
+    })
 }
 
 /// Opens the console and runs it until the operator quits or a signal arrives.
@@ -67,7 +102,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), Failure> {
     } else {
         profile.drive.cycle_ms
     });
-    let engine = build_engine(profile, opts.backend, opts.router)?;
+    let engine = build_engine(profile, opts.backend, opts.router, opts.model)?;
     let mut handle = worker::spawn(engine, period);
     let signal = watch_signals(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;

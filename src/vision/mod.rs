@@ -2,6 +2,8 @@
 //! camera with feature `camera`), registration of the electrode array from its four image
 //! corners, and per-electrode droplet detection.
 
+#[cfg(feature = "camera")]
+pub mod camera;
 pub mod detect;
 pub mod register;
 pub mod sensor;

@@ -1,0 +1,57 @@
+//! ONNX export of a trained policy (burn-onnx) and its JSON sidecar: input shape, channels,
+//! board size, training steps, score against shortest paths, and the exact command.
+
+use super::policy::PolicyNet;
+use burn::prelude::*;
+use burn_onnx::export::OnnxExporter;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The sidecar written next to every model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// `[1, C, H, W]`.
+    pub input_shape: [usize; 4],
+    /// Channel meanings, in order.
+    pub channels: Vec<String>,
+    /// Largest chip side the model serves.
+    pub board_size: usize,
+    /// Outputs, in order.
+    pub outputs: Vec<String>,
+    /// Environment steps trained.
+    pub steps: u64,
+    /// Share of 200 held-out healthy tasks completed greedily.
+    pub success: f64,
+    /// Mean policy path length / shortest path over the completed tasks (the score against
+    /// `static`, which takes the shortest path on a healthy chip).
+    pub path_ratio_vs_static: f64,
+    /// The command that trained it.
+    pub command: String,
+}
+
+/// Channel names for a `channels`-channel observation.
+pub fn channel_names(channels: usize) -> Vec<String> {
+    let mut v = vec!["droplet".to_string(), "destination".to_string(), "blocked".to_string()];
+    if channels > 3 {
+        v.push("wear (1 - estimated health)".to_string());
+    }
+    v
+}
+
+/// Exports `model` (validation copy) for a `[1, channels, size, size]` input.
+pub fn export_onnx(model: &PolicyNet, channels: usize, size: usize, path: &Path) -> Result<(), String> {
+    let device = Device::flex();
+    let model = model.valid();
+    let sample = Tensor::<4>::zeros([1, channels, size, size], &device);
+    let onnx = OnnxExporter::new()
+        .export(&model, sample, |m: &PolicyNet, x: Tensor<4>| m.forward(x))
+        .map_err(|e| format!("ONNX export failed: {e}"))?;
+    onnx.save(path)
+        .map_err(|e| format!("{}: cannot write model: {e}", path.display()))
+}
+
+/// Writes the sidecar JSON.
+pub fn write_sidecar(path: &Path, s: &Sidecar) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(s).map_err(|e| e.to_string())?;
+    std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
+}

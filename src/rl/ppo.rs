@@ -1,0 +1,428 @@
+//! PPO training of the routing policy in Rust (burn, flex CPU backend): 8 environments stepped
+//! together, clipped surrogate (0.2), γ 0.99, GAE λ 0.95, lr 2.5e-4, entropy 0.01 (the paper's
+//! stable-baselines defaults), periodic greedy evaluation against shortest paths, a
+//! learning-curve CSV and resumable safetensors checkpoints.
+
+use super::env::{RoutingEnv, WearMode};
+use super::policy::{ACTIONS, PolicyNet};
+use crate::profile::Profile;
+use crate::sim::stream_seed;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use burn::tensor::activation::{log_softmax, softmax};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// PPO hyper-parameters.
+#[derive(Debug, Clone)]
+pub struct PpoConfig {
+    /// Parallel environments.
+    pub envs: usize,
+    /// Steps per environment per rollout.
+    pub n_steps: usize,
+    /// Minibatch size.
+    pub batch: usize,
+    /// Passes over each rollout.
+    pub epochs: usize,
+    /// Learning rate.
+    pub lr: f64,
+    /// Discount.
+    pub gamma: f32,
+    /// GAE λ.
+    pub lambda: f32,
+    /// Clip range.
+    pub clip: f32,
+    /// Entropy bonus.
+    pub entropy: f32,
+    /// Value loss weight.
+    pub value_coef: f32,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            envs: 8,
+            n_steps: 128,
+            batch: 256,
+            epochs: 4,
+            lr: 2.5e-4,
+            gamma: 0.99,
+            lambda: 0.95,
+            clip: 0.2,
+            entropy: 0.01,
+            value_coef: 0.5,
+        }
+    }
+}
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainSpec {
+    /// Model input side (chips up to this size are served).
+    pub size: usize,
+    /// Observation channels: 3, or 4 with the health channel.
+    pub channels: usize,
+    /// Wear during training.
+    pub wear: WearMode,
+    /// Environment steps in total.
+    pub steps: u64,
+    /// Seed.
+    pub seed: u64,
+    /// Evaluate every this many environment steps.
+    pub eval_every: u64,
+}
+
+/// One greedy evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalPoint {
+    /// Environment steps trained so far.
+    pub steps: u64,
+    /// Share of held-out healthy tasks completed.
+    pub success: f64,
+    /// Mean (policy steps / shortest path) over completed tasks.
+    pub path_ratio: f64,
+    /// Mean episode reward over the last rollouts.
+    pub mean_reward: f64,
+}
+
+/// A training run's state (resumable from a checkpoint).
+pub struct Trainer {
+    /// Hyper-parameters.
+    pub cfg: PpoConfig,
+    /// What is trained.
+    pub spec: TrainSpec,
+    model: PolicyNet,
+    optim: burn::optim::ModuleOptimizer,
+    device: Device,
+    envs: Vec<RoutingEnv>,
+    rng: Pcg64Mcg,
+    /// Environment steps done.
+    pub steps_done: u64,
+    episode_rewards: Vec<f64>,
+    running: Vec<f64>,
+}
+
+fn tensor4(data: Vec<f32>, shape: [usize; 4], device: &Device) -> Tensor<4> {
+    Tensor::from_data(TensorData::new(data, shape), device)
+}
+
+fn tensor2(data: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(data, shape), device)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap_or_default()
+}
+
+/// The device training runs on (flex CPU with autodiff).
+pub fn train_device() -> Device {
+    Device::flex().autodiff()
+}
+
+impl Trainer {
+    /// A fresh run for `spec` on a `size`×`size` simulated chip.
+    pub fn new(spec: TrainSpec, cfg: PpoConfig) -> Self {
+        let device = train_device();
+        let profile = Profile::minimal(spec.size, spec.size);
+        let envs = (0..cfg.envs)
+            .map(|k| {
+                RoutingEnv::new(
+                    &profile,
+                    spec.size,
+                    spec.wear,
+                    spec.channels,
+                    stream_seed(spec.seed, 1000 + k as u64),
+                )
+            })
+            .collect();
+        let model = PolicyNet::new(spec.channels, spec.size, &device);
+        let optim = AdamWConfig::new()
+            .with_weight_decay(0.0)
+            .with_grad_clipping(Some(burn::grad_clipping::GradientClippingConfig::Norm(0.5)))
+            .init();
+        Self {
+            rng: Pcg64Mcg::seed_from_u64(stream_seed(spec.seed, 7)),
+            running: vec![0.0; cfg.envs],
+            cfg,
+            spec,
+            model,
+            optim,
+            device,
+            envs,
+            steps_done: 0,
+            episode_rewards: Vec::new(),
+        }
+    }
+
+    /// The current network (training device).
+    pub fn model(&self) -> &PolicyNet {
+        &self.model
+    }
+
+    /// Loads weights from a safetensors checkpoint; returns the steps recorded beside it.
+    pub fn resume(&mut self, checkpoint: &Path) -> Result<u64, String> {
+        use burn_store::{ModuleSnapshot, SafetensorsStore};
+        let mut store = SafetensorsStore::from_file(checkpoint);
+        self.model
+            .load_from(&mut store)
+            .map_err(|e| format!("{}: cannot load checkpoint: {e:?}", checkpoint.display()))?;
+        let steps_file = checkpoint.with_extension("steps");
+        let steps = std::fs::read_to_string(&steps_file)
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or(0);
+        self.steps_done = steps;
+        Ok(steps)
+    }
+
+    /// Writes a safetensors checkpoint and the step count beside it.
+    pub fn checkpoint(&self, path: &Path) -> Result<(), String> {
+        use burn_store::{ModuleSnapshot, SafetensorsStore};
+        let mut store = SafetensorsStore::from_file(path).overwrite(true);
+        self.model
+            .save_into(&mut store)
+            .map_err(|e| format!("{}: cannot save checkpoint: {e:?}", path.display()))?;
+        std::fs::write(path.with_extension("steps"), self.steps_done.to_string()).map_err(|e| e.to_string())
+    }
+
+    fn obs_batch(&self) -> Vec<f32> {
+        self.envs.iter().flat_map(|e| e.observation().iter().copied()).collect()
+    }
+
+    /// Samples an action from logits; returns (action, log-probability).
+    fn sample(rng: &mut Pcg64Mcg, logits: &[f32]) -> (usize, f32) {
+        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let exps: Vec<f32> = logits.iter().map(|l| (l - max).exp()).collect();
+        let total: f32 = exps.iter().sum();
+        let mut u = rng.random::<f32>() * total;
+        let mut a = ACTIONS - 1;
+        for (k, e) in exps.iter().enumerate() {
+            if u < *e {
+                a = k;
+                break;
+            }
+            u -= e;
+        }
+        (a, (exps[a] / total).max(1e-12).ln())
+    }
+
+    /// One rollout of `n_steps` × `envs` transitions and `epochs` passes of updates.
+    pub fn iterate(&mut self) {
+        let (e, t) = (self.cfg.envs, self.cfg.n_steps);
+        let shape = self.envs[0].shape();
+        let obs_len = shape.len();
+        let n = e * t;
+        let mut obs = Vec::with_capacity(n * obs_len);
+        let (mut actions, mut logps, mut values, mut rewards, mut dones) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        let inference = self.model.valid();
+        let plain = Device::flex();
+        for _ in 0..t {
+            let batch = self.obs_batch();
+            let (logits, value) = inference.forward(tensor4(
+                batch.clone(),
+                [e, shape.channels, shape.height, shape.width],
+                &plain,
+            ));
+            let (logits, value) = (to_vec(logits), to_vec(value));
+            obs.extend_from_slice(&batch);
+            for k in 0..e {
+                let (a, lp) = Self::sample(&mut self.rng, &logits[k * ACTIONS..(k + 1) * ACTIONS]);
+                let s = self.envs[k].step(a);
+                self.running[k] += f64::from(s.reward);
+                if s.done {
+                    self.episode_rewards.push(self.running[k]);
+                    self.running[k] = 0.0;
+                    self.envs[k].reset();
+                }
+                actions.push(a);
+                logps.push(lp);
+                values.push(value[k]);
+                rewards.push(s.reward);
+                dones.push(s.done);
+            }
+        }
+        let (_, last_v) = inference.forward(tensor4(
+            self.obs_batch(),
+            [e, shape.channels, shape.height, shape.width],
+            &plain,
+        ));
+        let last_v = to_vec(last_v);
+        // GAE over each environment's column (index = step * envs + env).
+        let mut adv = vec![0f32; n];
+        let mut ret = vec![0f32; n];
+        for (k, &bootstrap) in last_v.iter().enumerate().take(e) {
+            let mut next_adv = 0f32;
+            let mut next_v = bootstrap;
+            for s in (0..t).rev() {
+                let i = s * e + k;
+                let live = if dones[i] { 0.0 } else { 1.0 };
+                let delta = rewards[i] + self.cfg.gamma * next_v * live - values[i];
+                next_adv = delta + self.cfg.gamma * self.cfg.lambda * live * next_adv;
+                adv[i] = next_adv;
+                ret[i] = next_adv + values[i];
+                next_v = values[i];
+            }
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        for _ in 0..self.cfg.epochs {
+            for i in (1..n).rev() {
+                let j = self.rng.random_range(0..=i);
+                order.swap(i, j);
+            }
+            for chunk in order.chunks(self.cfg.batch) {
+                self.update(chunk, &obs, obs_len, shape, &actions, &logps, &adv, &ret);
+            }
+        }
+        self.steps_done += n as u64;
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn update(
+        &mut self,
+        idx: &[usize],
+        obs: &[f32],
+        obs_len: usize,
+        shape: super::encode::ObsShape,
+        actions: &[usize],
+        logps: &[f32],
+        adv: &[f32],
+        ret: &[f32],
+    ) {
+        let b = idx.len();
+        let d = &self.device;
+        let mut o = Vec::with_capacity(b * obs_len);
+        let mut onehot = vec![0f32; b * ACTIONS];
+        let (mut old, mut a, mut r) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
+        for (k, &i) in idx.iter().enumerate() {
+            o.extend_from_slice(&obs[i * obs_len..(i + 1) * obs_len]);
+            onehot[k * ACTIONS + actions[i]] = 1.0;
+            old.push(logps[i]);
+            a.push(adv[i]);
+            r.push(ret[i]);
+        }
+        let mean = a.iter().sum::<f32>() / b as f32;
+        let std = (a.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / b as f32).sqrt() + 1e-8;
+        let a: Vec<f32> = a.iter().map(|x| (x - mean) / std).collect();
+        let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
+        let (logits, value) = self.model.forward(x);
+        let logp_all = log_softmax(logits.clone(), 1);
+        let logp = (logp_all.clone() * tensor2(onehot, [b, ACTIONS], d)).sum_dim(1);
+        let ratio = (logp - tensor2(old, [b, 1], d)).exp();
+        let adv = tensor2(a, [b, 1], d);
+        let s1 = ratio.clone() * adv.clone();
+        let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv;
+        let policy_loss = s1.min_pair(s2).mean().neg();
+        let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
+        let entropy = (softmax(logits, 1) * logp_all).sum_dim(1).mean().neg();
+        let loss = policy_loss + value_loss.mul_scalar(self.cfg.value_coef) - entropy.mul_scalar(self.cfg.entropy);
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));
+        self.model = self.optim.step(self.cfg.lr, model, grads);
+    }
+
+    /// Mean reward of episodes finished since the last call.
+    pub fn take_mean_reward(&mut self) -> f64 {
+        let r = std::mem::take(&mut self.episode_rewards);
+        if r.is_empty() {
+            f64::NAN
+        } else {
+            r.iter().sum::<f64>() / r.len() as f64
+        }
+    }
+
+    /// Greedy evaluation on `tasks` held-out healthy tasks.
+    pub fn evaluate(&self, tasks: usize) -> (f64, f64) {
+        evaluate_greedy(
+            &self.model.valid(),
+            self.spec.size,
+            self.spec.channels,
+            tasks,
+            stream_seed(self.spec.seed, 99),
+        )
+    }
+}
+
+/// Runs a network greedily on `tasks` healthy tasks on a `size`×`size` chip: (success share,
+/// mean policy-steps / shortest-path over the successes).
+pub fn evaluate_greedy(model: &PolicyNet, size: usize, channels: usize, tasks: usize, seed: u64) -> (f64, f64) {
+    let profile = Profile::minimal(size, size);
+    let mut env = RoutingEnv::new(&profile, size, WearMode::Healthy, channels, seed);
+    let shape = env.shape();
+    let plain = Device::flex();
+    let (mut ok, mut ratio) = (0usize, 0f64);
+    for _ in 0..tasks {
+        env.reset();
+        let shortest = env.distance().max(1);
+        let mut steps = 0u32;
+        loop {
+            let (logits, _) = model.forward(tensor4(
+                env.observation().to_vec(),
+                [1, shape.channels, shape.height, shape.width],
+                &plain,
+            ));
+            let l = to_vec(logits);
+            let a = (0..ACTIONS).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
+            let s = env.step(a);
+            steps += 1;
+            if s.done {
+                if s.arrived {
+                    ok += 1;
+                    ratio += f64::from(steps) / f64::from(shortest);
+                }
+                break;
+            }
+        }
+    }
+    (
+        ok as f64 / tasks as f64,
+        if ok > 0 { ratio / ok as f64 } else { f64::NAN },
+    )
+}
+
+/// Paths written by a training run.
+#[derive(Debug, Clone)]
+pub struct RunFiles {
+    /// The ONNX model.
+    pub onnx: PathBuf,
+    /// The sidecar JSON.
+    pub sidecar: PathBuf,
+    /// The learning curve CSV.
+    pub curve: PathBuf,
+    /// The checkpoint.
+    pub checkpoint: PathBuf,
+}
+
+impl RunFiles {
+    /// Files beside `onnx`: NAME.json, NAME.curve.csv, NAME.ckpt.safetensors.
+    pub fn beside(onnx: &Path) -> Self {
+        Self {
+            onnx: onnx.to_path_buf(),
+            sidecar: onnx.with_extension("json"),
+            curve: onnx.with_extension("curve.csv"),
+            checkpoint: onnx.with_extension("ckpt.safetensors"),
+        }
+    }
+}
+
+/// Appends one evaluation row to the learning-curve CSV (header on a new file).
+pub fn append_curve(path: &Path, p: &EvalPoint) -> std::io::Result<()> {
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+    if new {
+        writeln!(f, "steps,mean_episode_reward,success,path_ratio")?;
+    }
+    writeln!(
+        f,
+        "{},{:.4},{:.4},{:.4}",
+        p.steps, p.mean_reward, p.success, p.path_ratio
+    )
+}

@@ -1,0 +1,86 @@
+//! `dmfb train`: runs PPO with a progress bar, evaluates and checkpoints periodically, and
+//! exports the ONNX model with its sidecar at the end.
+
+use super::env::WearMode;
+use super::export::{Sidecar, channel_names, export_onnx, write_sidecar};
+use super::ppo::{EvalPoint, PpoConfig, RunFiles, TrainSpec, Trainer, append_curve};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::Path;
+
+/// Held-out tasks per evaluation.
+pub const EVAL_TASKS: usize = 200;
+
+/// Trains per `spec`, writing the model to `out` (and its sidecar, curve and checkpoint beside
+/// it); resumes from the checkpoint when `resume` is set and one exists.
+pub fn train(spec: TrainSpec, out: &Path, resume: bool, command: &str) -> Result<EvalPoint, String> {
+    let files = RunFiles::beside(out);
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut trainer = Trainer::new(spec.clone(), PpoConfig::default());
+    if resume && files.checkpoint.exists() {
+        let done = trainer.resume(&files.checkpoint)?;
+        eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
+    } else if files.curve.exists() {
+        std::fs::remove_file(&files.curve).map_err(|e| e.to_string())?;
+    }
+    let bar = ProgressBar::new(spec.steps);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.steps_done);
+    let mut next_eval = trainer.steps_done + spec.eval_every;
+    let mut last = EvalPoint {
+        steps: trainer.steps_done,
+        success: 0.0,
+        path_ratio: f64::NAN,
+        mean_reward: f64::NAN,
+    };
+    while trainer.steps_done < spec.steps {
+        trainer.iterate();
+        bar.set_position(trainer.steps_done);
+        if trainer.steps_done >= next_eval || trainer.steps_done >= spec.steps {
+            next_eval += spec.eval_every;
+            let (success, path_ratio) = trainer.evaluate(EVAL_TASKS);
+            last = EvalPoint {
+                steps: trainer.steps_done,
+                success,
+                path_ratio,
+                mean_reward: trainer.take_mean_reward(),
+            };
+            append_curve(&files.curve, &last).map_err(|e| format!("{}: {e}", files.curve.display()))?;
+            trainer.checkpoint(&files.checkpoint)?;
+            bar.set_message(format!(
+                "success {:.1}% path x{:.3} reward {:.2}",
+                success * 100.0,
+                path_ratio,
+                last.mean_reward
+            ));
+        }
+    }
+    bar.finish();
+    export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
+    let sidecar = Sidecar {
+        input_shape: [1, spec.channels, spec.size, spec.size],
+        channels: channel_names(spec.channels),
+        board_size: spec.size,
+        outputs: vec!["action logits [1,4] (N, S, E, W)".into(), "value [1,1]".into()],
+        steps: trainer.steps_done,
+        success: last.success,
+        path_ratio_vs_static: last.path_ratio,
+        command: command.to_string(),
+    };
+    write_sidecar(&files.sidecar, &sidecar)?;
+    Ok(last)
+}
+
+/// Parses a wear mode name.
+pub fn wear_mode(name: &str) -> Result<WearMode, String> {
+    match name {
+        "healthy" => Ok(WearMode::Healthy),
+        "degrading" => Ok(WearMode::Degrading),
+        "randomised" | "randomized" => Ok(WearMode::Randomised),
+        other => Err(format!("--wear '{other}' is not one of healthy, degrading, randomised")),
+    }
+}

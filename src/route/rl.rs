@@ -1,0 +1,193 @@
+//! The `rl` and `rl-health` routers: an ONNX policy run by tract. The model is loaded once
+//! (input fact, optimised, runnable); each cycle every routed droplet's observation is encoded
+//! with the shared encoder (padded to the model's size with blocked cells) and the droplet takes
+//! the highest-scoring legal action. Any ONNX file with the same contract runs: one float input
+//! `[1, C, H, W]` (C = 3, or 4 with the wear channel), first output `[1, 4]` logits N, S, E, W.
+
+use super::{DropletView, RouteError, RouteView, Router, coordinate};
+use crate::chip::{Coord, Dir};
+use crate::rl::encode::{ObsInput, ObsShape, encode};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// A loaded policy.
+#[derive(Clone)]
+pub struct Policy {
+    plan: Plan,
+    /// The model's observation shape.
+    pub shape: ObsShape,
+    /// Where it was loaded from.
+    pub path: PathBuf,
+}
+
+impl std::fmt::Debug for Policy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Policy({}, {:?})", self.path.display(), self.shape)
+    }
+}
+
+fn bad(path: &Path, reason: impl std::fmt::Display) -> RouteError {
+    RouteError::Model {
+        path: path.display().to_string(),
+        reason: reason.to_string(),
+    }
+}
+
+impl Policy {
+    /// Loads an ONNX policy and checks its contract.
+    pub fn load(path: &Path) -> Result<Self, RouteError> {
+        if !path.exists() {
+            return Err(bad(path, "no such file"));
+        }
+        let model = tract_onnx::onnx()
+            .model_for_path(path)
+            .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
+        let fact = model
+            .input_fact(0)
+            .map_err(|e| bad(path, format!("no input: {e}")))?
+            .clone();
+        let dims: Vec<Option<usize>> = fact
+            .shape
+            .dims()
+            .map(|d| {
+                d.concretize()
+                    .and_then(|x| x.as_i64().and_then(|v| usize::try_from(v).ok()))
+            })
+            .collect();
+        let [_, c, h, w] = dims[..] else {
+            return Err(bad(
+                path,
+                format!("input must be [1, C, H, W], found rank {}", dims.len()),
+            ));
+        };
+        let (Some(c), Some(h), Some(w)) = (c, h, w) else {
+            return Err(bad(path, "input channels, height and width must be fixed"));
+        };
+        if c != 3 && c != 4 {
+            return Err(bad(
+                path,
+                format!("input has {c} channels; the contract is 3 (droplet, destination, blocked) or 4 (+ wear)"),
+            ));
+        }
+        let plan = model
+            .with_input_fact(0, f32::fact([1, c, h, w]).into())
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
+        let policy = Self {
+            plan,
+            shape: ObsShape {
+                channels: c,
+                height: h,
+                width: w,
+            },
+            path: path.to_path_buf(),
+        };
+        let logits = policy
+            .logits(&vec![0.0; policy.shape.len()])
+            .map_err(|e| bad(path, e))?;
+        if logits.len() != 4 {
+            return Err(bad(
+                path,
+                format!(
+                    "first output has {} values; the contract is 4 action logits",
+                    logits.len()
+                ),
+            ));
+        }
+        Ok(policy)
+    }
+
+    /// Action logits (N, S, E, W) for one encoded observation.
+    pub fn logits(&self, obs: &[f32]) -> Result<Vec<f32>, String> {
+        let s = self.shape;
+        let input = tract_ndarray::Array4::from_shape_vec((1, s.channels, s.height, s.width), obs.to_vec())
+            .map_err(|e| e.to_string())?;
+        let out = self
+            .plan
+            .run(tvec!(Tensor::from(input).into()))
+            .map_err(|e| e.to_string())?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(|e| e.to_string())?;
+        Ok(view.iter().copied().collect())
+    }
+}
+
+/// The router over a policy.
+#[derive(Debug)]
+pub struct RlRouter {
+    policy: Policy,
+    name: &'static str,
+    obs: Vec<f32>,
+}
+
+impl RlRouter {
+    /// A router named `rl` (3 channels) or `rl-health` (4 channels) over `policy`.
+    pub fn new(policy: Policy) -> Self {
+        let name = if policy.shape.channels > 3 { "rl-health" } else { "rl" };
+        Self {
+            obs: vec![0.0; policy.shape.len()],
+            policy,
+            name,
+        }
+    }
+
+    fn candidates(&mut self, view: &RouteView, d: &DropletView) -> Result<Vec<Coord>, RouteError> {
+        let Some(dest) = d.dest.filter(|g| *g != d.pos) else {
+            return Ok(Vec::new());
+        };
+        let grid = view.grid;
+        if grid.rows() > self.policy.shape.height || grid.cols() > self.policy.shape.width {
+            return Err(RouteError::Unavailable {
+                router: self.name.into(),
+                reason: format!(
+                    "the model {} serves chips up to {}x{}, this chip is {}x{}",
+                    self.policy.path.display(),
+                    self.policy.shape.height,
+                    self.policy.shape.width,
+                    grid.rows(),
+                    grid.cols()
+                ),
+            });
+        }
+        let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
+        let health: Vec<f64> = (0..grid.len()).map(|i| view.health.mean(i)).collect();
+        let input = ObsInput {
+            grid,
+            blocked: view.blocked,
+            droplet: d.pos,
+            dest,
+            others: &others,
+            health: Some(&health),
+        };
+        encode(&input, self.policy.shape, &mut self.obs);
+        let logits = self.policy.logits(&self.obs).map_err(|e| bad(&self.policy.path, e))?;
+        let mut ranked: Vec<(f32, Coord)> = Dir::ALL
+            .iter()
+            .filter_map(|dir| {
+                let t = d.pos.step(*dir)?;
+                (grid.is_electrode(t) && !view.blocked[grid.index(t)]).then_some((logits[dir.index()], t))
+            })
+            .collect();
+        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        Ok(ranked.into_iter().map(|(_, t)| t).collect())
+    }
+}
+
+impl Router for RlRouter {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        let mut candidates = Vec::with_capacity(view.droplets.len());
+        for d in view.droplets {
+            let c = self.candidates(view, d)?;
+            candidates.push(c);
+        }
+        Ok(coordinate(view.droplets, &candidates))
+    }
+}

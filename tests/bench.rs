@@ -1,0 +1,221 @@
+//! The bench commands and the closed loop: `dmfb actuate` adds exactly N counts, `dmfb detect`
+//! finds rendered droplets, `dmfb calibrate` recovers the corners, and the simulated closed loop
+//! (simulator board + rendered frames → detector → engine) routes with the outcomes of truth.
+
+use dmfb::board::SimChip;
+use dmfb::engine::Engine;
+use dmfb::profile::Profile;
+use dmfb::route::make_router;
+use dmfb::sim::Simulator;
+use dmfb::sim::tasks::TaskGenerator;
+use dmfb::vision::camera_or_default;
+use dmfb::vision::detect::Detector;
+use dmfb::vision::register::Registration;
+use dmfb::vision::sensor::CameraSensor;
+use dmfb::vision::source::SimFrames;
+use dmfb::vision::synth::Conditions;
+use std::process::Command;
+
+fn dmfb(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run")
+}
+
+fn temp(name: &str) -> String {
+    let dir = std::env::temp_dir().join(format!("dmfb-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    dir.join(name).display().to_string()
+}
+
+#[test]
+fn actuate_adds_exactly_n_counts() {
+    let out = dmfb(&[
+        "actuate",
+        "--profile",
+        "profiles/sim-10x10.toml",
+        "--electrode",
+        "3,4",
+        "--electrode",
+        "7,1",
+        "--times",
+        "37",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["before"], serde_json::json!([0, 0]));
+    assert_eq!(v["after"], serde_json::json!([37, 37]));
+    let module = dmfb(&["actuate", "--electrode", "8,8", "--times", "1"]);
+    assert_eq!(module.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&module.stderr).contains("module"));
+    let off = dmfb(&["actuate", "--electrode", "12,0"]);
+    assert_eq!(off.status.code(), Some(2));
+}
+
+#[test]
+fn detect_finds_rendered_droplets_and_calibrate_recovers_the_corners() {
+    let frame = temp("frame.png");
+    let out = dmfb(&[
+        "render",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--droplet",
+        "1,1",
+        "--droplet",
+        "4,3",
+        "--out",
+        &frame,
+        "--seed",
+        "4",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = dmfb(&[
+        "detect",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--image",
+        &frame,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let found: Vec<(u64, u64)> = v["droplets"]
+        .as_array()
+        .expect("droplets")
+        .iter()
+        .map(|d| {
+            (
+                d["pos"]["row"].as_u64().unwrap_or(99),
+                d["pos"]["col"].as_u64().unwrap_or(99),
+            )
+        })
+        .collect();
+    assert_eq!(found, vec![(1, 1), (4, 3)]);
+
+    let plain = temp("plain.png");
+    assert!(
+        dmfb(&[
+            "render",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--out",
+            &plain,
+            "--plain"
+        ])
+        .status
+        .success()
+    );
+    let updated = temp("calibrated.toml");
+    let out = dmfb(&[
+        "calibrate",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--image",
+        &plain,
+        "--out",
+        &updated,
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let p = Profile::load(std::path::Path::new(&updated)).expect("calibrated profile is valid");
+    let want = [[170.0, 90.0], [470.0, 90.0], [470.0, 390.0], [170.0, 390.0]];
+    for (got, want) in p.camera.expect("camera").corners.iter().zip(want) {
+        // The pads stop short of the array's outer edge by half the inter-pad gap (~1.5 px).
+        assert!(
+            (got[0] - want[0]).abs() <= 4.0 && (got[1] - want[1]).abs() <= 4.0,
+            "{got:?} vs {want:?}"
+        );
+    }
+    let out = dmfb(&[
+        "detect",
+        "--profile",
+        "profiles/sim-35x35.toml",
+        "--image",
+        "no/such.png",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// Routes `tasks` seeded tasks with the given sensor kind; returns per-task cycles.
+fn route_tasks(closed_loop: bool, tasks: usize) -> Vec<u64> {
+    let mut profile = Profile::default_embedded();
+    profile.simulator.actuations_per_step = 5; // wear within a short test, so moves fail too
+    let chip = SimChip::new(Simulator::new(&profile, 9));
+    let sensor: Box<dyn dmfb::board::DropletSensor> = if closed_loop {
+        let cam = camera_or_default(&profile);
+        let reg = Registration::from_corners(cam.corners, 10, 10).expect("reg");
+        let cond = Conditions {
+            gain: 1.1,
+            gradient: (0.15, -0.1),
+            vignette: 0.1,
+            glare: Some(((420.0, 200.0), 30.0, 90.0)),
+            noise: 5.0,
+            seed: 3,
+        };
+        let frames = SimFrames::new(chip.clone(), reg, cam.resolution, cond);
+        let detector = Detector::with_reference(reg, &frames.reference());
+        Box::new(CameraSensor::new(frames, detector))
+    } else {
+        Box::new(chip.clone())
+    };
+    let mut engine = Engine::new(
+        profile.clone(),
+        Box::new(chip.clone()),
+        sensor,
+        make_router("adaptive").expect("r"),
+    )
+    .expect("engine");
+    let fixed = engine.blocked().to_vec();
+    let mut generator = TaskGenerator::new(profile.grid(), fixed, 5);
+    let mut out = Vec::new();
+    for _ in 0..tasks {
+        let task = generator.next_task();
+        chip.lock().clear_droplets();
+        chip.lock().place(task.start).expect("place");
+        engine.set_task_modules(task.modules.clone());
+        engine.resync().expect("resync");
+        let id = engine.droplets()[0].id;
+        engine.route(id, task.dest).expect("route");
+        let mut cycles = 0;
+        while cycles < 400 {
+            let r = engine.step().expect("cycle");
+            cycles += 1;
+            if r.arrived.contains(&id) {
+                break;
+            }
+        }
+        assert_eq!(chip.lock().droplets()[0].pos, task.dest, "the droplet really is there");
+        out.push(cycles);
+    }
+    out
+}
+
+#[test]
+fn the_simulated_closed_loop_matches_simulator_truth() {
+    let truth = route_tasks(false, 25);
+    let camera = route_tasks(true, 25);
+    assert_eq!(
+        truth, camera,
+        "same outcomes through the camera as from the simulator's truth"
+    );
+    assert!(truth.iter().sum::<u64>() > 25 * 5, "the tasks did something");
+}
+
+#[test]
+fn an_unreadable_camera_pauses_with_a_reason() {
+    use dmfb::board::{DropletSensor, SensorError};
+    use dmfb::vision::source::ImageFiles;
+    let dir = temp("frames");
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::write(format!("{dir}/a.png"), b"not an image").expect("write");
+    let profile = Profile::default_embedded();
+    let cam = camera_or_default(&profile);
+    let reg = Registration::from_corners(cam.corners, 10, 10).expect("reg");
+    let mut sensor = CameraSensor::new(
+        ImageFiles::open(std::path::Path::new(&dir)).expect("source"),
+        Detector::single_frame(reg),
+    );
+    assert!(matches!(sensor.observe(), Err(SensorError::Lost(_))));
+}

@@ -1,0 +1,140 @@
+//! The learned router's plumbing: a burn network exported to ONNX runs in tract with the same
+//! outputs, the rl router loads it and routes (padding smaller chips), a chip larger than the
+//! model and a broken model file are clear errors, and PPO updates change the policy.
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use dmfb::chip::{Coord, Grid};
+use dmfb::health::HealthEstimate;
+use dmfb::profile::MoveModel;
+use dmfb::rl::env::WearMode;
+use dmfb::rl::export::export_onnx;
+use dmfb::rl::policy::PolicyNet;
+use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::route::rl::{Policy, RlRouter};
+use dmfb::route::{DropletView, RouteView, Router, make_router_for};
+use rand::{Rng, SeedableRng};
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("dmfb-rl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+fn exported(channels: usize, size: usize) -> (PolicyNet, std::path::PathBuf) {
+    let net = PolicyNet::new(channels, size, &Device::flex());
+    let path = temp(&format!("net-{channels}x{size}.onnx"));
+    export_onnx(&net, channels, size, &path).expect("export");
+    (net, path)
+}
+
+#[test]
+fn tract_runs_the_exported_model_with_burns_outputs() {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    for (channels, size) in [(3, 10), (4, 10), (3, 5), (3, 20)] {
+        let (net, path) = exported(channels, size);
+        let policy = Policy::load(&path).expect("tract loads the export");
+        assert_eq!(
+            (policy.shape.channels, policy.shape.height, policy.shape.width),
+            (channels, size, size)
+        );
+        for _ in 0..5 {
+            let obs: Vec<f32> = (0..channels * size * size)
+                .map(|_| if rng.random_bool(0.2) { 1.0 } else { 0.0 })
+                .collect();
+            let x = Tensor::<4>::from_data(TensorData::new(obs.clone(), [1, channels, size, size]), &Device::flex());
+            let (logits, _) = net.forward(x);
+            let burn: Vec<f32> = logits.into_data().try_into_vec::<f32>().expect("vec");
+            let tract = policy.logits(&obs).expect("tract");
+            let diff = burn
+                .iter()
+                .zip(&tract)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(diff <= 1e-5, "{channels}x{size}: max |burn - tract| = {diff}");
+        }
+    }
+}
+
+#[test]
+fn the_rl_router_pads_a_smaller_chip_and_refuses_a_larger_one() {
+    let (_, path) = exported(3, 10);
+    let mut router = RlRouter::new(Policy::load(&path).expect("load"));
+    let grid = Grid::new(6, 6);
+    let blocked = vec![false; 36];
+    let health = HealthEstimate::new(36);
+    let droplets = [DropletView {
+        id: 1,
+        pos: Coord::new(0, 0),
+        dest: Some(Coord::new(5, 5)),
+    }];
+    let view = RouteView {
+        grid: &grid,
+        blocked: &blocked,
+        droplets: &droplets,
+        health: &health,
+        truth: None,
+        move_model: MoveModel::Source,
+    };
+    let moves = router.decide(&view).expect("decide");
+    let m = moves[0].expect("a move");
+    assert!(m == Coord::new(0, 1) || m == Coord::new(1, 0), "only legal moves: {m}");
+    let err = make_router_for("rl", Some(&path), 12, 12).err().expect("too large");
+    assert!(err.to_string().contains("serves chips up to 10x10"), "{err}");
+}
+
+#[test]
+fn a_broken_model_file_is_a_clear_error() {
+    let path = temp("broken.onnx");
+    std::fs::write(&path, b"this is not a protobuf").expect("write");
+    let err = Policy::load(&path).expect_err("garbage");
+    assert!(err.to_string().contains("broken.onnx"), "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["sim", "--router", "rl", "--tasks", "1", "--model"])
+        .arg(&path)
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let missing = Policy::load(&temp("absent.onnx")).expect_err("missing");
+    assert!(missing.to_string().contains("no such file"));
+}
+
+#[test]
+fn ppo_updates_change_the_policy() {
+    let spec = TrainSpec {
+        size: 5,
+        channels: 3,
+        wear: WearMode::Healthy,
+        steps: 512,
+        seed: 1,
+        eval_every: 512,
+    };
+    let cfg = PpoConfig {
+        n_steps: 32,
+        batch: 64,
+        epochs: 2,
+        ..PpoConfig::default()
+    };
+    let mut t = Trainer::new(spec, cfg);
+    let obs = Tensor::<4>::zeros([1, 3, 5, 5], &Device::flex());
+    let before: Vec<f32> = t
+        .model()
+        .valid()
+        .forward(obs.clone())
+        .0
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("vec");
+    t.iterate();
+    assert_eq!(t.steps_done, 256);
+    let after: Vec<f32> = t
+        .model()
+        .valid()
+        .forward(obs)
+        .0
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("vec");
+    assert_ne!(before, after, "a PPO iteration moved the weights");
+    assert!(after.iter().all(|x| x.is_finite()));
+}
