@@ -55,6 +55,10 @@ pub enum Command {
         /// Number of routing tasks.
         #[arg(long, default_value_t = 100)]
         tasks: usize,
+        /// Drive one electrode below nominal, ROW,COL:VPP (degradation injection); the JSON then
+        /// lists the tasks whose droplet passed over it.
+        #[arg(long)]
+        lower: Option<String>,
         /// Seed of wear, tasks and outcomes.
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -124,6 +128,9 @@ pub enum Command {
         /// Continue from the checkpoint beside --out.
         #[arg(long)]
         resume: bool,
+        /// Learning rate (the paper's default 2.5e-4).
+        #[arg(long, default_value_t = 2.5e-4)]
+        lr: f64,
     },
     /// Fire electrodes N times for degradation studies (counts before and after).
     Actuate {
@@ -298,6 +305,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             model,
             health_model,
             tasks,
+            lower,
             seed,
             degrade_frac,
             json,
@@ -305,6 +313,17 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             let profile = Profile::load_or_default(profile.as_deref())?;
             let mut cfg = RunConfig::for_profile(&profile, tasks, seed);
             cfg.degrade_frac = degrade_frac;
+            if let Some(text) = lower {
+                let bad = |m: String| Failure { code: 2, message: m };
+                let (at, vpp) = text
+                    .split_once(':')
+                    .ok_or_else(|| bad(format!("--lower '{text}' is not ROW,COL:VPP")))?;
+                let vpp: f64 = vpp
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad(format!("--lower '{text}': '{vpp}' is not a voltage")))?;
+                cfg.lowered = Some((bench::parse_coord(at).map_err(bad)?, vpp));
+            }
             cfg.models = Models {
                 rl: model,
                 rl_health: health_model,
@@ -370,6 +389,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             seed,
             eval_every,
             resume,
+            lr,
         }) => {
             let bad = |m: String| Failure { code: 2, message: m };
             if !(5..=64).contains(&size) {
@@ -390,8 +410,17 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 seed,
                 eval_every: eval_every.max(1),
             };
-            let last = crate::rl::train::train(spec, &out, resume, &command.join(" "))
-                .map_err(|m| Failure { code: 1, message: m })?;
+            let last = crate::rl::train::train(
+                spec,
+                crate::rl::ppo::PpoConfig {
+                    lr,
+                    ..Default::default()
+                },
+                &out,
+                resume,
+                &command.join(" "),
+            )
+            .map_err(|m| Failure { code: 1, message: m })?;
             println!(
                 "{}: {} steps, greedy success {:.1}%, path length x{:.3} of shortest",
                 out.display(),

@@ -41,6 +41,8 @@ pub struct RunConfig {
     pub cycle_cap: u64,
     /// Models for the learned routers.
     pub models: Models,
+    /// An electrode driven below nominal (degradation injection) and its voltage, Vpp.
+    pub lowered: Option<(crate::chip::Coord, f64)>,
 }
 
 /// Model files for `rl` and `rl-health` (defaults from `models/` when `None`).
@@ -72,6 +74,7 @@ impl RunConfig {
             degrade_frac: None,
             cycle_cap: 20 * (profile.grid.rows + profile.grid.cols) as u64,
             models: Models::default(),
+            lowered: None,
         }
     }
 }
@@ -103,6 +106,10 @@ pub struct RunResult {
     /// Whether each task completed.
     #[serde(skip)]
     pub per_task_completed: Vec<bool>,
+    /// With a lowered electrode: the tasks (0-based) whose droplet passed over it (tasks that
+    /// start or end on it are not counted).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lowered_visits: Option<Vec<usize>>,
 }
 
 /// Runs `router` over `cfg.tasks` seeded routing tasks on a simulated `profile` chip.
@@ -142,7 +149,11 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
         mean_shortest_path: 0.0,
         per_task: Vec::with_capacity(cfg.tasks),
         per_task_completed: Vec::with_capacity(cfg.tasks),
+        lowered_visits: cfg.lowered.map(|_| Vec::new()),
     };
+    if let Some((c, vpp)) = cfg.lowered {
+        engine.set_voltage(c, vpp).map_err(RunError::Invalid)?;
+    }
     let mut shortest_total = 0u64;
     for _ in 0..cfg.tasks {
         let task = tasks.next_task();
@@ -165,6 +176,14 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
             let report = engine.step()?;
             cycles += 1;
             let now: Vec<_> = chip.lock().droplets().iter().map(|d| d.pos).collect();
+            if let (Some((c, _)), Some(visits)) = (cfg.lowered, out.lowered_visits.as_mut())
+                && now.contains(&c)
+                && task.start != c
+                && task.dest != c
+                && visits.last() != Some(&out.per_task.len())
+            {
+                visits.push(out.per_task.len());
+            }
             if now.len() == before.len() && rules::check_joint(&before, &now).is_err() {
                 out.violations += 1;
             }

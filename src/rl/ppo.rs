@@ -282,6 +282,29 @@ impl Trainer {
                 self.update(chunk, &obs, obs_len, shape, &actions, &logps, &adv, &ret);
             }
         }
+        if std::env::var("DMFB_PPO_DEBUG").is_ok() {
+            // After the updates: did actions with positive advantage become likelier?
+            let m = self.model.valid();
+            let (mut up, mut down) = (0f64, 0f64);
+            for chunk in (0..n).collect::<Vec<_>>().chunks(256) {
+                let b = chunk.len();
+                let o: Vec<f32> = chunk
+                    .iter()
+                    .flat_map(|i| obs[i * obs_len..(i + 1) * obs_len].iter().copied())
+                    .collect();
+                let (l, _) = m.forward(tensor4(o, [b, shape.channels, shape.height, shape.width], &plain));
+                let l = to_vec(l);
+                for (k, &i) in chunk.iter().enumerate() {
+                    let row = &l[k * ACTIONS..(k + 1) * ACTIONS];
+                    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let z: f32 = row.iter().map(|x| (x - max).exp()).sum();
+                    let lp = row[actions[i]] - max - z.ln();
+                    let dl = f64::from(lp - logps[i]);
+                    if adv[i] > 0.0 { up += dl } else { down += dl }
+                }
+            }
+            eprintln!("sum dlogp: adv>0 {up:.4}  adv<=0 {down:.4}");
+        }
         self.steps_done += n as u64;
     }
 
@@ -323,6 +346,15 @@ impl Trainer {
         let policy_loss = s1.min_pair(s2).mean().neg();
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let entropy = (softmax(logits, 1) * logp_all).sum_dim(1).mean().neg();
+        if std::env::var("DMFB_PPO_DEBUG").is_ok() {
+            let f = |t: &Tensor<1>| to_vec(t.clone())[0];
+            eprintln!(
+                "pg {:.4} v {:.4} ent {:.4}",
+                f(&policy_loss),
+                f(&value_loss),
+                f(&entropy)
+            );
+        }
         let loss = policy_loss + value_loss.mul_scalar(self.cfg.value_coef) - entropy.mul_scalar(self.cfg.entropy);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));

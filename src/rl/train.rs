@@ -10,14 +10,14 @@ use std::path::Path;
 /// Held-out tasks per evaluation.
 pub const EVAL_TASKS: usize = 200;
 
-/// Trains per `spec`, writing the model to `out` (and its sidecar, curve and checkpoint beside
+/// Trains per `spec` with PPO settings `cfg`, writing the model to `out` (and its sidecar, curve and checkpoint beside
 /// it); resumes from the checkpoint when `resume` is set and one exists.
-pub fn train(spec: TrainSpec, out: &Path, resume: bool, command: &str) -> Result<EvalPoint, String> {
+pub fn train(spec: TrainSpec, cfg: PpoConfig, out: &Path, resume: bool, command: &str) -> Result<EvalPoint, String> {
     let files = RunFiles::beside(out);
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
-    let mut trainer = Trainer::new(spec.clone(), PpoConfig::default());
+    let mut trainer = Trainer::new(spec.clone(), cfg);
     if resume && files.checkpoint.exists() {
         let done = trainer.resume(&files.checkpoint)?;
         eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
