@@ -32,6 +32,11 @@ pub fn parse_coord(s: &str) -> Result<Coord, String> {
     Ok(Coord::new(r, c))
 }
 
+/// Parses a list of `R,C` arguments.
+pub fn parse_coords(list: &[String]) -> Result<Vec<Coord>, String> {
+    list.iter().map(|s| parse_coord(s)).collect()
+}
+
 /// What `dmfb actuate` did.
 #[derive(Debug, Clone, Serialize)]
 pub struct ActuateReport {

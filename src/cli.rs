@@ -439,11 +439,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         }) => {
             let profile = Profile::load_or_default(profile.as_deref())?;
             let bad = |m: String| Failure { code: 2, message: m };
-            let coords = electrodes
-                .iter()
-                .map(|e| bench::parse_coord(e))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(bad)?;
+            let coords = bench::parse_coords(&electrodes).map_err(bad)?;
             let r =
                 bench::actuate(&profile, &coords, times, std::time::Duration::from_millis(period_ms)).map_err(bad)?;
             if json {
@@ -488,11 +484,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         }) => {
             let profile = Profile::load_or_default(profile.as_deref())?;
             let bad = |m: String| Failure { code: 2, message: m };
-            let coords = droplets
-                .iter()
-                .map(|e| bench::parse_coord(e))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(bad)?;
+            let coords = bench::parse_coords(&droplets).map_err(bad)?;
             let grid = profile.grid();
             if let Some(c) = coords.iter().find(|c| !grid.is_electrode(**c)) {
                 return Err(bad(format!("--droplet {c} is not an electrode of {}", profile.name)));

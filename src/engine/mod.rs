@@ -147,14 +147,7 @@ impl Engine {
         router: Box<dyn Router>,
     ) -> Result<Self, EngineError> {
         let grid = profile.grid();
-        let mut fixed_blocked = grid.missing_mask().to_vec();
-        for m in profile.module_rects() {
-            for c in m.cells() {
-                if grid.in_bounds(c) {
-                    fixed_blocked[grid.index(c)] = true;
-                }
-            }
-        }
+        let fixed_blocked = profile.fixed_blocked();
         let mut engine = Self {
             interlock: Interlock::new(&profile),
             health: HealthEstimate::new(grid.len()),

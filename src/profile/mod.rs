@@ -419,6 +419,18 @@ impl Profile {
             .collect()
     }
 
+    /// Electrodes that are never routable, row-major: missing ones and the fixed modules.
+    pub fn fixed_blocked(&self) -> Vec<bool> {
+        let grid = self.grid();
+        let mut blocked = grid.missing_mask().to_vec();
+        for c in self.module_rects().iter().flat_map(|m| m.cells().collect::<Vec<_>>()) {
+            if grid.in_bounds(c) {
+                blocked[grid.index(c)] = true;
+            }
+        }
+        blocked
+    }
+
     /// Port electrode of reservoir `i`.
     pub fn port(&self, i: usize) -> Option<Coord> {
         self.reservoirs.get(i).map(|r| Coord::new(r.port[0], r.port[1]))

@@ -70,12 +70,7 @@ impl RoutingEnv {
     /// the health channel) padded to `size`×`size`.
     pub fn new(profile: &Profile, size: usize, mode: WearMode, channels: usize, seed: u64) -> Self {
         let grid = profile.grid();
-        let mut fixed = grid.missing_mask().to_vec();
-        for m in profile.module_rects() {
-            for c in m.cells() {
-                fixed[grid.index(c)] = true;
-            }
-        }
+        let fixed = profile.fixed_blocked();
         let shape = ObsShape {
             channels,
             height: size.max(grid.rows()),
