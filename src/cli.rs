@@ -128,9 +128,24 @@ pub enum Command {
         /// Continue from the checkpoint beside --out.
         #[arg(long)]
         resume: bool,
-        /// Learning rate (the paper's default 2.5e-4).
+        /// Learning rate of PPO (the paper's default 2.5e-4).
         #[arg(long, default_value_t = 2.5e-4)]
         lr: f64,
+        /// Imitate the expected-cost teacher (shortest paths; with 4 channels, around worn
+        /// electrodes) for the first this many steps, then PPO (0: PPO from the start).
+        #[arg(long, default_value_t = 0)]
+        imitate_steps: u64,
+        /// Learning rate while imitating.
+        #[arg(long, default_value_t = 1e-3)]
+        imitate_lr: f64,
+        /// Stop each PPO rollout's epochs once the policy's mean KL passes this (stable-baselines'
+        /// target_kl); default: all epochs.
+        #[arg(long)]
+        target_kl: Option<f32>,
+        /// Smallest chip side trained on (half the environments run smaller chips, padded), so
+        /// the model serves smaller chips too; default: --size only.
+        #[arg(long)]
+        min_chip: Option<usize>,
     },
     /// Fire electrodes N times for degradation studies (counts before and after).
     Actuate {
@@ -390,6 +405,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             eval_every,
             resume,
             lr,
+            imitate_steps,
+            imitate_lr,
+            target_kl,
+            min_chip,
         }) => {
             let bad = |m: String| Failure { code: 2, message: m };
             if !(5..=64).contains(&size) {
@@ -399,6 +418,12 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 return Err(bad(format!("--channels '{channels}' must be 3 or 4")));
             }
             let wear = crate::rl::train::wear_mode(&wear).map_err(bad)?;
+            let min_chip = min_chip.unwrap_or(size);
+            if !(3..=size).contains(&min_chip) {
+                return Err(bad(format!(
+                    "--min-chip '{min_chip}' must be between 3 and --size ({size})"
+                )));
+            }
             let command: Vec<String> = std::iter::once("dmfb".to_string())
                 .chain(std::env::args().skip(1))
                 .collect();
@@ -409,11 +434,15 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 steps,
                 seed,
                 eval_every: eval_every.max(1),
+                imitate_steps,
+                min_chip,
             };
             let last = crate::rl::train::train(
                 spec,
                 crate::rl::ppo::PpoConfig {
                     lr,
+                    imitate_lr,
+                    target_kl,
                     ..Default::default()
                 },
                 &out,

@@ -5,7 +5,7 @@ use crate::board::SimChip;
 use crate::chip::rules;
 use crate::engine::{Engine, EngineError};
 use crate::profile::Profile;
-use crate::route::make_router_for;
+use crate::route::make_router_with;
 use crate::sim::tasks::TaskGenerator;
 use crate::sim::{Simulator, stream_seed};
 use serde::Serialize;
@@ -58,7 +58,7 @@ impl Models {
     /// The model for router `name`, if one was given.
     pub fn for_router(&self, name: &str) -> Option<&std::path::Path> {
         match name {
-            "rl" => self.rl.as_deref(),
+            "rl" | "rl-raw" | "rl-online" => self.rl.as_deref(),
             "rl-health" => self.rl_health.as_deref(),
             _ => None,
         }
@@ -128,11 +128,12 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
         profile.clone(),
         Box::new(chip.clone()),
         Box::new(chip.clone()),
-        make_router_for(
+        make_router_with(
             router,
             cfg.models.for_router(router),
             profile.grid.rows,
             profile.grid.cols,
+            true,
         )?,
     )?;
     let fixed = engine.blocked().to_vec();
@@ -266,7 +267,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
         ));
     }
     for r in &cfg.routers {
-        make_router_for(r, cfg.models.for_router(r), profile.grid.rows, profile.grid.cols)?;
+        make_router_with(r, cfg.models.for_router(r), profile.grid.rows, profile.grid.cols, true)?;
     }
     let buckets: Vec<[usize; 2]> = (0..cfg.buckets)
         .map(|b| {

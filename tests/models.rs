@@ -1,6 +1,7 @@
 //! The shipped models keep the promises of their sidecars: the input shape and channels match,
 //! and the greedy score on the same 200 held-out tasks, re-measured through tract, matches the
-//! score the trainer measured through burn.
+//! score the trainer measured through burn; the shipped `rl` router routes healthy 10×10 tasks
+//! (≥ 99% completed, ≤ 1.05× the shortest paths of `static`).
 
 use dmfb::profile::Profile;
 use dmfb::rl::env::{RoutingEnv, WearMode};
@@ -76,4 +77,26 @@ fn every_shipped_model_matches_its_sidecar() {
         checked += 1;
     }
     eprintln!("{checked} shipped models checked");
+}
+
+#[test]
+fn the_shipped_rl_router_routes_healthy_tasks_like_shortest_paths() {
+    use dmfb::eval::{RunConfig, run_routing};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    if !dir.join("rl-10x10.onnx").exists() {
+        return;
+    }
+    let profile = Profile::default_embedded();
+    let mut cfg = RunConfig::for_profile(&profile, 300, 3);
+    cfg.degrade_frac = Some(0.0);
+    cfg.models.rl = Some(dir.join("rl-10x10.onnx"));
+    let shortest = run_routing(&profile, "static", &cfg).expect("static");
+    let rl = run_routing(&profile, "rl", &cfg).expect("rl");
+    assert!(rl.completed >= 297, "rl completed {}/300", rl.completed);
+    assert!(
+        rl.mean_cycles <= 1.05 * shortest.mean_cycles,
+        "rl {} cycles/task vs static {}",
+        rl.mean_cycles,
+        shortest.mean_cycles
+    );
 }

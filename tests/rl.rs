@@ -108,6 +108,8 @@ fn ppo_updates_change_the_policy() {
         steps: 512,
         seed: 1,
         eval_every: 512,
+        imitate_steps: 0,
+        min_chip: 5,
     };
     let cfg = PpoConfig {
         n_steps: 32,
@@ -137,4 +139,32 @@ fn ppo_updates_change_the_policy() {
         .expect("vec");
     assert_ne!(before, after, "a PPO iteration moved the weights");
     assert!(after.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn the_revisit_guard_ranks_fresh_electrodes_first_and_forgets_on_a_new_task() {
+    use dmfb::route::rl::RevisitGuard;
+    let (a, b, c) = (Coord::new(2, 2), Coord::new(2, 3), Coord::new(3, 2));
+    let view = |pos: Coord, dest: Coord| {
+        [DropletView {
+            id: 1,
+            pos,
+            dest: Some(dest),
+        }]
+    };
+    let dest = Coord::new(7, 7);
+    let mut g = RevisitGuard::default();
+    g.observe(&view(a, dest));
+    g.observe(&view(b, dest));
+    g.observe(&view(a, dest));
+    // The policy prefers going back to b (visited once) over c (fresh): the guard overrules.
+    assert_eq!(g.order(1, vec![b, c]), vec![c, b]);
+    assert_eq!(g.overrules, 1);
+    // Equally fresh moves keep the policy's order; another droplet is untouched.
+    assert_eq!(g.order(1, vec![c, Coord::new(1, 2)]), vec![c, Coord::new(1, 2)]);
+    assert_eq!(g.order(2, vec![b, c]), vec![b, c]);
+    // A new destination is a new task: the visits are forgotten.
+    g.observe(&view(a, Coord::new(0, 0)));
+    assert_eq!(g.order(1, vec![b, c]), vec![b, c]);
+    assert_eq!(g.overrules, 1);
 }

@@ -223,6 +223,16 @@ impl Engine {
         self.router.name()
     }
 
+    /// What the router's online learning has done, if it learns.
+    pub fn learning(&self) -> Option<crate::route::online::LearningStats> {
+        self.router.learning()
+    }
+
+    /// Turns the router's online learning on or off (refused, with the reason, if it does not learn).
+    pub fn set_learning(&mut self, on: bool) -> Result<(), String> {
+        self.router.set_learning(on)
+    }
+
     /// The board's description.
     pub fn board_name(&self) -> String {
         self.board.describe()
@@ -435,7 +445,28 @@ impl Engine {
         };
         let moves = self.router.decide(&view)?;
         let frame = Frame::of(moves.into_iter().flatten());
-        self.actuate(frame)
+        let report = self.actuate(frame)?;
+        // Tell the router where its droplets went (a learning router turns this into rewards),
+        // with the destinations it was routing them to, before arrivals cleared them.
+        let after: Vec<DropletView> = self
+            .droplets
+            .iter()
+            .map(|d| DropletView {
+                id: d.id,
+                pos: d.pos,
+                dest: views.iter().find(|v| v.id == d.id).and_then(|v| v.dest).or(d.dest),
+            })
+            .collect();
+        let view = RouteView {
+            grid: &self.grid,
+            blocked: &self.blocked,
+            droplets: &after,
+            health: &self.health,
+            truth: None,
+            move_model: self.move_model,
+        };
+        self.router.outcome(&view);
+        Ok(report)
     }
 
     /// Applies an operator frame (manual actuation, dispensing) through the interlock.

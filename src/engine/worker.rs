@@ -35,6 +35,8 @@ pub enum Command {
     Step,
     /// Switch the router.
     SetRouter(String),
+    /// Turn the router's online learning on or off.
+    SetLearning(bool),
     /// Set the cycle period, milliseconds.
     SetPeriod(u64),
     /// Panic key: stop everything, cancel tasks and repeats, de-energise the board.
@@ -97,6 +99,8 @@ pub struct Snapshot {
     pub period_ms: u64,
     /// Manual repeats still to fire.
     pub repeats_left: u32,
+    /// Online learning, when the router learns (`rl-online`).
+    pub learning: Option<crate::route::online::LearningStats>,
 }
 
 /// What the worker reports.
@@ -307,6 +311,10 @@ impl Worker {
                     Err(e) => self.log(format!("router not switched: {e}")),
                 }
             }
+            Command::SetLearning(on) => match self.engine.set_learning(on) {
+                Ok(()) => self.log(format!("online learning {}", if on { "on" } else { "paused" })),
+                Err(e) => self.log(format!("online learning refused: {e}")),
+            },
             Command::SetPeriod(ms) => self.period = Duration::from_millis(ms.clamp(10, 60_000)),
             Command::AllOff => {
                 self.running = false;
@@ -417,5 +425,6 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         running,
         period_ms: period.as_millis() as u64,
         repeats_left,
+        learning: engine.learning(),
     }
 }

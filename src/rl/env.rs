@@ -5,7 +5,7 @@
 use super::encode::{ObsInput, ObsShape, encode, move_droplet};
 use crate::chip::{Coord, Dir, Grid};
 use crate::profile::Profile;
-use crate::route::paths::bfs_distances;
+use crate::route::paths::{bfs_distances, cost_to_go};
 use crate::sim::degradation::Wear;
 use crate::sim::stream_seed;
 use crate::sim::tasks::TaskGenerator;
@@ -20,6 +20,9 @@ pub const REWARD_CLOSER: f32 = 0.5;
 pub const REWARD_SAME: f32 = -0.3;
 /// Reward for a step that lengthens it.
 pub const REWARD_FARTHER: f32 = -0.8;
+
+/// Lowest health the teacher assumes, so a dead electrode costs a large but finite 1/h.
+const TEACHER_MIN_HEALTH: f64 = 1e-3;
 
 /// How electrodes wear in the environment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,6 +61,9 @@ pub struct RoutingEnv {
     shape: ObsShape,
     blocked: Vec<bool>,
     dist: Vec<u32>,
+    /// Expected cycles to the destination under the episode's health (Σ 1/h of the electrodes
+    /// left), the teacher's cost when the health is visible.
+    expected: Vec<f64>,
     pos: Coord,
     dest: Coord,
     steps: usize,
@@ -85,6 +91,7 @@ impl RoutingEnv {
             obs: vec![0.0; shape.len()],
             blocked: fixed.clone(),
             dist: vec![0; grid.len()],
+            expected: vec![0.0; grid.len()],
             pos: Coord::new(0, 0),
             dest: Coord::new(0, 0),
             steps: 0,
@@ -126,6 +133,14 @@ impl RoutingEnv {
         if self.mode == WearMode::Randomised {
             self.randomise_health();
         }
+        self.expected = if self.shape.channels > 3 {
+            let health = &self.health;
+            cost_to_go(&self.grid, &self.blocked, self.dest, |from, _| {
+                1.0 / health[from].max(TEACHER_MIN_HEALTH)
+            })
+        } else {
+            self.dist.iter().map(|d| f64::from(*d)).collect()
+        };
         let health = (self.shape.channels > 3).then_some(self.health.as_slice());
         let input = ObsInput {
             grid: &self.grid,
@@ -162,6 +177,45 @@ impl RoutingEnv {
     /// Shortest-path length from the current position to the destination.
     pub fn distance(&self) -> u32 {
         self.dist[self.grid.index(self.pos)]
+    }
+
+    /// The teacher's action distribution for the current state: uniform over the actions that
+    /// minimise the expected cycles to the destination — the shortest path when the observation
+    /// has no health channel, Σ 1/h over the electrodes left when it has (the move model
+    /// `source`: leaving an electrode of health h takes 1/h tries on average).
+    pub fn teacher(&self) -> [f32; 4] {
+        let here = self.grid.index(self.pos);
+        let step = 1.0 / self.health_for_teacher(here);
+        let q: Vec<Option<f64>> = Dir::ALL
+            .iter()
+            .map(|d| {
+                let t = self.pos.step(*d)?;
+                (self.grid.is_electrode(t) && !self.blocked[self.grid.index(t)])
+                    .then(|| step + self.expected[self.grid.index(t)])
+                    .filter(|q| q.is_finite())
+            })
+            .collect();
+        let best = q.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+        let mut out = [0f32; 4];
+        if best.is_finite() {
+            for (k, v) in q.iter().enumerate() {
+                if v.is_some_and(|v| v <= best + 1e-9) {
+                    out[k] = 1.0;
+                }
+            }
+        } else {
+            out = [1.0; 4];
+        }
+        let total: f32 = out.iter().sum();
+        out.map(|v| v / total)
+    }
+
+    fn health_for_teacher(&self, i: usize) -> f64 {
+        if self.shape.channels > 3 {
+            self.health[i].max(TEACHER_MIN_HEALTH)
+        } else {
+            1.0
+        }
     }
 
     /// Takes action `a` (index into [`Dir::ALL`]); the observation is updated in place.
@@ -213,6 +267,37 @@ impl RoutingEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_teacher_follows_shortest_paths_and_avoids_worn_electrodes() {
+        let profile = Profile::minimal(8, 8);
+        let mut env = RoutingEnv::new(&profile, 8, WearMode::Healthy, 3, 11);
+        for _ in 0..50 {
+            env.reset();
+            let t = env.teacher();
+            assert!((t.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+            for (k, p) in t.iter().enumerate() {
+                if *p > 0.0 {
+                    let n = env.pos.step(Dir::ALL[k]).expect("a legal step");
+                    assert_eq!(env.dist[env.grid.index(n)] + 1, env.distance());
+                }
+            }
+        }
+        // With the health channel, a nearly dead electrode on the only short way is avoided.
+        let mut env = RoutingEnv::new(&profile, 8, WearMode::Healthy, 4, 11);
+        env.reset();
+        env.blocked.fill(false);
+        env.pos = Coord::new(4, 1);
+        env.dest = Coord::new(4, 6);
+        env.health.fill(1.0);
+        env.health[env.grid.index(Coord::new(4, 2))] = 0.01;
+        env.dist = bfs_distances(&env.grid, &env.blocked, env.dest);
+        let health = env.health.clone();
+        env.expected = cost_to_go(&env.grid, &env.blocked, env.dest, |f, _| 1.0 / health[f]);
+        let t = env.teacher();
+        assert_eq!(t[Dir::E.index()], 0.0);
+        assert!(t.iter().sum::<f32>() > 0.99);
+    }
 
     #[test]
     fn greedy_steps_along_the_distance_field_always_arrive() {

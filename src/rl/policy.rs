@@ -2,6 +2,7 @@
 //! maxpool, conv128, conv128, maxpool (3×3 kernels, padding 1, ReLU; pools 2×2 in ceil mode so a
 //! 5×5 chip works), then linear heads for 4 action logits and a state value.
 
+use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig2d};
@@ -30,10 +31,21 @@ pub struct PolicyNet {
     value: Linear,
 }
 
+/// A 3×3 convolution initialised as stable-baselines initialises its CNN: He-scaled weights
+/// (gain √2, so the signal keeps its size through the ReLUs) and zero biases. burn's default
+/// (PyTorch's: gain 1/√3, biases drawn like weights) shrinks the sparse one-hot input's signal
+/// under the biases' constant pattern layer by layer, and training then sat at the uniform
+/// policy for hundreds of updates before it moved.
 fn conv(cin: usize, cout: usize, device: &Device) -> Conv2d {
-    Conv2dConfig::new([cin, cout], [3, 3])
+    let mut c = Conv2dConfig::new([cin, cout], [3, 3])
         .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-        .init(device)
+        .with_initializer(Initializer::KaimingNormal {
+            gain: std::f64::consts::SQRT_2,
+            fan_out_only: false,
+        })
+        .init(device);
+    c.bias = c.bias.map(|b| Param::from_tensor(b.val().zeros_like()));
+    c
 }
 
 impl PolicyNet {

@@ -39,6 +39,13 @@ pub struct PpoConfig {
     pub entropy: f32,
     /// Value loss weight.
     pub value_coef: f32,
+    /// Learning rate while imitating the teacher.
+    pub imitate_lr: f64,
+    /// Share of imitation steps where the teacher, not the policy, picks the action taken.
+    pub teacher_share: f64,
+    /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
+    /// (stable-baselines' `target_kl`); `None` runs every epoch.
+    pub target_kl: Option<f32>,
 }
 
 impl Default for PpoConfig {
@@ -54,6 +61,9 @@ impl Default for PpoConfig {
             clip: 0.2,
             entropy: 0.01,
             value_coef: 0.5,
+            imitate_lr: 1e-3,
+            teacher_share: 0.5,
+            target_kl: None,
         }
     }
 }
@@ -73,6 +83,31 @@ pub struct TrainSpec {
     pub seed: u64,
     /// Evaluate every this many environment steps.
     pub eval_every: u64,
+    /// The first this many environment steps imitate the expected-cost teacher (DAgger:
+    /// states come from a mix of the teacher and the policy, labels from the teacher) before PPO.
+    pub imitate_steps: u64,
+    /// Smallest chip trained on: half the environments run `size`×`size` chips, the others
+    /// smaller ones down to this side, padded with blocked cells as the router pads them.
+    pub min_chip: usize,
+}
+
+impl TrainSpec {
+    /// The chip side each of `envs` environments runs.
+    pub fn chip_sizes(&self, envs: usize) -> Vec<usize> {
+        let min = self.min_chip.clamp(1, self.size);
+        let full = envs.div_ceil(2);
+        let small = envs - full;
+        (0..envs)
+            .map(|k| {
+                if k < full || min == self.size {
+                    self.size
+                } else {
+                    let j = k - full;
+                    min + (self.size - 1 - min) * j / small.saturating_sub(1).max(1)
+                }
+            })
+            .collect()
+    }
 }
 
 /// One greedy evaluation.
@@ -86,6 +121,34 @@ pub struct EvalPoint {
     pub path_ratio: f64,
     /// Mean episode reward over the last rollouts.
     pub mean_reward: f64,
+}
+
+/// Transitions gathered elsewhere (on a chip, by `rl-online`) with their advantages and returns,
+/// ready for PPO updates.
+#[derive(Debug, Clone, Default)]
+pub struct Rollout {
+    /// Observations, flat, `len` × the observation length.
+    pub obs: Vec<f32>,
+    /// Action taken (index into N, S, E, W).
+    pub actions: Vec<usize>,
+    /// Log-probability of the action under the policy that acted.
+    pub logps: Vec<f32>,
+    /// Advantages (GAE).
+    pub adv: Vec<f32>,
+    /// Value targets.
+    pub ret: Vec<f32>,
+}
+
+impl Rollout {
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
 }
 
 /// A training run's state (resumable from a checkpoint).
@@ -126,11 +189,13 @@ impl Trainer {
     /// A fresh run for `spec` on a `size`×`size` simulated chip.
     pub fn new(spec: TrainSpec, cfg: PpoConfig) -> Self {
         let device = train_device();
-        let profile = Profile::minimal(spec.size, spec.size);
-        let envs = (0..cfg.envs)
-            .map(|k| {
+        let envs = spec
+            .chip_sizes(cfg.envs)
+            .into_iter()
+            .enumerate()
+            .map(|(k, side)| {
                 RoutingEnv::new(
-                    &profile,
+                    &Profile::minimal(side, side),
                     spec.size,
                     spec.wear,
                     spec.channels,
@@ -209,13 +274,21 @@ impl Trainer {
         (a, (exps[a] / total).max(1e-12).ln())
     }
 
-    /// One rollout of `n_steps` × `envs` transitions and `epochs` passes of updates.
+    /// Whether the run is still in its imitation phase.
+    pub fn imitating(&self) -> bool {
+        self.steps_done < self.spec.imitate_steps
+    }
+
+    /// One rollout of `n_steps` × `envs` transitions and `epochs` passes of updates (PPO, or
+    /// cross-entropy to the teacher during the imitation phase).
     pub fn iterate(&mut self) {
+        let imitate = self.imitating();
         let (e, t) = (self.cfg.envs, self.cfg.n_steps);
         let shape = self.envs[0].shape();
         let obs_len = shape.len();
         let n = e * t;
         let mut obs = Vec::with_capacity(n * obs_len);
+        let mut targets: Vec<[f32; ACTIONS]> = Vec::with_capacity(if imitate { n } else { 0 });
         let (mut actions, mut logps, mut values, mut rewards, mut dones) = (
             Vec::with_capacity(n),
             Vec::with_capacity(n),
@@ -235,7 +308,14 @@ impl Trainer {
             let (logits, value) = (to_vec(logits), to_vec(value));
             obs.extend_from_slice(&batch);
             for k in 0..e {
-                let (a, lp) = Self::sample(&mut self.rng, &logits[k * ACTIONS..(k + 1) * ACTIONS]);
+                let (mut a, lp) = Self::sample(&mut self.rng, &logits[k * ACTIONS..(k + 1) * ACTIONS]);
+                if imitate {
+                    let teacher = self.envs[k].teacher();
+                    if self.rng.random_bool(self.cfg.teacher_share) {
+                        a = Self::sample(&mut self.rng, &teacher.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
+                    }
+                    targets.push(teacher);
+                }
                 let s = self.envs[k].step(a);
                 self.running[k] += f64::from(s.reward);
                 if s.done {
@@ -279,7 +359,19 @@ impl Trainer {
                 order.swap(i, j);
             }
             for chunk in order.chunks(self.cfg.batch) {
-                self.update(chunk, &obs, obs_len, shape, &actions, &logps, &adv, &ret);
+                if imitate {
+                    self.imitate(chunk, &obs, obs_len, shape, &targets, &ret);
+                } else {
+                    self.update(chunk, &obs, obs_len, shape, &actions, &logps, &adv, &ret);
+                }
+            }
+            if !imitate
+                && self
+                    .cfg
+                    .target_kl
+                    .is_some_and(|limit| self.approx_kl(&obs, &actions, &logps, shape) > limit)
+            {
+                break;
             }
         }
         if std::env::var("DMFB_PPO_DEBUG").is_ok() {
@@ -359,6 +451,92 @@ impl Trainer {
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));
         self.model = self.optim.step(self.cfg.lr, model, grads);
+    }
+
+    /// `epochs` passes of PPO updates over transitions gathered outside the trainer's own
+    /// environments (their observations must have the trainer's shape).
+    pub fn learn(&mut self, r: &Rollout) {
+        let shape = self.envs[0].shape();
+        let n = r.len();
+        if n == 0 || r.obs.len() != n * shape.len() {
+            return;
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        for _ in 0..self.cfg.epochs {
+            for i in (1..n).rev() {
+                let j = self.rng.random_range(0..=i);
+                order.swap(i, j);
+            }
+            for chunk in order.chunks(self.cfg.batch) {
+                self.update(chunk, &r.obs, shape.len(), shape, &r.actions, &r.logps, &r.adv, &r.ret);
+            }
+            if self
+                .cfg
+                .target_kl
+                .is_some_and(|limit| self.approx_kl(&r.obs, &r.actions, &r.logps, shape) > limit)
+            {
+                break;
+            }
+        }
+        self.steps_done += n as u64;
+    }
+
+    /// Mean of (old − new) log-probability of the taken actions (approximate KL from the
+    /// policy that acted), evaluated in chunks of 256.
+    pub fn approx_kl(&self, obs: &[f32], actions: &[usize], logps: &[f32], shape: super::encode::ObsShape) -> f32 {
+        let plain = Device::flex();
+        let m = self.model.valid();
+        let len = shape.len();
+        let mut total = 0f32;
+        for start in (0..actions.len()).step_by(256) {
+            let end = (start + 256).min(actions.len());
+            let (logits, _) = m.forward(tensor4(
+                obs[start * len..end * len].to_vec(),
+                [end - start, shape.channels, shape.height, shape.width],
+                &plain,
+            ));
+            let l = to_vec(logits);
+            for (k, i) in (start..end).enumerate() {
+                let row = &l[k * ACTIONS..(k + 1) * ACTIONS];
+                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let z: f32 = row.iter().map(|x| (x - max).exp()).sum();
+                total += logps[i] - (row[actions[i]] - max - z.ln());
+            }
+        }
+        total / actions.len().max(1) as f32
+    }
+
+    /// One minibatch of imitation: cross-entropy to the teacher's distribution plus the value
+    /// loss on the rollout's returns (so PPO starts from a fitted critic).
+    fn imitate(
+        &mut self,
+        idx: &[usize],
+        obs: &[f32],
+        obs_len: usize,
+        shape: super::encode::ObsShape,
+        targets: &[[f32; ACTIONS]],
+        ret: &[f32],
+    ) {
+        let b = idx.len();
+        let d = &self.device;
+        let mut o = Vec::with_capacity(b * obs_len);
+        let (mut t, mut r) = (Vec::with_capacity(b * ACTIONS), Vec::with_capacity(b));
+        for &i in idx {
+            o.extend_from_slice(&obs[i * obs_len..(i + 1) * obs_len]);
+            t.extend_from_slice(&targets[i]);
+            r.push(ret[i]);
+        }
+        let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
+        let (logits, value) = self.model.forward(x);
+        let ce = (log_softmax(logits, 1) * tensor2(t, [b, ACTIONS], d))
+            .sum_dim(1)
+            .mean()
+            .neg();
+        let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
+        let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));
+        self.model = self.optim.step(self.cfg.imitate_lr, model, grads);
     }
 
     /// Mean reward of episodes finished since the last call.

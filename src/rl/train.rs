@@ -60,6 +60,17 @@ pub fn train(spec: TrainSpec, cfg: PpoConfig, out: &Path, resume: bool, command:
         }
     }
     bar.finish();
+    if last.path_ratio.is_nan() && last.success == 0.0 {
+        // Nothing was trained in this call (e.g. `--resume` with `--steps` already reached, to
+        // export a run stopped early): score the loaded weights.
+        let (success, path_ratio) = trainer.evaluate(EVAL_TASKS);
+        last = EvalPoint {
+            steps: trainer.steps_done,
+            success,
+            path_ratio,
+            mean_reward: f64::NAN,
+        };
+    }
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
     let sidecar = Sidecar {
         input_shape: [1, spec.channels, spec.size, spec.size],

@@ -1,6 +1,7 @@
 //! Routers: one trait, several planners (`static`, `adaptive`, `oracle`) that propose one move
 //! per droplet per cycle, coordinated so the joint move keeps the fluidic rules.
 
+pub mod online;
 pub mod paths;
 mod planners;
 pub mod rl;
@@ -35,7 +36,7 @@ pub enum RouteError {
 }
 
 /// Names accepted by [`make_router`].
-pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle", "rl", "rl-health"];
+pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle", "rl", "rl-raw", "rl-online", "rl-health"];
 
 /// Where `rl` and `rl-health` look for their default models: `$DMFB_MODELS`, else `models/`
 /// in the working directory, else the `models/` of the source tree the binary was built from.
@@ -70,18 +71,32 @@ pub fn default_model(kind: &str, rows: usize, cols: usize) -> Result<std::path::
     })
 }
 
-/// Builds any router, loading a policy for `rl`/`rl-health` from `model` or the default.
+/// Builds any router, loading a policy for `rl`/`rl-online`/`rl-health` from `model` or the
+/// default; `rl-online` learns in the background without stalling a cycle.
 pub fn make_router_for(
     name: &str,
     model: Option<&std::path::Path>,
     rows: usize,
     cols: usize,
 ) -> Result<Box<dyn Router>, RouteError> {
+    make_router_with(name, model, rows, cols, false)
+}
+
+/// As [`make_router_for`]; with `lockstep`, `rl-online` waits for each PPO update it asks for,
+/// so a headless run is reproducible.
+pub fn make_router_with(
+    name: &str,
+    model: Option<&std::path::Path>,
+    rows: usize,
+    cols: usize,
+    lockstep: bool,
+) -> Result<Box<dyn Router>, RouteError> {
     match name {
-        "rl" | "rl-health" => {
+        "rl" | "rl-raw" | "rl-online" | "rl-health" => {
+            let kind = if name == "rl-health" { "rl-health" } else { "rl" };
             let path = match model {
                 Some(p) => p.to_path_buf(),
-                None => default_model(name, rows, cols)?,
+                None => default_model(kind, rows, cols)?,
             };
             let policy = rl::Policy::load(&path)?;
             if policy.shape.height < rows || policy.shape.width < cols {
@@ -92,6 +107,21 @@ pub fn make_router_for(
                         policy.shape.height, policy.shape.width
                     ),
                 });
+            }
+            if name == "rl-online" {
+                if policy.shape.channels != 3 {
+                    return Err(RouteError::Model {
+                        path: path.display().to_string(),
+                        reason: format!(
+                            "rl-online routes a 3-channel policy, this one has {}",
+                            policy.shape.channels
+                        ),
+                    });
+                }
+                return Ok(Box::new(online::OnlineRlRouter::new(policy, lockstep)?));
+            }
+            if name == "rl-raw" {
+                return Ok(Box::new(rl::RlRouter::raw(policy)));
             }
             Ok(Box::new(rl::RlRouter::new(policy)))
         }
@@ -148,6 +178,23 @@ pub trait Router: Send {
     fn needs_truth(&self) -> bool {
         false
     }
+    /// Where the droplets are after the cycle's moves (destinations as routed): a learning
+    /// router scores its decisions here.
+    fn outcome(&mut self, view: &RouteView) {
+        let _ = view;
+    }
+    /// What online learning has done, for a router that learns (`rl-online`).
+    fn learning(&self) -> Option<online::LearningStats> {
+        None
+    }
+    /// Turns online learning on or off; a router that does not learn says why not.
+    fn set_learning(&mut self, on: bool) -> Result<(), String> {
+        let _ = on;
+        Err(format!(
+            "router '{}' does not learn online (choose rl-online)",
+            self.name()
+        ))
+    }
 }
 
 /// Builds a router by name.
@@ -156,7 +203,7 @@ pub fn make_router(name: &str) -> Result<Box<dyn Router>, RouteError> {
         "static" => Ok(Box::new(StaticRouter::default())),
         "adaptive" => Ok(Box::new(CostRouter::new(HealthSource::Estimate))),
         "oracle" => Ok(Box::new(CostRouter::new(HealthSource::Truth))),
-        "rl" | "rl-health" => Err(RouteError::Unavailable {
+        "rl" | "rl-raw" | "rl-online" | "rl-health" => Err(RouteError::Unavailable {
             router: name.to_string(),
             reason: "it needs a model: use make_router_for".into(),
         }),

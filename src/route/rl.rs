@@ -1,12 +1,17 @@
-//! The `rl` and `rl-health` routers: an ONNX policy run by tract. The model is loaded once
-//! (input fact, optimised, runnable); each cycle every routed droplet's observation is encoded
-//! with the shared encoder (padded to the model's size with blocked cells) and the droplet takes
-//! the highest-scoring legal action. Any ONNX file with the same contract runs: one float input
+//! The `rl`, `rl-raw` and `rl-health` routers: an ONNX policy run by tract. The model is loaded
+//! once (input fact, optimised, runnable); each cycle every routed droplet's observation is
+//! encoded with the shared encoder (padded to the model's size with blocked cells) and the
+//! droplet takes the highest-scoring legal action. `rl` and `rl-health` add a revisit guard:
+//! legal moves are ranked first by how often the droplet already stood on the electrode during
+//! this task (fewest first), then by the policy, so a policy that would oscillate between cells
+//! walks on instead (node counting: every reachable electrode is eventually tried, so the
+//! destination is reached); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
 //! `[1, C, H, W]` (C = 3, or 4 with the wear channel), first output `[1, 4]` logits N, S, E, W.
 
 use super::{DropletView, RouteError, RouteView, Router, coordinate};
-use crate::chip::{Coord, Dir};
+use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::encode::{ObsInput, ObsShape, encode};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tract_onnx::prelude::*;
@@ -104,6 +109,11 @@ impl Policy {
 
     /// Action logits (N, S, E, W) for one encoded observation.
     pub fn logits(&self, obs: &[f32]) -> Result<Vec<f32>, String> {
+        self.evaluate(obs).map(|(l, _)| l)
+    }
+
+    /// Action logits and the state value (second output; 0 for a model without one).
+    pub fn evaluate(&self, obs: &[f32]) -> Result<(Vec<f32>, f32), String> {
         let s = self.shape;
         let input = tract_ndarray::Array4::from_shape_vec((1, s.channels, s.height, s.width), obs.to_vec())
             .map_err(|e| e.to_string())?;
@@ -112,7 +122,58 @@ impl Policy {
             .run(tvec!(Tensor::from(input).into()))
             .map_err(|e| e.to_string())?;
         let view = out[0].to_plain_array_view::<f32>().map_err(|e| e.to_string())?;
-        Ok(view.iter().copied().collect())
+        let value = match out.get(1) {
+            Some(v) => v
+                .to_plain_array_view::<f32>()
+                .map_err(|e| e.to_string())?
+                .iter()
+                .next()
+                .copied()
+                .unwrap_or(0.0),
+            None => 0.0,
+        };
+        Ok((view.iter().copied().collect(), value))
+    }
+}
+
+/// How often each droplet has stood on each electrode during its current task.
+#[derive(Debug, Default, Clone)]
+pub struct RevisitGuard {
+    seen: BTreeMap<DropletId, (Coord, BTreeMap<Coord, u32>)>,
+    /// Decisions where the guard overruled the policy's first choice.
+    pub overrules: u64,
+}
+
+impl RevisitGuard {
+    /// Records where the routed droplets are now; a new destination starts a new task.
+    pub fn observe(&mut self, droplets: &[DropletView]) {
+        self.seen
+            .retain(|id, (dest, _)| droplets.iter().any(|d| d.id == *id && d.dest == Some(*dest)));
+        for d in droplets {
+            if let Some(dest) = d.dest {
+                *self
+                    .seen
+                    .entry(d.id)
+                    .or_insert_with(|| (dest, BTreeMap::new()))
+                    .1
+                    .entry(d.pos)
+                    .or_insert(0) += 1;
+            }
+        }
+    }
+
+    /// `ranked` (best first) reordered by visits this task, fewest first; the sort is stable,
+    /// so equally visited moves keep the policy's order.
+    pub fn order(&mut self, id: DropletId, ranked: Vec<Coord>) -> Vec<Coord> {
+        let Some((_, seen)) = self.seen.get(&id) else {
+            return ranked;
+        };
+        let mut out = ranked.clone();
+        out.sort_by_key(|c| seen.get(c).copied().unwrap_or(0));
+        if out.first() != ranked.first() {
+            self.overrules += 1;
+        }
+        out
     }
 }
 
@@ -122,17 +183,34 @@ pub struct RlRouter {
     policy: Policy,
     name: &'static str,
     obs: Vec<f32>,
+    guard: Option<RevisitGuard>,
 }
 
 impl RlRouter {
-    /// A router named `rl` (3 channels) or `rl-health` (4 channels) over `policy`.
+    /// A router named `rl` (3 channels) or `rl-health` (4 channels) over `policy`, with the
+    /// revisit guard.
     pub fn new(policy: Policy) -> Self {
         let name = if policy.shape.channels > 3 { "rl-health" } else { "rl" };
         Self {
             obs: vec![0.0; policy.shape.len()],
             policy,
             name,
+            guard: Some(RevisitGuard::default()),
         }
+    }
+
+    /// The bare policy (`rl-raw`): the highest-scoring legal action, no revisit guard.
+    pub fn raw(policy: Policy) -> Self {
+        Self {
+            name: "rl-raw",
+            guard: None,
+            ..Self::new(policy)
+        }
+    }
+
+    /// Decisions where the revisit guard overruled the policy (0 for `rl-raw`).
+    pub fn overrules(&self) -> u64 {
+        self.guard.as_ref().map_or(0, |g| g.overrules)
     }
 
     fn candidates(&mut self, view: &RouteView, d: &DropletView) -> Result<Vec<Coord>, RouteError> {
@@ -173,7 +251,11 @@ impl RlRouter {
             })
             .collect();
         ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
-        Ok(ranked.into_iter().map(|(_, t)| t).collect())
+        let ranked: Vec<Coord> = ranked.into_iter().map(|(_, t)| t).collect();
+        Ok(match self.guard.as_mut() {
+            Some(g) => g.order(d.id, ranked),
+            None => ranked,
+        })
     }
 }
 
@@ -183,6 +265,9 @@ impl Router for RlRouter {
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        if let Some(g) = self.guard.as_mut() {
+            g.observe(view.droplets);
+        }
         let mut candidates = Vec::with_capacity(view.droplets.len());
         for d in view.droplets {
             let c = self.candidates(view, d)?;

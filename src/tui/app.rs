@@ -249,6 +249,7 @@ impl App {
             return Vec::new();
         };
         let (running, period, router, nominal) = (snap.running, snap.period_ms, snap.router.clone(), snap.nominal_vpp);
+        let learning = snap.learning;
         let reservoirs = snap.reservoirs.len();
         let first_droplet = snap
             .droplets
@@ -311,12 +312,15 @@ impl App {
                     .map_or(0, |k| (k + 1) % ROUTER_NAMES.len());
                 vec![Command::SetRouter(ROUTER_NAMES[k].to_string())]
             }
-            KeyCode::Char('o') => {
-                self.say(
-                    "online learning refused: no learning router is loaded (the RL router is not part of this build)",
-                );
-                Vec::new()
-            }
+            KeyCode::Char('o') => match learning {
+                Some(l) => vec![Command::SetLearning(!l.enabled)],
+                None => {
+                    self.say(format!(
+                        "online learning refused: router '{router}' does not learn online (R: switch to rl-online)"
+                    ));
+                    Vec::new()
+                }
+            },
             KeyCode::Char('m') => {
                 self.view = match self.view {
                     View::Live => View::Health,

@@ -397,7 +397,12 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
             "tasks {}  cycles/task (last 10) {:.1}",
             st.tasks_completed, mean
         )),
-        Line::from(format!("frame {} sel{}  learning: off", app.manual.len(), repeats)),
+        Line::from(format!(
+            "frame {} sel{}  {}",
+            app.manual.len(),
+            repeats,
+            learning_line(s)
+        )),
     ];
     f.render_widget(Paragraph::new(info).wrap(Wrap { trim: true }), text);
     let data: Vec<u64> = st
@@ -437,4 +442,18 @@ fn draw_help(f: &mut TermFrame, area: Rect) {
         Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" keys (any key closes) ")),
         popup,
     );
+}
+
+/// The online-learning summary: updates swapped in and the recent reward per episode.
+fn learning_line(s: &crate::engine::worker::Snapshot) -> String {
+    match s.learning {
+        None => "learning: off".into(),
+        Some(l) => format!(
+            "learning: {} upd {} ep {} r/ep {:.2}",
+            if l.enabled { "on" } else { "paused" },
+            l.updates,
+            l.episodes,
+            l.recent_reward
+        ),
+    }
 }

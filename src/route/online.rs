@@ -1,0 +1,454 @@
+//! The `rl-online` router, the paper's way of adapting to wear: the `rl` policy routes, every
+//! move it makes on the chip becomes a PPO transition (the paper's rewards, computed from where
+//! the droplet really is next cycle), and a background thread runs PPO updates from the model's
+//! burn checkpoint and hands back a new tract policy, which the router swaps in at the start of
+//! a cycle without waiting for it. In lockstep mode (used by `dmfb eval`, for reproducible
+//! tables) the router waits for each update it has asked for, so results do not depend on timing.
+//! It acts as `rl` does, revisit guard included.
+
+use super::paths::bfs_distances;
+use super::rl::{Policy, RevisitGuard};
+use super::{DropletView, RouteError, RouteView, Router, coordinate};
+use crate::chip::{Coord, Dir, DropletId};
+use crate::rl::encode::{ObsInput, encode};
+use crate::rl::env::{REWARD_ARRIVE, REWARD_CLOSER, REWARD_FARTHER, REWARD_SAME};
+use crate::rl::ppo::{PpoConfig, Rollout, TrainSpec, Trainer};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+
+/// Transitions per PPO update.
+pub const ONLINE_BATCH: usize = 256;
+/// Learning rate of the online updates. Lower than the paper's 2.5e-4: with burn's Adam, 16
+/// minibatch steps at 2.5e-4 moved a trained policy's logits by several units.
+pub const ONLINE_LR: f64 = 5e-5;
+/// Passes over each batch (fewer than offline training: the chip's transitions are few and
+/// correlated, and each pass costs a cycle's worth of compute per transition).
+pub const ONLINE_EPOCHS: usize = 2;
+/// An update stops its epochs once the policy moved this far (mean KL), so a few hundred
+/// transitions from one chip cannot undo what training learned.
+pub const ONLINE_TARGET_KL: f32 = 0.01;
+
+/// What the online learner has done so far (shown by the console).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LearningStats {
+    /// Whether updates are being made.
+    pub enabled: bool,
+    /// PPO updates swapped in.
+    pub updates: u64,
+    /// Transitions recorded on the chip.
+    pub transitions: u64,
+    /// Episodes (tasks) finished while learning.
+    pub episodes: u64,
+    /// Mean reward of the last 20 episodes.
+    pub recent_reward: f64,
+}
+
+/// A decision waiting for its outcome next cycle.
+#[derive(Debug, Clone)]
+struct Pending {
+    obs: Vec<f32>,
+    logps: [f32; 4],
+    action: usize,
+    value: f32,
+    dest: Coord,
+    dist_before: u32,
+}
+
+/// A finished transition of one droplet.
+#[derive(Debug, Clone)]
+struct Transition {
+    obs: Vec<f32>,
+    action: usize,
+    logp: f32,
+    value: f32,
+    reward: f32,
+    done: bool,
+}
+
+/// The router.
+pub struct OnlineRlRouter {
+    policy: Policy,
+    lockstep: bool,
+    enabled: bool,
+    pending: BTreeMap<DropletId, Pending>,
+    trajectories: BTreeMap<DropletId, Vec<Transition>>,
+    recorded: usize,
+    in_flight: bool,
+    to_learner: Option<Sender<Rollout>>,
+    from_learner: Receiver<Result<Policy, String>>,
+    stats: LearningStats,
+    /// Open episodes: the destination and the reward so far.
+    episode_reward: BTreeMap<DropletId, (Coord, f64)>,
+    recent: Vec<f64>,
+    failure: Option<String>,
+    guard: RevisitGuard,
+}
+
+impl std::fmt::Debug for OnlineRlRouter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "OnlineRlRouter({:?}, {:?})", self.policy, self.stats)
+    }
+}
+
+/// The burn checkpoint `dmfb train` writes beside `model` (NAME.ckpt.safetensors).
+pub fn checkpoint_for(model: &Path) -> PathBuf {
+    model.with_extension("ckpt.safetensors")
+}
+
+impl OnlineRlRouter {
+    /// A router over `policy`, learning from the checkpoint beside its file; `lockstep` waits
+    /// for each update.
+    pub fn new(policy: Policy, lockstep: bool) -> Result<Self, RouteError> {
+        let ckpt = checkpoint_for(&policy.path);
+        let bad = |reason: String| RouteError::Model {
+            path: policy.path.display().to_string(),
+            reason,
+        };
+        if !ckpt.exists() {
+            return Err(bad(format!(
+                "rl-online learns from the burn checkpoint beside the model, and {} does not exist",
+                ckpt.display()
+            )));
+        }
+        if policy.shape.height != policy.shape.width {
+            return Err(bad("rl-online needs a square model input".into()));
+        }
+        let (to_learner, batches) = channel::<Rollout>();
+        let (back, from_learner) = channel();
+        let shape = policy.shape;
+        let model = policy.path.clone();
+        std::thread::Builder::new()
+            .name("dmfb-online-ppo".into())
+            .spawn(move || learner(model, ckpt, shape.channels, shape.height, batches, back))
+            .map_err(|e| bad(format!("cannot start the learner thread: {e}")))?;
+        Ok(Self {
+            policy,
+            lockstep,
+            enabled: true,
+            pending: BTreeMap::new(),
+            trajectories: BTreeMap::new(),
+            recorded: 0,
+            in_flight: false,
+            to_learner: Some(to_learner),
+            from_learner,
+            stats: LearningStats {
+                enabled: true,
+                ..Default::default()
+            },
+            episode_reward: BTreeMap::new(),
+            recent: Vec::new(),
+            failure: None,
+            guard: RevisitGuard::default(),
+        })
+    }
+
+    /// What the learner has done.
+    pub fn stats(&self) -> LearningStats {
+        self.stats
+    }
+
+    /// Takes in a finished update, waiting for it in lockstep mode.
+    fn swap_in(&mut self) -> Result<(), RouteError> {
+        if !self.in_flight {
+            return Ok(());
+        }
+        let got = if self.lockstep {
+            self.from_learner.recv().map_err(|_| TryRecvError::Disconnected)
+        } else {
+            self.from_learner.try_recv()
+        };
+        match got {
+            Ok(Ok(policy)) => {
+                self.policy = policy;
+                self.stats.updates += 1;
+                self.in_flight = false;
+            }
+            Ok(Err(_)) | Err(TryRecvError::Disconnected) => {
+                let reason = match got {
+                    Ok(Err(r)) => r,
+                    _ => "the learner thread stopped".into(),
+                };
+                self.failure = Some(reason.clone());
+                self.in_flight = false;
+                self.to_learner = None;
+                return Err(RouteError::Unavailable {
+                    router: "rl-online".into(),
+                    reason: format!("online learning failed: {reason}"),
+                });
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Ends the episodes of droplets that left the chip or were given another destination
+    /// without arriving (an abandoned task): their reward so far joins the episode statistics.
+    fn end_vanished_episodes(&mut self, view: &RouteView) {
+        let gone: Vec<DropletId> = self
+            .episode_reward
+            .iter()
+            .filter(|(id, (dest, _))| !view.droplets.iter().any(|d| d.id == **id && d.dest == Some(*dest)))
+            .map(|(id, _)| *id)
+            .collect();
+        for id in gone {
+            let total = self.episode_reward.remove(&id).map_or(0.0, |(_, t)| t);
+            self.finish_episode(total);
+        }
+    }
+
+    fn finish_episode(&mut self, total: f64) {
+        self.recent.push(total);
+        if self.recent.len() > 20 {
+            self.recent.remove(0);
+        }
+        self.stats.episodes += 1;
+        self.stats.recent_reward = self.recent.iter().sum::<f64>() / self.recent.len() as f64;
+    }
+
+    /// Turns each pending decision into a transition, from where the droplet is now.
+    fn close_pending(&mut self, view: &RouteView) {
+        let pending = std::mem::take(&mut self.pending);
+        for (id, p) in pending {
+            let now = view.droplets.iter().find(|d| d.id == id);
+            let (reward, done) = match now {
+                Some(d) if d.pos == p.dest => (REWARD_ARRIVE, true),
+                Some(d) if d.dest == Some(p.dest) => {
+                    let dist = bfs_distances(view.grid, view.blocked, p.dest);
+                    let after = dist[view.grid.index(d.pos)];
+                    let r = match after.cmp(&p.dist_before) {
+                        std::cmp::Ordering::Less => REWARD_CLOSER,
+                        std::cmp::Ordering::Equal => REWARD_SAME,
+                        std::cmp::Ordering::Greater => REWARD_FARTHER,
+                    };
+                    (r, false)
+                }
+                // The droplet left the chip or was given another destination: the episode ends.
+                _ => (REWARD_SAME, true),
+            };
+            let (_, total) = self.episode_reward.entry(id).or_insert((p.dest, 0.0));
+            *total += f64::from(reward);
+            if done {
+                let t = self.episode_reward.remove(&id).map_or(0.0, |(_, t)| t);
+                self.finish_episode(t);
+            }
+            self.trajectories.entry(id).or_default().push(Transition {
+                obs: p.obs,
+                action: p.action,
+                logp: p.logps[p.action],
+                value: p.value,
+                reward,
+                done,
+            });
+            self.recorded += 1;
+            self.stats.transitions += 1;
+        }
+    }
+
+    /// Sends the recorded transitions (GAE per droplet, bootstrapped from the value of its new
+    /// pending decision) to the learner.
+    fn flush(&mut self) {
+        let cfg = PpoConfig::default();
+        let mut batch = Rollout::default();
+        for (id, steps) in std::mem::take(&mut self.trajectories) {
+            let mut next_v = self.pending.get(&id).map_or(0.0, |p| p.value);
+            let mut next_adv = 0f32;
+            let start = batch.len();
+            let mut adv = vec![0f32; steps.len()];
+            for (k, s) in steps.iter().enumerate().rev() {
+                let live = if s.done { 0.0 } else { 1.0 };
+                let delta = s.reward + cfg.gamma * next_v * live - s.value;
+                next_adv = delta + cfg.gamma * cfg.lambda * live * next_adv;
+                adv[k] = next_adv;
+                next_v = s.value;
+            }
+            for (s, a) in steps.into_iter().zip(adv) {
+                batch.obs.extend_from_slice(&s.obs);
+                batch.actions.push(s.action);
+                batch.logps.push(s.logp);
+                batch.adv.push(a);
+                batch.ret.push(a + s.value);
+            }
+            debug_assert!(batch.len() >= start);
+        }
+        self.recorded = 0;
+        if let Some(tx) = &self.to_learner {
+            if tx.send(batch).is_ok() {
+                self.in_flight = true;
+            } else {
+                self.to_learner = None;
+            }
+        }
+    }
+
+    fn rank(&self, view: &RouteView, d: &DropletView) -> Result<(Vec<Coord>, Option<Pending>), RouteError> {
+        let Some(dest) = d.dest.filter(|g| *g != d.pos) else {
+            return Ok((Vec::new(), None));
+        };
+        let grid = view.grid;
+        let shape = self.policy.shape;
+        if grid.rows() > shape.height || grid.cols() > shape.width {
+            return Err(RouteError::Unavailable {
+                router: "rl-online".into(),
+                reason: format!(
+                    "the model {} serves chips up to {}x{}, this chip is {}x{}",
+                    self.policy.path.display(),
+                    shape.height,
+                    shape.width,
+                    grid.rows(),
+                    grid.cols()
+                ),
+            });
+        }
+        let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
+        let input = ObsInput {
+            grid,
+            blocked: view.blocked,
+            droplet: d.pos,
+            dest,
+            others: &others,
+            health: None,
+        };
+        let mut obs = vec![0.0; shape.len()];
+        encode(&input, shape, &mut obs);
+        let (logits, value) = self.policy.evaluate(&obs).map_err(|e| RouteError::Model {
+            path: self.policy.path.display().to_string(),
+            reason: e,
+        })?;
+        let mut ranked: Vec<(f32, Coord)> = Dir::ALL
+            .iter()
+            .filter_map(|dir| {
+                let t = d.pos.step(*dir)?;
+                (grid.is_electrode(t) && !view.blocked[grid.index(t)]).then_some((logits[dir.index()], t))
+            })
+            .collect();
+        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let dist = bfs_distances(grid, view.blocked, dest);
+        // Log-softmax over all four logits, as the trainer's policy.
+        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let z = logits.iter().map(|l| (l - max).exp()).sum::<f32>().ln() + max;
+        let mut logps = [0f32; 4];
+        for (k, l) in logits.iter().take(4).enumerate() {
+            logps[k] = l - z;
+        }
+        let pending = Pending {
+            obs,
+            logps,
+            action: 0,
+            value,
+            dest,
+            dist_before: dist[grid.index(d.pos)],
+        };
+        Ok((ranked.into_iter().map(|(_, t)| t).collect(), Some(pending)))
+    }
+}
+
+impl Router for OnlineRlRouter {
+    fn name(&self) -> &str {
+        "rl-online"
+    }
+
+    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        self.swap_in()?;
+        self.end_vanished_episodes(view);
+        self.guard.observe(view.droplets);
+        let mut candidates = Vec::with_capacity(view.droplets.len());
+        let mut decisions = Vec::with_capacity(view.droplets.len());
+        for d in view.droplets {
+            let (c, p) = self.rank(view, d)?;
+            candidates.push(self.guard.order(d.id, c));
+            decisions.push(p);
+        }
+        let moves = coordinate(view.droplets, &candidates);
+        if self.enabled {
+            for ((d, m), p) in view.droplets.iter().zip(&moves).zip(decisions) {
+                let (Some(to), Some(mut p)) = (m, p) else { continue };
+                let Some(dir) = Dir::ALL.iter().position(|dir| d.pos.step(*dir) == Some(*to)) else {
+                    continue;
+                };
+                p.action = dir;
+                self.pending.insert(d.id, p);
+            }
+            if self.recorded >= ONLINE_BATCH && !self.in_flight && self.to_learner.is_some() {
+                self.flush();
+            } else if self.in_flight && self.recorded >= 4 * ONLINE_BATCH {
+                // The learner is behind (background mode): keep the freshest transitions only.
+                self.trajectories.clear();
+                self.recorded = 0;
+            }
+        }
+        Ok(moves)
+    }
+
+    fn outcome(&mut self, view: &RouteView) {
+        if self.enabled {
+            self.close_pending(view);
+        } else {
+            self.pending.clear();
+        }
+    }
+
+    fn learning(&self) -> Option<LearningStats> {
+        Some(self.stats)
+    }
+
+    fn set_learning(&mut self, on: bool) -> Result<(), String> {
+        self.enabled = on;
+        self.stats.enabled = on;
+        if !on {
+            self.pending.clear();
+            self.trajectories.clear();
+            self.recorded = 0;
+        }
+        Ok(())
+    }
+}
+
+/// The learner thread: PPO from the checkpoint on each batch, exported and reloaded through
+/// tract; runs until the router is dropped.
+fn learner(
+    model: PathBuf,
+    ckpt: PathBuf,
+    channels: usize,
+    size: usize,
+    batches: Receiver<Rollout>,
+    back: Sender<Result<Policy, String>>,
+) {
+    let spec = TrainSpec {
+        size,
+        channels,
+        wear: crate::rl::env::WearMode::Healthy,
+        steps: 0,
+        seed: 1,
+        eval_every: u64::MAX,
+        imitate_steps: 0,
+        min_chip: size,
+    };
+    let cfg = PpoConfig {
+        envs: 1,
+        batch: 64,
+        epochs: ONLINE_EPOCHS,
+        lr: ONLINE_LR,
+        target_kl: Some(ONLINE_TARGET_KL),
+        ..PpoConfig::default()
+    };
+    let mut trainer = Trainer::new(spec, cfg);
+    if let Err(e) = trainer.resume(&ckpt) {
+        let _ = back.send(Err(e));
+        return;
+    }
+    let file = std::env::temp_dir().join(format!("dmfb-online-{}-{:p}.onnx", std::process::id(), &trainer));
+    for batch in batches {
+        trainer.learn(&batch);
+        let result = crate::rl::export::export_onnx(trainer.model(), channels, size, &file)
+            .and_then(|()| Policy::load(&file).map_err(|e| e.to_string()))
+            .map(|mut p| {
+                p.path = model.clone();
+                p
+            });
+        let _ = std::fs::remove_file(&file);
+        if back.send(result).is_err() {
+            return;
+        }
+    }
+}

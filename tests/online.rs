@@ -1,0 +1,208 @@
+//! Online learning (`rl-online`): transitions from the engine's cycles feed PPO updates on a
+//! background thread and new weights are swapped in; lockstep runs are reproducible; learning
+//! can be paused; the console shows it and toggles it with `o`. Imitation lowers the
+//! cross-entropy to the teacher.
+
+use burn::prelude::*;
+use dmfb::board::SimChip;
+use dmfb::engine::Engine;
+use dmfb::engine::worker::{self, Command};
+use dmfb::profile::Profile;
+use dmfb::rl::env::{RoutingEnv, WearMode};
+use dmfb::rl::export::export_onnx;
+use dmfb::rl::policy::PolicyNet;
+use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::route::make_router_with;
+use dmfb::route::online::ONLINE_BATCH;
+use dmfb::sim::Simulator;
+use dmfb::sim::tasks::TaskGenerator;
+use dmfb::tui::app::App;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use std::time::{Duration, Instant};
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("dmfb-online-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+fn spec(size: usize, steps: u64, imitate_steps: u64) -> TrainSpec {
+    TrainSpec {
+        size,
+        channels: 3,
+        wear: WearMode::Healthy,
+        steps,
+        seed: 4,
+        eval_every: steps.max(1),
+        imitate_steps,
+        min_chip: size,
+    }
+}
+
+/// A 5×5 model (fresh weights) with its checkpoint, as `dmfb train` leaves them.
+fn model(name: &str) -> std::path::PathBuf {
+    let onnx = temp(&format!("{name}.onnx"));
+    let t = Trainer::new(spec(5, 0, 0), PpoConfig::default());
+    export_onnx(t.model(), 3, 5, &onnx).expect("export");
+    t.checkpoint(&onnx.with_extension("ckpt.safetensors"))
+        .expect("checkpoint");
+    onnx
+}
+
+fn engine(model: &std::path::Path, lockstep: bool) -> (Engine, SimChip, Profile) {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim-5x5.toml")).expect("profile");
+    let profile = Profile::from_toml(&text, "sim-5x5.toml").expect("profile");
+    let chip = SimChip::new(Simulator::new(&profile, 9));
+    let router = make_router_with("rl-online", Some(model), 5, 5, lockstep).expect("router");
+    let e = Engine::new(profile.clone(), Box::new(chip.clone()), Box::new(chip.clone()), router).expect("engine");
+    (e, chip, profile)
+}
+
+/// Runs seeded tasks (capped at 40 cycles each) and returns each task's cycles.
+fn run_tasks(e: &mut Engine, chip: &SimChip, profile: &Profile, tasks: usize) -> Vec<u64> {
+    let mut tasks_gen = TaskGenerator::new(profile.grid(), e.blocked().to_vec(), 17);
+    let mut out = Vec::new();
+    for _ in 0..tasks {
+        let task = tasks_gen.next_task();
+        chip.lock().clear_droplets();
+        chip.lock().place(task.start).expect("place");
+        e.set_task_modules(task.modules.clone());
+        e.resync().expect("resync");
+        let id = e.droplets()[0].id;
+        e.route(id, task.dest).expect("route");
+        let mut cycles = 0;
+        while cycles < 40 {
+            cycles += 1;
+            if e.step().expect("step").arrived.contains(&id) {
+                break;
+            }
+        }
+        out.push(cycles);
+    }
+    out
+}
+
+#[test]
+fn chip_transitions_become_ppo_updates_and_lockstep_runs_repeat() {
+    let m = model("lockstep");
+    let (mut a, chip_a, profile) = engine(&m, true);
+    // Run tasks until two updates have been swapped in (a fresh policy with the revisit guard
+    // arrives in a few cycles, so the count of tasks this takes varies with the weights).
+    let mut cycles_a = Vec::new();
+    while a.learning().is_some_and(|s| s.updates < 2) && cycles_a.len() < 400 {
+        cycles_a.extend(run_tasks(&mut a, &chip_a, &profile, 10));
+    }
+    let tasks = cycles_a.len();
+    let stats = a.learning().expect("rl-online reports learning");
+    assert!(stats.enabled);
+    assert!(stats.transitions >= ONLINE_BATCH as u64, "{stats:?}");
+    assert!(stats.updates >= 1, "no update swapped in: {stats:?}");
+    assert!(stats.episodes as usize >= tasks - 1, "{stats:?}");
+    let (mut b, chip_b, _) = engine(&m, true);
+    let mut cycles_b = Vec::new();
+    while cycles_b.len() < tasks {
+        cycles_b.extend(run_tasks(&mut b, &chip_b, &profile, 10));
+    }
+    assert_eq!(cycles_a, cycles_b, "lockstep learning is reproducible");
+    assert_eq!(b.learning().map(|s| s.updates), Some(stats.updates));
+}
+
+#[test]
+fn paused_learning_records_nothing_and_other_routers_refuse() {
+    let m = model("paused");
+    let (mut e, chip, profile) = engine(&m, true);
+    e.set_learning(false).expect("pause");
+    run_tasks(&mut e, &chip, &profile, 10);
+    let s = e.learning().expect("stats");
+    assert!(!s.enabled);
+    assert_eq!((s.transitions, s.updates), (0, 0));
+    e.set_router(dmfb::route::make_router("adaptive").expect("adaptive"))
+        .expect("switch");
+    let err = e.set_learning(true).expect_err("adaptive does not learn");
+    assert!(err.contains("adaptive") && err.contains("rl-online"), "{err}");
+    assert!(e.learning().is_none());
+}
+
+#[test]
+fn rl_online_without_a_checkpoint_is_a_clear_error() {
+    let onnx = temp("bare.onnx");
+    let net = PolicyNet::new(3, 5, &Device::flex());
+    export_onnx(&net, 3, 5, &onnx).expect("export");
+    let Err(err) = make_router_with("rl-online", Some(&onnx), 5, 5, false) else {
+        panic!("rl-online started without a checkpoint");
+    };
+    let text = err.to_string();
+    assert!(
+        text.contains("ckpt.safetensors") && text.contains("does not exist"),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_console_shows_online_learning_and_o_toggles_it() {
+    let m = model("console");
+    let (e, _, _) = engine(&m, false);
+    let handle = worker::spawn(e, 10);
+    let mut app = App::new(false);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let wait = |app: &mut App, done: &dyn Fn(&App) -> bool| {
+        while !done(app) {
+            assert!(Instant::now() < deadline, "timed out; log: {:?}", app.log);
+            if let Ok(t) = handle.telemetry.recv_timeout(Duration::from_millis(100)) {
+                app.on_telemetry(t);
+            }
+        }
+    };
+    wait(&mut app, &|a| a.snap.as_ref().is_some_and(|s| s.learning.is_some()));
+    assert!(app.snap.as_ref().and_then(|s| s.learning).is_some_and(|l| l.enabled));
+    for c in app.on_key(KeyEvent::new(KeyCode::Char('o'), KeyModifiers::NONE)) {
+        assert_eq!(c, Command::SetLearning(false));
+        handle.send(c).expect("send");
+    }
+    wait(&mut app, &|a| {
+        a.snap.as_ref().and_then(|s| s.learning).is_some_and(|l| !l.enabled)
+    });
+    assert!(
+        app.log.iter().any(|l| l.contains("online learning paused")),
+        "{:?}",
+        app.log
+    );
+}
+
+#[test]
+fn imitation_lowers_the_cross_entropy_to_the_teacher() {
+    // Mean −Σ teacher·log π over 200 fixed states (uniform π gives ln 4 ≈ 1.386).
+    let cross_entropy = |t: &Trainer| {
+        let net = t.model().valid();
+        let mut env = RoutingEnv::new(&Profile::minimal(5, 5), 5, WearMode::Healthy, 3, 77);
+        let mut total = 0f64;
+        for _ in 0..200 {
+            env.reset();
+            let obs = Tensor::<4>::from_data(
+                burn::tensor::TensorData::new(env.observation().to_vec(), [1, 3, 5, 5]),
+                &Device::flex(),
+            );
+            let l: Vec<f32> = net.forward(obs).0.into_data().try_into_vec().expect("logits");
+            let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let z = l.iter().map(|x| (x - max).exp()).sum::<f32>().ln() + max;
+            total -= env
+                .teacher()
+                .iter()
+                .zip(&l)
+                .map(|(p, x)| f64::from(p * (x - z)))
+                .sum::<f64>();
+        }
+        total / 200.0
+    };
+    let cfg = PpoConfig {
+        imitate_lr: 3e-3,
+        ..PpoConfig::default()
+    };
+    let mut t = Trainer::new(spec(5, 4096, 4096), cfg);
+    let before = cross_entropy(&t);
+    while t.imitating() {
+        t.iterate();
+    }
+    let after = cross_entropy(&t);
+    assert!(after < before - 0.05, "cross-entropy {before:.3} -> {after:.3}");
+}
