@@ -2,9 +2,11 @@
 //! learned only from observed move outcomes (the chip cannot report its wear).
 //!
 //! The posterior is a mixture over wear hypotheses for each electrode: "healthy" (success
-//! ≈ 1 at any count) or "degrading with factor τ" for τ on a grid over the paper's fitted range,
+//! ≈ 1 at any count), "degrading with factor τ" for τ on a grid over the paper's fitted range,
 //! following the charge-trapping law d(n) = τ^(2n/c) with c = 500 (Dong et al., fitted in the
-//! paper). Each observed move reweights the hypotheses by the likelihood of its outcome at the
+//! paper), or — with a small prior — "weak from the start" at a constant success rate (a lowered
+//! drive voltage, a fabrication defect), so two quick failures on a fresh electrode mark it weak
+//! instead of being blamed on chance. Each observed move reweights the hypotheses by the likelihood of its outcome at the
 //! electrode's count at that time, so the estimate both learns from failures and anticipates
 //! wear from the counts the console itself caused.
 
@@ -16,11 +18,16 @@ pub const TAU_GRID: [f64; 5] = [0.5, 0.55, 0.6, 0.65, 0.7];
 pub const WEAR_C: f64 = 500.0;
 /// Prior probability that an electrode degrades at all.
 pub const PRIOR_DEGRADING: f64 = 0.5;
+/// Constant success rates of the "weak from the start" hypotheses.
+pub const WEAK_GRID: [f64; 4] = [0.2, 0.4, 0.6, 0.8];
+/// Prior probability that an electrode is weak from the start (small: it must take more than
+/// one failure to believe it).
+pub const PRIOR_WEAK: f64 = 0.004;
 /// Success probability is clamped into [SLIP, 1 − SLIP]: real moves fail now and then for other
 /// reasons, and no single outcome may rule a hypothesis out for good.
 pub const SLIP: f64 = 0.01;
 
-const HYPOTHESES: usize = TAU_GRID.len() + 1;
+const HYPOTHESES: usize = 1 + TAU_GRID.len() + WEAK_GRID.len();
 
 /// Health estimate of every electrode of one chip.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,8 +44,10 @@ pub struct HealthEstimate {
 fn success_prob(h: usize, n: u64) -> f64 {
     let p = if h == 0 {
         1.0
-    } else {
+    } else if h <= TAU_GRID.len() {
         TAU_GRID[h - 1].powf(2.0 * n as f64 / WEAR_C)
+    } else {
+        WEAK_GRID[h - 1 - TAU_GRID.len()]
     };
     p.clamp(SLIP, 1.0 - SLIP)
 }
@@ -49,9 +58,11 @@ impl HealthEstimate {
         let prior: Vec<f64> = (0..HYPOTHESES)
             .map(|h| {
                 if h == 0 {
-                    (1.0 - PRIOR_DEGRADING).ln()
-                } else {
+                    (1.0 - PRIOR_DEGRADING - PRIOR_WEAK).ln()
+                } else if h <= TAU_GRID.len() {
                     (PRIOR_DEGRADING / TAU_GRID.len() as f64).ln()
+                } else {
+                    (PRIOR_WEAK / WEAK_GRID.len() as f64).ln()
                 }
             })
             .collect();
@@ -148,7 +159,23 @@ mod tests {
     #[test]
     fn a_fresh_electrode_is_believed_healthy() {
         let h = HealthEstimate::new(1);
-        assert!((h.mean(0) - (1.0 - SLIP)).abs() < 1e-12, "{}", h.mean(0));
+        let weak: f64 = WEAK_GRID.iter().sum::<f64>() / WEAK_GRID.len() as f64;
+        let expected = (1.0 - PRIOR_WEAK) * (1.0 - SLIP) + PRIOR_WEAK * weak;
+        assert!((h.mean(0) - expected).abs() < 1e-12, "{}", h.mean(0));
+        assert!(h.mean(0) > 0.985);
+    }
+
+    #[test]
+    fn two_quick_failures_on_a_fresh_electrode_mark_it_weak_one_does_not() {
+        let mut h = HealthEstimate::new(1);
+        h.record_move(0, false);
+        assert!(h.mean(0) > 0.85, "one failure may be chance: {}", h.mean(0));
+        h.record_move(0, false);
+        assert!(h.mean(0) < 0.6, "two failures at count 0: weak: {}", h.mean(0));
+        for _ in 0..20 {
+            h.record_move(0, true);
+        }
+        assert!(h.mean(0) > 0.9, "20 successes restore it: {}", h.mean(0));
     }
 
     #[test]
