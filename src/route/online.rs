@@ -7,7 +7,7 @@
 //! It acts as `rl` does, revisit guard included.
 
 use super::paths::bfs_distances;
-use super::rl::{Policy, RevisitGuard};
+use super::rl::{Policy, RevisitGuard, legal_by_logit};
 use super::{DropletView, RouteError, RouteView, Router, coordinate};
 use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::encode::{ObsInput, encode};
@@ -315,14 +315,7 @@ impl OnlineRlRouter {
             path: self.policy.path.display().to_string(),
             reason: e,
         })?;
-        let mut ranked: Vec<(f32, Coord)> = Dir::ALL
-            .iter()
-            .filter_map(|dir| {
-                let t = d.pos.step(*dir)?;
-                (grid.is_electrode(t) && !view.blocked[grid.index(t)]).then_some((logits[dir.index()], t))
-            })
-            .collect();
-        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let ranked = legal_by_logit(view, d.pos, &logits);
         let dist = bfs_distances(grid, view.blocked, dest);
         // Log-softmax over all four logits, as the trainer's policy.
         let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -339,7 +332,7 @@ impl OnlineRlRouter {
             dest,
             dist_before: dist[grid.index(d.pos)],
         };
-        Ok((ranked.into_iter().map(|(_, t)| t).collect(), Some(pending)))
+        Ok((ranked, Some(pending)))
     }
 }
 

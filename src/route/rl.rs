@@ -177,6 +177,20 @@ impl RevisitGuard {
     }
 }
 
+/// The legal moves from `pos` (onto an electrode, not blocked), best logit first.
+pub fn legal_by_logit(view: &RouteView, pos: Coord, logits: &[f32]) -> Vec<Coord> {
+    let grid = view.grid;
+    let mut ranked: Vec<(f32, Coord)> = Dir::ALL
+        .iter()
+        .filter_map(|dir| {
+            let t = pos.step(*dir)?;
+            (grid.is_electrode(t) && !view.blocked[grid.index(t)]).then_some((logits[dir.index()], t))
+        })
+        .collect();
+    ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+    ranked.into_iter().map(|(_, t)| t).collect()
+}
+
 /// The router over a policy.
 #[derive(Debug)]
 pub struct RlRouter {
@@ -243,15 +257,7 @@ impl RlRouter {
         };
         encode(&input, self.policy.shape, &mut self.obs);
         let logits = self.policy.logits(&self.obs).map_err(|e| bad(&self.policy.path, e))?;
-        let mut ranked: Vec<(f32, Coord)> = Dir::ALL
-            .iter()
-            .filter_map(|dir| {
-                let t = d.pos.step(*dir)?;
-                (grid.is_electrode(t) && !view.blocked[grid.index(t)]).then_some((logits[dir.index()], t))
-            })
-            .collect();
-        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let ranked: Vec<Coord> = ranked.into_iter().map(|(_, t)| t).collect();
+        let ranked = legal_by_logit(view, d.pos, &logits);
         Ok(match self.guard.as_mut() {
             Some(g) => g.order(d.id, ranked),
             None => ranked,
