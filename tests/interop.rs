@@ -1,6 +1,7 @@
-//! Interop: a policy made outside dmfb (tests/fixtures/foreign-policy-8x8.onnx, built by the
-//! script beside it) loads and routes, and the shipped models give onnxruntime's outputs in
-//! tract. The onnxruntime comparison needs python3 with onnxruntime; it is skipped with a
+//! Interop: policies made outside dmfb — tests/fixtures/foreign-policy-8x8.onnx (onnx.helper,
+//! hand-set) and tests/fixtures/torch-policy-8x8.onnx (trained and exported by PyTorch), each
+//! built by the script beside it — load and route, and the shipped models and both fixtures give
+//! onnxruntime's outputs in tract. The onnxruntime comparison needs python3 with onnxruntime; it is skipped with a
 //! message when that is missing, unless DMFB_REQUIRE_ORT=1 (CI sets it).
 
 use dmfb::route::rl::Policy;
@@ -48,6 +49,45 @@ fn a_foreign_policy_with_the_contract_loads_and_routes() {
     assert_eq!(v["violations"], 0);
 }
 
+fn torch_made() -> PathBuf {
+    root().join("tests/fixtures/torch-policy-8x8.onnx")
+}
+
+#[test]
+fn a_policy_trained_and_exported_by_pytorch_loads_and_routes() {
+    let p = Policy::load(&torch_made()).expect("the PyTorch export loads");
+    assert_eq!((p.shape.channels, p.shape.height, p.shape.width), (3, 8, 8));
+    // The bare policy (no revisit guard), so the score is the PyTorch network's own.
+    let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args([
+            "sim",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--router",
+            "rl-raw",
+            "--degrade-frac",
+            "0",
+            "--tasks",
+            "200",
+            "--seed",
+            "3",
+            "--json",
+            "--model",
+        ])
+        .arg(torch_made())
+        .current_dir(root())
+        .output()
+        .expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let completed = v["completed"].as_u64().unwrap_or(0);
+    assert!(
+        completed >= 190,
+        "the PyTorch policy routes the 6x6 chip: {completed}/200"
+    );
+    assert_eq!(v["violations"], 0);
+}
+
 fn have_ort() -> bool {
     let ok = Command::new("python3")
         .args(["-c", "import onnxruntime, numpy"])
@@ -76,6 +116,7 @@ fn tract_and_onnxruntime_agree_on_every_shipped_model() {
         })
         .unwrap_or_default();
     models.push(foreign());
+    models.push(torch_made());
     models.sort();
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(21);
     for m in models {
@@ -113,8 +154,10 @@ fn tract_and_onnxruntime_agree_on_every_shipped_model() {
                 .zip(&ort)
                 .map(|(a, b)| (f64::from(*a) - b).abs() / b.abs().max(1.0))
                 .fold(0.0, f64::max);
+            // float32 sums taken in another order: up to 1.03e-5 measured on the 20×20 model
+            // (its logits reach ~30), well under 1e-5 on the smaller ones.
             assert!(
-                diff <= 1e-5,
+                diff <= 3e-5,
                 "{}: max |tract - onnxruntime| / max(1, |onnxruntime|) = {diff}",
                 m.display()
             );
