@@ -17,30 +17,36 @@ fn foreign() -> PathBuf {
     root().join("tests/fixtures/foreign-policy-8x8.onnx")
 }
 
-#[test]
-fn a_foreign_policy_with_the_contract_loads_and_routes() {
-    let p = Policy::load(&foreign()).expect("foreign model loads");
-    assert_eq!((p.shape.channels, p.shape.height, p.shape.width), (3, 8, 8));
+/// `dmfb sim` on the fabricated 6×6 chip (healthy) with `router` over `model`: its JSON.
+fn route_6x6(router: &str, model: &Path, tasks: &str, extra: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
         .args([
             "sim",
             "--profile",
             "profiles/fabricated-6x6.toml",
             "--router",
-            "rl",
+            router,
             "--degrade-frac",
             "0",
             "--tasks",
-            "100",
+            tasks,
             "--json",
-            "--model",
         ])
-        .arg(foreign())
+        .args(extra)
+        .arg("--model")
+        .arg(model)
         .current_dir(root())
         .output()
         .expect("run");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    serde_json::from_slice(&out.stdout).expect("json")
+}
+
+#[test]
+fn a_foreign_policy_with_the_contract_loads_and_routes() {
+    let p = Policy::load(&foreign()).expect("foreign model loads");
+    assert_eq!((p.shape.channels, p.shape.height, p.shape.width), (3, 8, 8));
+    let v = route_6x6("rl", &foreign(), "100", &[]);
     let completed = v["completed"].as_u64().unwrap_or(0);
     assert!(
         completed >= 90,
@@ -58,28 +64,7 @@ fn a_policy_trained_and_exported_by_pytorch_loads_and_routes() {
     let p = Policy::load(&torch_made()).expect("the PyTorch export loads");
     assert_eq!((p.shape.channels, p.shape.height, p.shape.width), (3, 8, 8));
     // The bare policy (no revisit guard), so the score is the PyTorch network's own.
-    let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
-        .args([
-            "sim",
-            "--profile",
-            "profiles/fabricated-6x6.toml",
-            "--router",
-            "rl-raw",
-            "--degrade-frac",
-            "0",
-            "--tasks",
-            "200",
-            "--seed",
-            "3",
-            "--json",
-            "--model",
-        ])
-        .arg(torch_made())
-        .current_dir(root())
-        .output()
-        .expect("run");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let v = route_6x6("rl-raw", &torch_made(), "200", &["--seed", "3"]);
     let completed = v["completed"].as_u64().unwrap_or(0);
     assert!(
         completed >= 190,

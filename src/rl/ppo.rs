@@ -354,10 +354,7 @@ impl Trainer {
         }
         let mut order: Vec<usize> = (0..n).collect();
         for _ in 0..self.cfg.epochs {
-            for i in (1..n).rev() {
-                let j = self.rng.random_range(0..=i);
-                order.swap(i, j);
-            }
+            self.shuffle(&mut order);
             for chunk in order.chunks(self.cfg.batch) {
                 if imitate {
                     self.imitate(chunk, &obs, obs_len, shape, &targets, &ret);
@@ -453,6 +450,14 @@ impl Trainer {
         self.model = self.optim.step(self.cfg.lr, model, grads);
     }
 
+    /// Shuffles minibatch indices in place (Fisher–Yates on the trainer's seeded RNG).
+    fn shuffle(&mut self, order: &mut [usize]) {
+        for i in (1..order.len()).rev() {
+            let j = self.rng.random_range(0..=i);
+            order.swap(i, j);
+        }
+    }
+
     /// `epochs` passes of PPO updates over transitions gathered outside the trainer's own
     /// environments (their observations must have the trainer's shape).
     pub fn learn(&mut self, r: &Rollout) {
@@ -463,10 +468,7 @@ impl Trainer {
         }
         let mut order: Vec<usize> = (0..n).collect();
         for _ in 0..self.cfg.epochs {
-            for i in (1..n).rev() {
-                let j = self.rng.random_range(0..=i);
-                order.swap(i, j);
-            }
+            self.shuffle(&mut order);
             for chunk in order.chunks(self.cfg.batch) {
                 self.update(chunk, &r.obs, shape.len(), shape, &r.actions, &r.logps, &r.adv, &r.ret);
             }

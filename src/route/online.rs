@@ -7,10 +7,9 @@
 //! It acts as `rl` does, revisit guard included.
 
 use super::paths::bfs_distances;
-use super::rl::{Policy, RevisitGuard, legal_by_logit};
+use super::rl::{Policy, RevisitGuard, encode_droplet, legal_by_logit};
 use super::{DropletView, RouteError, RouteView, Router, coordinate};
 use crate::chip::{Coord, Dir, DropletId};
-use crate::rl::encode::{ObsInput, encode};
 use crate::rl::env::{REWARD_ARRIVE, REWARD_CLOSER, REWARD_FARTHER, REWARD_SAME};
 use crate::rl::ppo::{PpoConfig, Rollout, TrainSpec, Trainer};
 use std::collections::BTreeMap;
@@ -286,31 +285,8 @@ impl OnlineRlRouter {
             return Ok((Vec::new(), None));
         };
         let grid = view.grid;
-        let shape = self.policy.shape;
-        if grid.rows() > shape.height || grid.cols() > shape.width {
-            return Err(RouteError::Unavailable {
-                router: "rl-online".into(),
-                reason: format!(
-                    "the model {} serves chips up to {}x{}, this chip is {}x{}",
-                    self.policy.path.display(),
-                    shape.height,
-                    shape.width,
-                    grid.rows(),
-                    grid.cols()
-                ),
-            });
-        }
-        let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
-        let input = ObsInput {
-            grid,
-            blocked: view.blocked,
-            droplet: d.pos,
-            dest,
-            others: &others,
-            health: None,
-        };
-        let mut obs = vec![0.0; shape.len()];
-        encode(&input, shape, &mut obs);
+        let mut obs = vec![0.0; self.policy.shape.len()];
+        encode_droplet(&self.policy, "rl-online", view, d, dest, None, &mut obs)?;
         let (logits, value) = self.policy.evaluate(&obs).map_err(|e| RouteError::Model {
             path: self.policy.path.display().to_string(),
             reason: e,

@@ -177,6 +177,44 @@ impl RevisitGuard {
     }
 }
 
+/// Encodes droplet `d`'s observation (heading for `dest`, the other droplets' keep-out blocked)
+/// into `out` at the policy's size; a chip larger than the model is an error naming `router`.
+pub fn encode_droplet(
+    policy: &Policy,
+    router: &str,
+    view: &RouteView,
+    d: &DropletView,
+    dest: Coord,
+    health: Option<&[f64]>,
+    out: &mut [f32],
+) -> Result<(), RouteError> {
+    let (grid, shape) = (view.grid, policy.shape);
+    if grid.rows() > shape.height || grid.cols() > shape.width {
+        return Err(RouteError::Unavailable {
+            router: router.into(),
+            reason: format!(
+                "the model {} serves chips up to {}x{}, this chip is {}x{}",
+                policy.path.display(),
+                shape.height,
+                shape.width,
+                grid.rows(),
+                grid.cols()
+            ),
+        });
+    }
+    let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
+    let input = ObsInput {
+        grid,
+        blocked: view.blocked,
+        droplet: d.pos,
+        dest,
+        others: &others,
+        health,
+    };
+    encode(&input, shape, out);
+    Ok(())
+}
+
 /// The legal moves from `pos` (onto an electrode, not blocked), best logit first.
 pub fn legal_by_logit(view: &RouteView, pos: Coord, logits: &[f32]) -> Vec<Coord> {
     let grid = view.grid;
@@ -231,31 +269,8 @@ impl RlRouter {
         let Some(dest) = d.dest.filter(|g| *g != d.pos) else {
             return Ok(Vec::new());
         };
-        let grid = view.grid;
-        if grid.rows() > self.policy.shape.height || grid.cols() > self.policy.shape.width {
-            return Err(RouteError::Unavailable {
-                router: self.name.into(),
-                reason: format!(
-                    "the model {} serves chips up to {}x{}, this chip is {}x{}",
-                    self.policy.path.display(),
-                    self.policy.shape.height,
-                    self.policy.shape.width,
-                    grid.rows(),
-                    grid.cols()
-                ),
-            });
-        }
-        let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
-        let health: Vec<f64> = (0..grid.len()).map(|i| view.health.mean(i)).collect();
-        let input = ObsInput {
-            grid,
-            blocked: view.blocked,
-            droplet: d.pos,
-            dest,
-            others: &others,
-            health: Some(&health),
-        };
-        encode(&input, self.policy.shape, &mut self.obs);
+        let health: Vec<f64> = (0..view.grid.len()).map(|i| view.health.mean(i)).collect();
+        encode_droplet(&self.policy, self.name, view, d, dest, Some(&health), &mut self.obs)?;
         let logits = self.policy.logits(&self.obs).map_err(|e| bad(&self.policy.path, e))?;
         let ranked = legal_by_logit(view, d.pos, &logits);
         Ok(match self.guard.as_mut() {
