@@ -17,7 +17,7 @@ fn decide(c: &mut Criterion) {
     let mut group = c.benchmark_group("decide_tract");
     for size in [10usize, 20, 30, 35] {
         let path = dir.join(format!("table1-{size}x{size}.onnx"));
-        export_onnx(&PolicyNet::new(3, size, &Device::flex()), 3, size, &path).expect("export");
+        export_onnx(&PolicyNet::new(3, size, 1, &Device::flex()), 3, size, &path).expect("export");
         let policy = Policy::load(&path).expect("load");
         let mut obs = vec![0.0f32; policy.shape.len()];
         obs[0] = 1.0;

@@ -121,7 +121,7 @@ pub enum Command {
         /// Wear while training: healthy, degrading, randomised.
         #[arg(long, default_value = "healthy")]
         wear: String,
-        /// Seed.
+        /// Seed of the tasks, the wear and the initial weights (a seed fixes the run).
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Evaluate and checkpoint every this many steps.

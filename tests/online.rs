@@ -126,7 +126,7 @@ fn paused_learning_records_nothing_and_other_routers_refuse() {
 #[test]
 fn rl_online_without_a_checkpoint_is_a_clear_error() {
     let onnx = temp("bare.onnx");
-    let net = PolicyNet::new(3, 5, &Device::flex());
+    let net = PolicyNet::new(3, 5, 1, &Device::flex());
     export_onnx(&net, 3, 5, &onnx).expect("export");
     let Err(err) = make_router_with("rl-online", Some(&onnx), 5, 5, false) else {
         panic!("rl-online started without a checkpoint");
@@ -198,11 +198,13 @@ fn imitation_lowers_the_cross_entropy_to_the_teacher() {
         imitate_lr: 3e-3,
         ..PpoConfig::default()
     };
-    let mut t = Trainer::new(spec(5, 4096, 4096), cfg);
+    // 8 rounds of 1 024 steps: seeds 1-6 all end at 0.60-0.69 (the first two or three rounds can
+    // sit near ln 4 before the drop, so fewer rounds would make the test depend on the seed).
+    let mut t = Trainer::new(spec(5, 8192, 8192), cfg);
     let before = cross_entropy(&t);
     while t.imitating() {
         t.iterate();
     }
     let after = cross_entropy(&t);
-    assert!(after < before - 0.05, "cross-entropy {before:.3} -> {after:.3}");
+    assert!(after < before - 0.3, "cross-entropy {before:.3} -> {after:.3}");
 }

@@ -22,7 +22,7 @@ fn temp(name: &str) -> std::path::PathBuf {
 }
 
 fn exported(channels: usize, size: usize) -> (PolicyNet, std::path::PathBuf) {
-    let net = PolicyNet::new(channels, size, &Device::flex());
+    let net = PolicyNet::new(channels, size, 1, &Device::flex());
     let path = temp(&format!("net-{channels}x{size}.onnx"));
     export_onnx(&net, channels, size, &path).expect("export");
     (net, path)
@@ -139,6 +139,38 @@ fn ppo_updates_change_the_policy() {
         .expect("vec");
     assert_ne!(before, after, "a PPO iteration moved the weights");
     assert!(after.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn a_training_run_is_fixed_by_its_seed() {
+    // The initial weights come from the run's seed, not burn's process-wide generator (which the
+    // tests running beside this one also draw from), so a seed gives the same network after an
+    // iteration, and another seed another one.
+    let run = |seed: u64| {
+        let spec = TrainSpec {
+            size: 5,
+            channels: 3,
+            wear: WearMode::Healthy,
+            steps: 256,
+            seed,
+            eval_every: 256,
+            imitate_steps: 0,
+            min_chip: 5,
+        };
+        let cfg = PpoConfig {
+            n_steps: 32,
+            ..PpoConfig::default()
+        };
+        let mut t = Trainer::new(spec, cfg);
+        t.iterate();
+        let obs = Tensor::<4>::ones([1, 3, 5, 5], &Device::flex());
+        let (logits, value) = t.model().valid().forward(obs);
+        let mut out: Vec<f32> = logits.into_data().try_into_vec().expect("logits");
+        out.extend(value.into_data().try_into_vec::<f32>().expect("value"));
+        out
+    };
+    assert_eq!(run(9), run(9));
+    assert_ne!(run(9), run(10));
 }
 
 #[test]

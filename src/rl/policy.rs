@@ -7,7 +7,10 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig2d};
 use burn::prelude::*;
+use burn::tensor::TensorData;
 use burn::tensor::activation::relu;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
 
 /// Number of actions (N, S, E, W).
 pub const ACTIONS: usize = 4;
@@ -31,45 +34,93 @@ pub struct PolicyNet {
     value: Linear,
 }
 
+/// Seeded draws for the initial weights, so a run's network depends on its seed alone (burn's
+/// own generator is one process-wide stream that parallel runs and tests share).
+struct Draws(Pcg64Mcg);
+
+impl Draws {
+    /// `n` normal values with standard deviation `std` (Box–Muller).
+    fn normal(&mut self, n: usize, std: f64) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                let u: f64 = 1.0 - self.0.random::<f64>();
+                let v: f64 = self.0.random();
+                (std * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
+            })
+            .collect()
+    }
+
+    /// `n` values uniform on ±`bound`.
+    fn uniform(&mut self, n: usize, bound: f64) -> Vec<f32> {
+        (0..n)
+            .map(|_| (bound * (2.0 * self.0.random::<f64>() - 1.0)) as f32)
+            .collect()
+    }
+}
+
+/// A parameter tensor of `shape` holding `values`.
+fn param<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
+}
+
 /// A 3×3 convolution initialised as stable-baselines initialises its CNN: He-scaled weights
-/// (gain √2, so the signal keeps its size through the ReLUs) and zero biases. burn's default
-/// (PyTorch's: gain 1/√3, biases drawn like weights) shrinks the sparse one-hot input's signal
-/// under the biases' constant pattern layer by layer, and training then sat at the uniform
-/// policy for hundreds of updates before it moved.
-fn conv(cin: usize, cout: usize, device: &Device) -> Conv2d {
+/// (normal, gain √2 over the fan-in, so the signal keeps its size through the ReLUs) and zero
+/// biases. burn's default (PyTorch's: gain 1/√3, biases drawn like weights) shrinks the sparse
+/// one-hot input's signal under the biases' constant pattern layer by layer, and training then sat
+/// at the uniform policy for hundreds of updates before it moved.
+fn conv(cin: usize, cout: usize, draws: &mut Draws, device: &Device) -> Conv2d {
     let mut c = Conv2dConfig::new([cin, cout], [3, 3])
         .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-        .with_initializer(Initializer::KaimingNormal {
-            gain: std::f64::consts::SQRT_2,
-            fan_out_only: false,
-        })
+        .with_initializer(Initializer::Zeros)
         .init(device);
-    c.bias = c.bias.map(|b| Param::from_tensor(b.val().zeros_like()));
+    let fan_in = cin * 9;
+    let std = std::f64::consts::SQRT_2 / (fan_in as f64).sqrt();
+    c.weight = param(draws.normal(cout * fan_in, std), [cout, cin, 3, 3], device);
+    c.bias = Some(param(vec![0.0; cout], [cout], device));
     c
 }
 
+/// A linear layer `d_in → d_out` whose weights and bias come from `draw(count)`.
+fn linear(d_in: usize, d_out: usize, mut draw: impl FnMut(usize) -> Vec<f32>, device: &Device) -> Linear {
+    let mut l = LinearConfig::new(d_in, d_out)
+        .with_initializer(Initializer::Zeros)
+        .init(device);
+    l.weight = param(draw(d_in * d_out), [d_in, d_out], device);
+    l.bias = Some(param(draw(d_out), [d_out], device));
+    l
+}
+
 impl PolicyNet {
-    /// A freshly initialised network for `channels`×`size`×`size` observations.
-    pub fn new(channels: usize, size: usize, device: &Device) -> Self {
+    /// A freshly initialised network for `channels`×`size`×`size` observations, its weights drawn
+    /// from `seed`.
+    pub fn new(channels: usize, size: usize, seed: u64, device: &Device) -> Self {
         let flat = 128 * pooled_side(size) * pooled_side(size);
+        let mut draws = Draws(Pcg64Mcg::seed_from_u64(seed));
+        let c1 = conv(channels, 32, &mut draws, device);
+        let c2 = conv(32, 32, &mut draws, device);
+        let c3 = conv(32, 64, &mut draws, device);
+        let c4 = conv(64, 64, &mut draws, device);
+        let c5 = conv(64, 128, &mut draws, device);
+        let c6 = conv(128, 128, &mut draws, device);
+        // As stable-baselines: a policy head with tiny weights, so the first policy is near
+        // uniform and explores (normal weights and bias rather than SB3's orthogonal ones).
+        let logits = linear(flat, ACTIONS, |n| draws.normal(n, 0.01), device);
+        // The value head as PyTorch's default: uniform on ±1/√fan-in.
+        let bound = 1.0 / (flat as f64).sqrt();
+        let value = linear(flat, 1, |n| draws.uniform(n, bound), device);
         Self {
-            c1: conv(channels, 32, device),
-            c2: conv(32, 32, device),
-            c3: conv(32, 64, device),
-            c4: conv(64, 64, device),
-            c5: conv(64, 128, device),
-            c6: conv(128, 128, device),
+            c1,
+            c2,
+            c3,
+            c4,
+            c5,
+            c6,
             pool: MaxPool2dConfig::new([2, 2])
                 .with_strides([2, 2])
                 .with_ceil_mode(true)
                 .init(),
-            // As stable-baselines: a policy head with tiny weights, so the first policy is near
-            // uniform and explores (burn applies the initializer to the bias too, so a normal
-            // distribution rather than SB3's orthogonal one).
-            logits: LinearConfig::new(flat, ACTIONS)
-                .with_initializer(Initializer::Normal { mean: 0.0, std: 0.01 })
-                .init(device),
-            value: LinearConfig::new(flat, 1).init(device),
+            logits,
+            value,
         }
     }
 

@@ -203,7 +203,7 @@ impl Trainer {
                 )
             })
             .collect();
-        let model = PolicyNet::new(spec.channels, spec.size, &device);
+        let model = PolicyNet::new(spec.channels, spec.size, stream_seed(spec.seed, 5), &device);
         let optim = AdamWConfig::new()
             .with_weight_decay(0.0)
             .with_grad_clipping(Some(burn::grad_clipping::GradientClippingConfig::Norm(0.5)))
@@ -446,8 +446,7 @@ impl Trainer {
         }
         let loss = policy_loss + value_loss.mul_scalar(self.cfg.value_coef) - entropy.mul_scalar(self.cfg.entropy);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));
-        self.model = self.optim.step(self.cfg.lr, model, grads);
+        self.model = self.optim.step(self.cfg.lr, self.model.clone(), grads);
     }
 
     /// Shuffles minibatch indices in place (Fisher–Yates on the trainer's seeded RNG).
@@ -537,8 +536,7 @@ impl Trainer {
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let model = std::mem::replace(&mut self.model, PolicyNet::new(1, 8, &Device::flex()));
-        self.model = self.optim.step(self.cfg.imitate_lr, model, grads);
+        self.model = self.optim.step(self.cfg.imitate_lr, self.model.clone(), grads);
     }
 
     /// Mean reward of episodes finished since the last call.
