@@ -28,10 +28,10 @@ pub enum Command {
         /// Backend: sim (the simulator) or pi (the bench).
         #[arg(long, default_value = "sim")]
         backend: String,
-        /// Router: static, adaptive, oracle, rl, rl-raw, rl-online, rl-health.
+        /// Router: static, adaptive, oracle, rl, rl-raw, rl-online, rl-health, rl-twin.
         #[arg(long, default_value = "adaptive")]
         router: String,
-        /// ONNX policy for the rl, rl-raw, rl-online or rl-health router.
+        /// ONNX policy for the rl, rl-raw, rl-online, rl-health or rl-twin router.
         #[arg(long)]
         model: Option<PathBuf>,
         /// Cycle period in ms (default: the profile's, at most 250 ms on the simulator).
@@ -43,14 +43,15 @@ pub enum Command {
         /// Chip profile (default: the embedded sim-10x10).
         #[arg(long)]
         profile: Option<PathBuf>,
-        /// Router: static, adaptive, oracle, rl, rl-raw, rl-online, rl-health.
+        /// Router: static, adaptive, oracle, rl, rl-raw, rl-online, rl-health, rl-twin.
         #[arg(long, default_value = "adaptive")]
         router: String,
         /// ONNX policy for rl, rl-raw and rl-online (default: the smallest fitting models/rl-NxN.onnx;
         /// rl-online also needs the checkpoint beside it).
         #[arg(long)]
         model: Option<PathBuf>,
-        /// ONNX policy for rl-health (default: models/rl-health-NxN.onnx).
+        /// ONNX policy for rl-health and rl-twin (default: models/rl-health-NxN.onnx; rl-twin also
+        /// needs the checkpoint beside it).
         #[arg(long)]
         health_model: Option<PathBuf>,
         /// Number of routing tasks.
@@ -82,7 +83,8 @@ pub enum Command {
         /// rl-online also needs the checkpoint beside it).
         #[arg(long)]
         model: Option<PathBuf>,
-        /// ONNX policy for rl-health (default: models/rl-health-NxN.onnx).
+        /// ONNX policy for rl-health and rl-twin (default: models/rl-health-NxN.onnx; rl-twin also
+        /// needs the checkpoint beside it).
         #[arg(long)]
         health_model: Option<PathBuf>,
         /// Tasks per seed.

@@ -50,7 +50,7 @@ pub struct RunConfig {
 pub struct Models {
     /// The `rl` policy.
     pub rl: Option<std::path::PathBuf>,
-    /// The `rl-health` policy.
+    /// The `rl-health` policy (also what `rl-twin` fine-tunes).
     pub rl_health: Option<std::path::PathBuf>,
 }
 
@@ -59,7 +59,7 @@ impl Models {
     pub fn for_router(&self, name: &str) -> Option<&std::path::Path> {
         match name {
             "rl" | "rl-raw" | "rl-online" => self.rl.as_deref(),
-            "rl-health" => self.rl_health.as_deref(),
+            "rl-health" | "rl-twin" => self.rl_health.as_deref(),
             _ => None,
         }
     }
@@ -110,6 +110,9 @@ pub struct RunResult {
     /// start or end on it are not counted).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lowered_visits: Option<Vec<usize>>,
+    /// For a learning router (`rl-online`, `rl-twin`): the updates it swapped in.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learning_updates: Option<u64>,
 }
 
 /// Runs `router` over `cfg.tasks` seeded routing tasks on a simulated `profile` chip.
@@ -151,6 +154,7 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
         per_task: Vec::with_capacity(cfg.tasks),
         per_task_completed: Vec::with_capacity(cfg.tasks),
         lowered_visits: cfg.lowered.map(|_| Vec::new()),
+        learning_updates: None,
     };
     if let Some((c, vpp)) = cfg.lowered {
         engine.set_voltage(c, vpp).map_err(RunError::Invalid)?;
@@ -199,6 +203,7 @@ pub fn run_routing(profile: &Profile, router: &str, cfg: &RunConfig) -> Result<R
         out.cycles_total += cycles;
         out.completed += usize::from(arrived);
     }
+    out.learning_updates = engine.learning().map(|l| l.updates);
     out.failed_moves = engine.stats().failed_moves;
     out.refusals = engine.stats().refusals;
     out.mean_cycles = out.cycles_total as f64 / cfg.tasks.max(1) as f64;
@@ -238,6 +243,8 @@ pub struct RouterSummary {
     pub mean_cycles_by_bucket: Vec<f64>,
     /// Rule violations on the simulated chip (must be 0).
     pub violations: u64,
+    /// Updates a learning router swapped in, per seed (`None` for one that does not learn).
+    pub learning_updates: Option<f64>,
 }
 
 /// The result of `dmfb eval`.
@@ -323,6 +330,11 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
                 mean_cycles: runs.iter().map(|r| r.mean_cycles).sum::<f64>() / n,
                 mean_cycles_by_bucket: by_bucket,
                 violations: runs.iter().map(|r| r.violations).sum(),
+                learning_updates: runs
+                    .iter()
+                    .map(|r| r.learning_updates.map(|u| u as f64))
+                    .sum::<Option<f64>>()
+                    .map(|u| u / n),
             },
         );
     }
@@ -362,11 +374,14 @@ pub fn render_table(r: &EvalReport) -> String {
         s.push('\n');
     }
     type Cell = fn(&RouterSummary) -> String;
-    let rows: [(&str, Cell); 4] = [
+    let rows: [(&str, Cell); 5] = [
         ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
         ("completion", |x| format!("{:.1}%", x.completion * 100.0)),
         ("failed moves", |x| format!("{:.0}", x.failed_moves)),
         ("violations", |x| format!("{}", x.violations)),
+        ("updates", |x| {
+            x.learning_updates.map_or("-".into(), |u| format!("{u:.0}"))
+        }),
     ];
     for (label, f) in rows {
         let _ = write!(s, "{label:<14}");

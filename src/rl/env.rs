@@ -34,6 +34,9 @@ pub enum WearMode {
     /// A fresh random wear map each episode (some electrodes weak, a few nearly dead), shown in
     /// the health channel when the observation has one: what `rl-health` is trained on.
     Randomised,
+    /// The digital twin: one chip's health estimate, set with [`RoutingEnv::set_health`], the
+    /// same in every episode until it is set again (what `rl-twin` fine-tunes on).
+    Twin,
 }
 
 /// Result of one environment step.
@@ -75,15 +78,51 @@ impl RoutingEnv {
     /// An environment on `profile`'s chip with a `channels`-channel observation (3, or 4 with
     /// the health channel) padded to `size`×`size`.
     pub fn new(profile: &Profile, size: usize, mode: WearMode, channels: usize, seed: u64) -> Self {
-        let grid = profile.grid();
-        let fixed = profile.fixed_blocked();
+        let wear = (mode == WearMode::Degrading)
+            .then(|| Wear::draw(profile.grid().len(), &profile.simulator, stream_seed(seed, 1)));
+        Self::build(
+            profile.grid(),
+            profile.fixed_blocked(),
+            wear,
+            size,
+            mode,
+            channels,
+            seed,
+        )
+    }
+
+    /// A digital twin of one chip: its electrode array and fixed blocked cells, moves that
+    /// succeed with the electrode's `health` (row-major), random tasks and modules per episode.
+    pub fn twin(grid: Grid, fixed: Vec<bool>, health: &[f64], size: usize, channels: usize, seed: u64) -> Self {
+        let mut env = Self::build(grid, fixed, None, size, WearMode::Twin, channels, seed);
+        env.set_health(health);
+        env
+    }
+
+    /// Sets the twin's health map (row-major, one per electrode; extra or missing entries are
+    /// ignored or left healthy) and starts a new episode under it.
+    pub fn set_health(&mut self, health: &[f64]) {
+        self.health.fill(1.0);
+        for (h, v) in self.health.iter_mut().zip(health) {
+            *h = v.clamp(0.0, 1.0);
+        }
+        self.reset();
+    }
+
+    fn build(
+        grid: Grid,
+        fixed: Vec<bool>,
+        wear: Option<Wear>,
+        size: usize,
+        mode: WearMode,
+        channels: usize,
+        seed: u64,
+    ) -> Self {
         let shape = ObsShape {
             channels,
             height: size.max(grid.rows()),
             width: size.max(grid.cols()),
         };
-        let wear =
-            (mode == WearMode::Degrading).then(|| Wear::draw(grid.len(), &profile.simulator, stream_seed(seed, 1)));
         let cap = 2 * (grid.rows() + grid.cols());
         let mut env = Self {
             tasks: TaskGenerator::new(grid.clone(), fixed.clone(), stream_seed(seed, 3)),

@@ -222,6 +222,24 @@ impl Trainer {
         }
     }
 
+    /// A run on `envs` given environments (all of `spec`'s observation shape), e.g. digital
+    /// twins of one chip.
+    pub fn with_envs(spec: TrainSpec, cfg: PpoConfig, envs: Vec<RoutingEnv>) -> Self {
+        let mut t = Self::new(spec, PpoConfig { envs: 1, ..cfg });
+        t.cfg.envs = envs.len();
+        t.running = vec![0.0; envs.len()];
+        t.envs = envs;
+        t
+    }
+
+    /// Sets every environment's health map (digital twins: see [`RoutingEnv::set_health`]).
+    pub fn set_health(&mut self, health: &[f64]) {
+        for e in &mut self.envs {
+            e.set_health(health);
+        }
+        self.running.fill(0.0);
+    }
+
     /// The current network (training device).
     pub fn model(&self) -> &PolicyNet {
         &self.model
@@ -541,12 +559,18 @@ impl Trainer {
 
     /// Mean reward of episodes finished since the last call.
     pub fn take_mean_reward(&mut self) -> f64 {
+        self.take_episodes().1
+    }
+
+    /// Episodes finished since the last call, and their mean reward (NaN for none).
+    pub fn take_episodes(&mut self) -> (u64, f64) {
         let r = std::mem::take(&mut self.episode_rewards);
-        if r.is_empty() {
+        let mean = if r.is_empty() {
             f64::NAN
         } else {
             r.iter().sum::<f64>() / r.len() as f64
-        }
+        };
+        (r.len() as u64, mean)
     }
 
     /// Greedy evaluation on `tasks` held-out healthy tasks.

@@ -5,6 +5,7 @@ pub mod online;
 pub mod paths;
 mod planners;
 pub mod rl;
+pub mod twin;
 
 use crate::chip::{Coord, DropletId, Grid, rules};
 use crate::health::HealthEstimate;
@@ -36,7 +37,16 @@ pub enum RouteError {
 }
 
 /// Names accepted by [`make_router`].
-pub const ROUTER_NAMES: &[&str] = &["static", "adaptive", "oracle", "rl", "rl-raw", "rl-online", "rl-health"];
+pub const ROUTER_NAMES: &[&str] = &[
+    "static",
+    "adaptive",
+    "oracle",
+    "rl",
+    "rl-raw",
+    "rl-online",
+    "rl-health",
+    "rl-twin",
+];
 
 /// Where `rl` and `rl-health` look for their default models: `$DMFB_MODELS`, else `models/`
 /// in the working directory, else the `models/` of the source tree the binary was built from.
@@ -71,8 +81,8 @@ pub fn default_model(kind: &str, rows: usize, cols: usize) -> Result<std::path::
     })
 }
 
-/// Builds any router, loading a policy for `rl`/`rl-online`/`rl-health` from `model` or the
-/// default; `rl-online` learns in the background without stalling a cycle.
+/// Builds any router, loading a policy for `rl`/`rl-raw`/`rl-online`/`rl-health`/`rl-twin` from `model` or the
+/// default; `rl-online` and `rl-twin` learn in the background without stalling a cycle.
 pub fn make_router_for(
     name: &str,
     model: Option<&std::path::Path>,
@@ -82,7 +92,7 @@ pub fn make_router_for(
     make_router_with(name, model, rows, cols, false)
 }
 
-/// As [`make_router_for`]; with `lockstep`, `rl-online` waits for each PPO update it asks for,
+/// As [`make_router_for`]; with `lockstep`, `rl-online` and `rl-twin` wait for each update they ask for,
 /// so a headless run is reproducible.
 pub fn make_router_with(
     name: &str,
@@ -92,8 +102,12 @@ pub fn make_router_with(
     lockstep: bool,
 ) -> Result<Box<dyn Router>, RouteError> {
     match name {
-        "rl" | "rl-raw" | "rl-online" | "rl-health" => {
-            let kind = if name == "rl-health" { "rl-health" } else { "rl" };
+        "rl" | "rl-raw" | "rl-online" | "rl-health" | "rl-twin" => {
+            let kind = if matches!(name, "rl-health" | "rl-twin") {
+                "rl-health"
+            } else {
+                "rl"
+            };
             let path = match model {
                 Some(p) => p.to_path_buf(),
                 None => default_model(kind, rows, cols)?,
@@ -119,6 +133,9 @@ pub fn make_router_with(
                     });
                 }
                 return Ok(Box::new(online::OnlineRlRouter::new(policy, lockstep)?));
+            }
+            if name == "rl-twin" {
+                return Ok(Box::new(twin::TwinRouter::new(policy, lockstep)?));
             }
             if name == "rl-raw" {
                 return Ok(Box::new(rl::RlRouter::raw(policy)));
@@ -183,7 +200,7 @@ pub trait Router: Send {
     fn outcome(&mut self, view: &RouteView) {
         let _ = view;
     }
-    /// What online learning has done, for a router that learns (`rl-online`).
+    /// What online learning has done, for a router that learns (`rl-online`, `rl-twin`).
     fn learning(&self) -> Option<online::LearningStats> {
         None
     }
@@ -191,7 +208,7 @@ pub trait Router: Send {
     fn set_learning(&mut self, on: bool) -> Result<(), String> {
         let _ = on;
         Err(format!(
-            "router '{}' does not learn online (choose rl-online)",
+            "router '{}' does not learn online (choose rl-online or rl-twin)",
             self.name()
         ))
     }
@@ -203,7 +220,7 @@ pub fn make_router(name: &str) -> Result<Box<dyn Router>, RouteError> {
         "static" => Ok(Box::new(StaticRouter::default())),
         "adaptive" => Ok(Box::new(CostRouter::new(HealthSource::Estimate))),
         "oracle" => Ok(Box::new(CostRouter::new(HealthSource::Truth))),
-        "rl" | "rl-raw" | "rl-online" | "rl-health" => Err(RouteError::Unavailable {
+        "rl" | "rl-raw" | "rl-online" | "rl-health" | "rl-twin" => Err(RouteError::Unavailable {
             router: name.to_string(),
             reason: "it needs a model: use make_router_for".into(),
         }),

@@ -28,18 +28,19 @@ pub const ONLINE_EPOCHS: usize = 2;
 /// transitions from one chip cannot undo what training learned.
 pub const ONLINE_TARGET_KL: f32 = 0.01;
 
-/// What the online learner has done so far (shown by the console).
+/// What an adapting router's learner has done so far (shown by the console): `rl-online`'s
+/// PPO on the chip's transitions, or `rl-twin`'s rounds on its digital twin.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LearningStats {
     /// Whether updates are being made.
     pub enabled: bool,
-    /// PPO updates swapped in.
+    /// Updates swapped in (PPO updates, or twin rounds).
     pub updates: u64,
-    /// Transitions recorded on the chip.
+    /// Transitions learned from (recorded on the chip, or simulated on the twin).
     pub transitions: u64,
-    /// Episodes (tasks) finished while learning.
+    /// Episodes (tasks) finished while learning (on the chip, or on the twin).
     pub episodes: u64,
-    /// Mean reward of the last 20 episodes.
+    /// Mean reward of recent episodes (the last 20 on the chip, the last round's on the twin).
     pub recent_reward: f64,
 }
 

@@ -260,6 +260,21 @@ impl RlRouter {
         }
     }
 
+    /// A guarded router over `policy` reporting itself as `name` (e.g. `rl-twin`).
+    pub fn named(policy: Policy, name: &'static str) -> Self {
+        Self {
+            name,
+            ..Self::new(policy)
+        }
+    }
+
+    /// Routes with `policy` from the next decision on (a fine-tuned one of the same shape); the
+    /// revisit guard's memory of the open tasks is kept.
+    pub fn set_policy(&mut self, policy: Policy) {
+        self.obs = vec![0.0; policy.shape.len()];
+        self.policy = policy;
+    }
+
     /// Decisions where the revisit guard overruled the policy (0 for `rl-raw`).
     pub fn overrules(&self) -> u64 {
         self.guard.as_ref().map_or(0, |g| g.overrules)

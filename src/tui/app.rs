@@ -316,7 +316,7 @@ impl App {
                 Some(l) => vec![Command::SetLearning(!l.enabled)],
                 None => {
                     self.say(format!(
-                        "online learning refused: router '{router}' does not learn online (R: switch to rl-online)"
+                        "online learning refused: router '{router}' does not learn online (R: switch to rl-online or rl-twin)"
                     ));
                     Vec::new()
                 }
@@ -355,8 +355,8 @@ pub const HELP: &[(&str, &str)] = &[
     ("v / V", "set / reset the cursor electrode's drive voltage"),
     ("space", "run / pause"),
     ("s", "single step (one cycle)"),
-    ("R", "switch router (static, adaptive, oracle)"),
-    ("o", "toggle online learning"),
+    ("R", "switch router (static, adaptive, oracle, rl … rl-twin)"),
+    ("o", "toggle learning (rl-online, rl-twin)"),
     ("m", "view: live, estimated health, counts, true health"),
     ("+ / -", "faster / slower cycles"),
     ("x or !", "ALL OFF: de-energise, cancel tasks, pause"),

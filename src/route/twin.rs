@@ -1,0 +1,265 @@
+//! The `rl-twin` router: `rl-health` with digital-twin fine-tuning. It routes as `rl-health`
+//! does (the health estimate in the 4th channel, revisit guard included); whenever the estimate
+//! has moved since the last round, and at least [`TWIN_GAP_CYCLES`] cycles after it, a
+//! background thread fine-tunes the policy on a simulator of this chip whose electrodes succeed
+//! with the estimated health: random tasks and modules on the chip's own array, DAgger imitation
+//! of the least-expected-cycles teacher (the recipe that trained `rl-health`), then an ONNX
+//! export that the router swaps in at the start of a cycle without waiting. In lockstep mode
+//! (`dmfb eval`) the router waits for each round, so results do not depend on timing.
+
+use super::online::{LearningStats, checkpoint_for};
+use super::rl::{Policy, RlRouter};
+use super::{RouteError, RouteView, Router};
+use crate::chip::{Coord, Grid};
+use crate::rl::env::{RoutingEnv, WearMode};
+use crate::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use crate::sim::stream_seed;
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+
+/// Fewest routing cycles between two fine-tuning rounds.
+pub const TWIN_GAP_CYCLES: u64 = 250;
+/// A round starts only once some electrode's estimated health moved by this much since the
+/// last one (so a healthy chip is never fine-tuned for nothing).
+pub const TWIN_MIN_CHANGE: f64 = 0.05;
+/// Twin environments stepped together in a round.
+pub const TWIN_ENVS: usize = 8;
+/// Steps per twin environment in a round (8 × 64 = 512 imitation steps a round).
+pub const TWIN_STEPS: usize = 64;
+/// Learning rate of the rounds: a third of training's imitation rate, since a trained policy
+/// is being adjusted (at 1e-3 its distance to the teacher jumped up and down from round to
+/// round; tests/twin.rs measures it).
+pub const TWIN_LR: f64 = 3e-4;
+
+/// One fine-tuning job: the chip's array and its health estimate now.
+struct Job {
+    grid: Grid,
+    health: Vec<f64>,
+}
+
+/// What a round gives back.
+struct Round {
+    policy: Policy,
+    steps: u64,
+    episodes: u64,
+    mean_reward: f64,
+}
+
+/// The router.
+pub struct TwinRouter {
+    inner: RlRouter,
+    lockstep: bool,
+    enabled: bool,
+    cycles_since: u64,
+    /// The estimate the last round was given (all healthy before the first).
+    last_sent: Vec<f64>,
+    in_flight: bool,
+    to_learner: Option<Sender<Job>>,
+    from_learner: Receiver<Result<Round, String>>,
+    stats: LearningStats,
+}
+
+impl std::fmt::Debug for TwinRouter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "TwinRouter({:?}, {:?})", self.inner, self.stats)
+    }
+}
+
+impl TwinRouter {
+    /// A router over a 4-channel `policy`, fine-tuning from the burn checkpoint beside its file;
+    /// `lockstep` waits for each round.
+    pub fn new(policy: Policy, lockstep: bool) -> Result<Self, RouteError> {
+        let ckpt = checkpoint_for(&policy.path);
+        let bad = |reason: String| RouteError::Model {
+            path: policy.path.display().to_string(),
+            reason,
+        };
+        if policy.shape.channels != 4 {
+            return Err(bad(format!(
+                "rl-twin fine-tunes a 4-channel (health) policy, this one has {}",
+                policy.shape.channels
+            )));
+        }
+        if policy.shape.height != policy.shape.width {
+            return Err(bad("rl-twin needs a square model input".into()));
+        }
+        if !ckpt.exists() {
+            return Err(bad(format!(
+                "rl-twin fine-tunes the burn checkpoint beside the model, and {} does not exist",
+                ckpt.display()
+            )));
+        }
+        let (to_learner, jobs) = channel::<Job>();
+        let (back, from_learner) = channel();
+        let (model, size) = (policy.path.clone(), policy.shape.height);
+        std::thread::Builder::new()
+            .name("dmfb-twin".into())
+            .spawn(move || learner(model, ckpt, size, jobs, back))
+            .map_err(|e| bad(format!("cannot start the twin thread: {e}")))?;
+        Ok(Self {
+            inner: RlRouter::named(policy, "rl-twin"),
+            lockstep,
+            enabled: true,
+            cycles_since: 0,
+            last_sent: Vec::new(),
+            in_flight: false,
+            to_learner: Some(to_learner),
+            from_learner,
+            stats: LearningStats {
+                enabled: true,
+                ..Default::default()
+            },
+        })
+    }
+
+    /// Takes in a finished round, waiting for it in lockstep mode.
+    fn swap_in(&mut self) -> Result<(), RouteError> {
+        if !self.in_flight {
+            return Ok(());
+        }
+        let got = if self.lockstep {
+            self.from_learner.recv().map_err(|_| TryRecvError::Disconnected)
+        } else {
+            self.from_learner.try_recv()
+        };
+        let reason = match got {
+            Ok(Ok(round)) => {
+                self.inner.set_policy(round.policy);
+                self.stats.updates += 1;
+                self.stats.transitions += round.steps;
+                self.stats.episodes += round.episodes;
+                self.stats.recent_reward = round.mean_reward;
+                self.in_flight = false;
+                return Ok(());
+            }
+            Err(TryRecvError::Empty) => return Ok(()),
+            Ok(Err(r)) => r,
+            Err(TryRecvError::Disconnected) => "the twin thread stopped".into(),
+        };
+        self.in_flight = false;
+        self.to_learner = None;
+        Err(RouteError::Unavailable {
+            router: "rl-twin".into(),
+            reason: format!("digital-twin fine-tuning failed: {reason}"),
+        })
+    }
+
+    /// Starts a round when the estimate moved enough and the gap since the last has passed.
+    fn maybe_send(&mut self, view: &RouteView) {
+        let cells = view.grid.len();
+        if self.last_sent.len() != cells {
+            self.last_sent = vec![1.0; cells];
+        }
+        if self.in_flight || self.cycles_since < TWIN_GAP_CYCLES {
+            return;
+        }
+        let health: Vec<f64> = (0..cells).map(|i| view.health.mean(i)).collect();
+        let moved = health
+            .iter()
+            .zip(&self.last_sent)
+            .any(|(h, l)| (h - l).abs() > TWIN_MIN_CHANGE);
+        if !moved {
+            return;
+        }
+        let Some(tx) = &self.to_learner else { return };
+        let job = Job {
+            grid: view.grid.clone(),
+            health: health.clone(),
+        };
+        if tx.send(job).is_ok() {
+            self.in_flight = true;
+            self.last_sent = health;
+            self.cycles_since = 0;
+        } else {
+            self.to_learner = None;
+        }
+    }
+}
+
+impl Router for TwinRouter {
+    fn name(&self) -> &str {
+        "rl-twin"
+    }
+
+    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        self.swap_in()?;
+        if self.enabled {
+            self.cycles_since += 1;
+            self.maybe_send(view);
+            // In lockstep the round just asked for is taken in before this cycle's decision.
+            self.swap_in()?;
+        }
+        self.inner.decide(view)
+    }
+
+    fn learning(&self) -> Option<LearningStats> {
+        Some(self.stats)
+    }
+
+    fn set_learning(&mut self, on: bool) -> Result<(), String> {
+        self.enabled = on;
+        self.stats.enabled = on;
+        Ok(())
+    }
+}
+
+/// The twin thread: on each job, one round of imitation on twins of the chip under the job's
+/// health, continuing from the previous round (the first from the checkpoint); exported and
+/// reloaded through tract. Runs until the router is dropped.
+fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: Sender<Result<Round, String>>) {
+    let spec = TrainSpec {
+        size,
+        channels: 4,
+        wear: WearMode::Twin,
+        steps: u64::MAX,
+        seed: 1,
+        eval_every: u64::MAX,
+        imitate_steps: u64::MAX,
+        min_chip: size,
+    };
+    let cfg = PpoConfig {
+        envs: TWIN_ENVS,
+        n_steps: TWIN_STEPS,
+        imitate_lr: TWIN_LR,
+        ..PpoConfig::default()
+    };
+    let file = std::env::temp_dir().join(format!("dmfb-twin-{}-{:p}.onnx", std::process::id(), &spec));
+    let mut trainer: Option<(Grid, Trainer)> = None;
+    for job in jobs {
+        if trainer.as_ref().is_none_or(|(g, _)| *g != job.grid) {
+            let envs = (0..TWIN_ENVS)
+                .map(|k| {
+                    let fixed = job.grid.missing_mask().to_vec();
+                    RoutingEnv::twin(job.grid.clone(), fixed, &job.health, size, 4, stream_seed(11, k as u64))
+                })
+                .collect();
+            let mut t = Trainer::with_envs(spec.clone(), cfg.clone(), envs);
+            if let Err(e) = t.resume(&ckpt) {
+                let _ = back.send(Err(e));
+                return;
+            }
+            t.steps_done = 0;
+            trainer = Some((job.grid.clone(), t));
+        }
+        let Some((_, t)) = trainer.as_mut() else { return };
+        t.set_health(&job.health);
+        let before = t.steps_done;
+        t.iterate();
+        let (episodes, mean_reward) = t.take_episodes();
+        let result = crate::rl::export::export_onnx(t.model(), 4, size, &file)
+            .and_then(|()| Policy::load(&file).map_err(|e| e.to_string()))
+            .map(|mut p| {
+                p.path = model.clone();
+                Round {
+                    policy: p,
+                    steps: t.steps_done - before,
+                    episodes,
+                    mean_reward,
+                }
+            });
+        let _ = std::fs::remove_file(&file);
+        if back.send(result).is_err() {
+            return;
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! Digital-twin fine-tuning (`rl-twin`): a round on twins of a chip brings the shipped
+//! `rl-health` policy closer to the teacher on that chip's wear; rounds follow the health
+//! estimate (none on a healthy chip), lockstep runs repeat, and a model it cannot fine-tune is a
+//! clear error.
+
+use burn::prelude::*;
+use dmfb::eval::{RunConfig, run_routing};
+use dmfb::profile::Profile;
+use dmfb::rl::env::{RoutingEnv, WearMode};
+use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::route::make_router_with;
+use dmfb::route::twin::{TWIN_ENVS, TWIN_LR, TWIN_STEPS};
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// A 10×10 health map: a third of the electrodes worn to 0.05–0.5, seeded.
+fn worn_map(seed: u64) -> Vec<f64> {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    (0..100)
+        .map(|_| {
+            if rng.random_bool(0.33) {
+                rng.random_range(0.05..0.5)
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// Mean KL(teacher ‖ π) = Σ teacher·(log teacher − log π) over 300 states of a fresh twin (its
+/// own seed): the cross-entropy less the teacher's own entropy (ties between equally good moves).
+fn kl_to_teacher(t: &Trainer, health: &[f64]) -> f64 {
+    let grid = Profile::minimal(10, 10).grid();
+    let fixed = grid.missing_mask().to_vec();
+    let mut env = RoutingEnv::twin(grid, fixed, health, 10, 4, 991);
+    let net = t.model().valid();
+    let mut total = 0f64;
+    for _ in 0..300 {
+        env.reset();
+        let obs = Tensor::<4>::from_data(
+            burn::tensor::TensorData::new(env.observation().to_vec(), [1, 4, 10, 10]),
+            &Device::flex(),
+        );
+        let l: Vec<f32> = net.forward(obs).0.into_data().try_into_vec().expect("logits");
+        let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let z = l.iter().map(|x| (x - max).exp()).sum::<f32>().ln() + max;
+        total -= env
+            .teacher()
+            .iter()
+            .zip(&l)
+            .filter(|(p, _)| **p > 0.0)
+            .map(|(p, x)| f64::from(p * (x - z - p.ln())))
+            .sum::<f64>();
+    }
+    total / 300.0
+}
+
+#[test]
+fn twin_rounds_bring_the_shipped_policy_closer_to_the_teacher_on_this_chips_wear() {
+    let health = worn_map(5);
+    let grid = Profile::minimal(10, 10).grid();
+    let envs = (0..TWIN_ENVS)
+        .map(|k| {
+            RoutingEnv::twin(
+                grid.clone(),
+                grid.missing_mask().to_vec(),
+                &health,
+                10,
+                4,
+                40 + k as u64,
+            )
+        })
+        .collect();
+    let spec = TrainSpec {
+        size: 10,
+        channels: 4,
+        wear: WearMode::Twin,
+        steps: u64::MAX,
+        seed: 1,
+        eval_every: u64::MAX,
+        imitate_steps: u64::MAX,
+        min_chip: 10,
+    };
+    let cfg = PpoConfig {
+        envs: TWIN_ENVS,
+        n_steps: TWIN_STEPS,
+        imitate_lr: TWIN_LR,
+        ..PpoConfig::default()
+    };
+    let mut t = Trainer::with_envs(spec, cfg, envs);
+    t.resume(&repo("models/rl-health-10x10.ckpt.safetensors"))
+        .expect("the shipped checkpoint");
+    let before = kl_to_teacher(&t, &health);
+    // Eight rounds (4 096 imitation steps). Maps 5-8 end at 0.57, 0.69, 0.73 and 0.46 of
+    // where they started.
+    for _ in 0..8 {
+        t.set_health(&health);
+        t.iterate();
+    }
+    let after = kl_to_teacher(&t, &health);
+    eprintln!("KL to the teacher on the twin's wear: {before:.4} -> {after:.4}");
+    assert!(after < before * 0.8, "KL {before:.4} -> {after:.4}");
+}
+
+fn run(profile: &Profile, tasks: usize, lowered: Option<(dmfb::chip::Coord, f64)>) -> dmfb::eval::RunResult {
+    let mut cfg = RunConfig::for_profile(profile, tasks, 4);
+    cfg.degrade_frac = Some(0.0);
+    cfg.lowered = lowered;
+    run_routing(profile, "rl-twin", &cfg).expect("rl-twin runs")
+}
+
+#[test]
+fn rounds_follow_the_health_estimate_and_lockstep_runs_repeat() {
+    let profile = Profile::load(&repo("profiles/fabricated-6x6.toml")).expect("profile");
+    let lowered = Some((dmfb::chip::Coord::new(3, 4), 150.0));
+    let a = run(&profile, 150, lowered);
+    let updates = a.learning_updates.expect("rl-twin reports its rounds");
+    assert!(updates >= 1, "a failing electrode starts a round: {a:?}");
+    assert_eq!(a.completed, 150);
+    let b = run(&profile, 150, lowered);
+    assert_eq!(a.per_task, b.per_task, "lockstep fine-tuning is reproducible");
+    assert_eq!(b.learning_updates, Some(updates));
+    // A healthy chip's estimate never moves far enough: no round, nothing spent.
+    let healthy = run(&profile, 150, None);
+    assert_eq!(healthy.learning_updates, Some(0));
+}
+
+#[test]
+fn a_model_rl_twin_cannot_fine_tune_is_a_clear_error() {
+    let three = make_router_with("rl-twin", Some(&repo("models/rl-10x10.onnx")), 6, 6, true)
+        .err()
+        .expect("a 3-channel model is refused");
+    assert!(three.to_string().contains("4-channel"), "{three}");
+    let dir = std::env::temp_dir().join(format!("dmfb-twin-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let alone = dir.join("rl-health-alone.onnx");
+    std::fs::copy(repo("models/rl-health-10x10.onnx"), &alone).expect("copy");
+    let err = make_router_with("rl-twin", Some(&alone), 6, 6, true)
+        .err()
+        .expect("no checkpoint beside it is refused");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("rl-health-alone.ckpt.safetensors") && msg.contains("does not exist"),
+        "{msg}"
+    );
+}
