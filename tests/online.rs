@@ -3,6 +3,8 @@
 //! can be paused; the console shows it and toggles it with `o`. Imitation lowers the
 //! cross-entropy to the teacher.
 
+mod common;
+
 use burn::prelude::*;
 use dmfb::board::SimChip;
 use dmfb::engine::Engine;
@@ -173,26 +175,8 @@ fn the_console_shows_online_learning_and_o_toggles_it() {
 fn imitation_lowers_the_cross_entropy_to_the_teacher() {
     // Mean −Σ teacher·log π over 200 fixed states (uniform π gives ln 4 ≈ 1.386).
     let cross_entropy = |t: &Trainer| {
-        let net = t.model().valid();
         let mut env = RoutingEnv::new(&Profile::minimal(5, 5), 5, WearMode::Healthy, 3, 77);
-        let mut total = 0f64;
-        for _ in 0..200 {
-            env.reset();
-            let obs = Tensor::<4>::from_data(
-                burn::tensor::TensorData::new(env.observation().to_vec(), [1, 3, 5, 5]),
-                &Device::flex(),
-            );
-            let l: Vec<f32> = net.forward(obs).0.into_data().try_into_vec().expect("logits");
-            let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let z = l.iter().map(|x| (x - max).exp()).sum::<f32>().ln() + max;
-            total -= env
-                .teacher()
-                .iter()
-                .zip(&l)
-                .map(|(p, x)| f64::from(p * (x - z)))
-                .sum::<f64>();
-        }
-        total / 200.0
+        common::distance_to_teacher(&t.model().valid(), &mut env, 200).0
     };
     let cfg = PpoConfig {
         imitate_lr: 3e-3,

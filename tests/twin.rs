@@ -3,13 +3,15 @@
 //! estimate (none on a healthy chip), lockstep runs repeat, and a model it cannot fine-tune is a
 //! clear error.
 
+mod common;
+
 use burn::prelude::*;
 use dmfb::eval::{RunConfig, run_routing};
 use dmfb::profile::Profile;
-use dmfb::rl::env::{RoutingEnv, WearMode};
-use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::rl::env::RoutingEnv;
+use dmfb::rl::ppo::Trainer;
 use dmfb::route::make_router_with;
-use dmfb::route::twin::{TWIN_ENVS, TWIN_LR, TWIN_STEPS};
+use dmfb::route::twin::twin_trainer;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 
@@ -31,71 +33,22 @@ fn worn_map(seed: u64) -> Vec<f64> {
         .collect()
 }
 
-/// Mean KL(teacher ‖ π) = Σ teacher·(log teacher − log π) over 300 states of a fresh twin (its
-/// own seed): the cross-entropy less the teacher's own entropy (ties between equally good moves).
+/// Mean KL(teacher ‖ π) over 300 states of a fresh twin (its own seed).
 fn kl_to_teacher(t: &Trainer, health: &[f64]) -> f64 {
     let grid = Profile::minimal(10, 10).grid();
     let fixed = grid.missing_mask().to_vec();
     let mut env = RoutingEnv::twin(grid, fixed, health, 10, 4, 991);
-    let net = t.model().valid();
-    let mut total = 0f64;
-    for _ in 0..300 {
-        env.reset();
-        let obs = Tensor::<4>::from_data(
-            burn::tensor::TensorData::new(env.observation().to_vec(), [1, 4, 10, 10]),
-            &Device::flex(),
-        );
-        let l: Vec<f32> = net.forward(obs).0.into_data().try_into_vec().expect("logits");
-        let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let z = l.iter().map(|x| (x - max).exp()).sum::<f32>().ln() + max;
-        total -= env
-            .teacher()
-            .iter()
-            .zip(&l)
-            .filter(|(p, _)| **p > 0.0)
-            .map(|(p, x)| f64::from(p * (x - z - p.ln())))
-            .sum::<f64>();
-    }
-    total / 300.0
+    common::distance_to_teacher(&t.model().valid(), &mut env, 300).1
 }
 
 #[test]
 fn twin_rounds_bring_the_shipped_policy_closer_to_the_teacher_on_this_chips_wear() {
     let health = worn_map(5);
-    let grid = Profile::minimal(10, 10).grid();
-    let envs = (0..TWIN_ENVS)
-        .map(|k| {
-            RoutingEnv::twin(
-                grid.clone(),
-                grid.missing_mask().to_vec(),
-                &health,
-                10,
-                4,
-                40 + k as u64,
-            )
-        })
-        .collect();
-    let spec = TrainSpec {
-        size: 10,
-        channels: 4,
-        wear: WearMode::Twin,
-        steps: u64::MAX,
-        seed: 1,
-        eval_every: u64::MAX,
-        imitate_steps: u64::MAX,
-        min_chip: 10,
-    };
-    let cfg = PpoConfig {
-        envs: TWIN_ENVS,
-        n_steps: TWIN_STEPS,
-        imitate_lr: TWIN_LR,
-        ..PpoConfig::default()
-    };
-    let mut t = Trainer::with_envs(spec, cfg, envs);
+    let mut t = twin_trainer(&Profile::minimal(10, 10).grid(), &health, 10);
     t.resume(&repo("models/rl-health-10x10.ckpt.safetensors"))
         .expect("the shipped checkpoint");
     let before = kl_to_teacher(&t, &health);
-    // Eight rounds (4 096 imitation steps). Maps 5-8 end at 0.57, 0.69, 0.73 and 0.46 of
+    // Eight rounds (4 096 imitation steps). Maps 5-8 end at 0.62, 0.70, 0.70 and 0.57 of
     // where they started.
     for _ in 0..8 {
         t.set_health(&health);

@@ -1,6 +1,7 @@
 //! Routers: one trait, several planners (`static`, `adaptive`, `oracle`) that propose one move
 //! per droplet per cycle, coordinated so the joint move keeps the fluidic rules.
 
+mod learner;
 pub mod online;
 pub mod paths;
 mod planners;

@@ -6,6 +6,8 @@
 //! tables) the router waits for each update it has asked for, so results do not depend on timing.
 //! It acts as `rl` does, revisit guard included.
 
+pub use super::learner::checkpoint_for;
+use super::learner::{Replies, export_policy, learner_checkpoint};
 use super::paths::bfs_distances;
 use super::rl::{Policy, RevisitGuard, encode_droplet, legal_by_logit};
 use super::{DropletView, RouteError, RouteView, Router, coordinate};
@@ -13,8 +15,8 @@ use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::env::{REWARD_ARRIVE, REWARD_CLOSER, REWARD_FARTHER, REWARD_SAME};
 use crate::rl::ppo::{PpoConfig, Rollout, TrainSpec, Trainer};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, channel};
 
 /// Transitions per PPO update.
 pub const ONLINE_BATCH: usize = 256;
@@ -69,19 +71,16 @@ struct Transition {
 /// The router.
 pub struct OnlineRlRouter {
     policy: Policy,
-    lockstep: bool,
     enabled: bool,
     pending: BTreeMap<DropletId, Pending>,
     trajectories: BTreeMap<DropletId, Vec<Transition>>,
     recorded: usize,
-    in_flight: bool,
     to_learner: Option<Sender<Rollout>>,
-    from_learner: Receiver<Result<Policy, String>>,
+    from_learner: Replies<Policy>,
     stats: LearningStats,
     /// Open episodes: the destination and the reward so far.
     episode_reward: BTreeMap<DropletId, (Coord, f64)>,
     recent: Vec<f64>,
-    failure: Option<String>,
     guard: RevisitGuard,
 }
 
@@ -91,29 +90,11 @@ impl std::fmt::Debug for OnlineRlRouter {
     }
 }
 
-/// The burn checkpoint `dmfb train` writes beside `model` (NAME.ckpt.safetensors).
-pub fn checkpoint_for(model: &Path) -> PathBuf {
-    model.with_extension("ckpt.safetensors")
-}
-
 impl OnlineRlRouter {
     /// A router over `policy`, learning from the checkpoint beside its file; `lockstep` waits
     /// for each update.
     pub fn new(policy: Policy, lockstep: bool) -> Result<Self, RouteError> {
-        let ckpt = checkpoint_for(&policy.path);
-        let bad = |reason: String| RouteError::Model {
-            path: policy.path.display().to_string(),
-            reason,
-        };
-        if !ckpt.exists() {
-            return Err(bad(format!(
-                "rl-online learns from the burn checkpoint beside the model, and {} does not exist",
-                ckpt.display()
-            )));
-        }
-        if policy.shape.height != policy.shape.width {
-            return Err(bad("rl-online needs a square model input".into()));
-        }
+        let ckpt = learner_checkpoint(&policy, "rl-online")?;
         let (to_learner, batches) = channel::<Rollout>();
         let (back, from_learner) = channel();
         let shape = policy.shape;
@@ -121,24 +102,24 @@ impl OnlineRlRouter {
         std::thread::Builder::new()
             .name("dmfb-online-ppo".into())
             .spawn(move || learner(model, ckpt, shape.channels, shape.height, batches, back))
-            .map_err(|e| bad(format!("cannot start the learner thread: {e}")))?;
+            .map_err(|e| RouteError::Model {
+                path: policy.path.display().to_string(),
+                reason: format!("cannot start the learner thread: {e}"),
+            })?;
         Ok(Self {
             policy,
-            lockstep,
             enabled: true,
             pending: BTreeMap::new(),
             trajectories: BTreeMap::new(),
             recorded: 0,
-            in_flight: false,
             to_learner: Some(to_learner),
-            from_learner,
+            from_learner: Replies::new(from_learner, lockstep),
             stats: LearningStats {
                 enabled: true,
                 ..Default::default()
             },
             episode_reward: BTreeMap::new(),
             recent: Vec::new(),
-            failure: None,
             guard: RevisitGuard::default(),
         })
     }
@@ -150,36 +131,21 @@ impl OnlineRlRouter {
 
     /// Takes in a finished update, waiting for it in lockstep mode.
     fn swap_in(&mut self) -> Result<(), RouteError> {
-        if !self.in_flight {
-            return Ok(());
-        }
-        let got = if self.lockstep {
-            self.from_learner.recv().map_err(|_| TryRecvError::Disconnected)
-        } else {
-            self.from_learner.try_recv()
-        };
-        match got {
-            Ok(Ok(policy)) => {
+        match self.from_learner.take() {
+            Ok(Some(policy)) => {
                 self.policy = policy;
                 self.stats.updates += 1;
-                self.in_flight = false;
+                Ok(())
             }
-            Ok(Err(_)) | Err(TryRecvError::Disconnected) => {
-                let reason = match got {
-                    Ok(Err(r)) => r,
-                    _ => "the learner thread stopped".into(),
-                };
-                self.failure = Some(reason.clone());
-                self.in_flight = false;
+            Ok(None) => Ok(()),
+            Err(reason) => {
                 self.to_learner = None;
-                return Err(RouteError::Unavailable {
+                Err(RouteError::Unavailable {
                     router: "rl-online".into(),
                     reason: format!("online learning failed: {reason}"),
-                });
+                })
             }
-            _ => {}
         }
-        Ok(())
     }
 
     /// Ends the episodes of droplets that left the chip or were given another destination
@@ -274,7 +240,7 @@ impl OnlineRlRouter {
         self.recorded = 0;
         if let Some(tx) = &self.to_learner {
             if tx.send(batch).is_ok() {
-                self.in_flight = true;
+                self.from_learner.in_flight = true;
             } else {
                 self.to_learner = None;
             }
@@ -339,9 +305,9 @@ impl Router for OnlineRlRouter {
                 p.action = dir;
                 self.pending.insert(d.id, p);
             }
-            if self.recorded >= ONLINE_BATCH && !self.in_flight && self.to_learner.is_some() {
+            if self.recorded >= ONLINE_BATCH && !self.from_learner.in_flight && self.to_learner.is_some() {
                 self.flush();
-            } else if self.in_flight && self.recorded >= 4 * ONLINE_BATCH {
+            } else if self.from_learner.in_flight && self.recorded >= 4 * ONLINE_BATCH {
                 // The learner is behind (background mode): keep the freshest transitions only.
                 self.trajectories.clear();
                 self.recorded = 0;
@@ -410,13 +376,7 @@ fn learner(
     let file = std::env::temp_dir().join(format!("dmfb-online-{}-{:p}.onnx", std::process::id(), &trainer));
     for batch in batches {
         trainer.learn(&batch);
-        let result = crate::rl::export::export_onnx(trainer.model(), channels, size, &file)
-            .and_then(|()| Policy::load(&file).map_err(|e| e.to_string()))
-            .map(|mut p| {
-                p.path = model.clone();
-                p
-            });
-        let _ = std::fs::remove_file(&file);
+        let result = export_policy(trainer.model(), channels, size, &file, &model);
         if back.send(result).is_err() {
             return;
         }

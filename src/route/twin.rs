@@ -7,7 +7,8 @@
 //! export that the router swaps in at the start of a cycle without waiting. In lockstep mode
 //! (`dmfb eval`) the router waits for each round, so results do not depend on timing.
 
-use super::online::{LearningStats, checkpoint_for};
+use super::learner::{Replies, export_policy, learner_checkpoint};
+use super::online::LearningStats;
 use super::rl::{Policy, RlRouter};
 use super::{RouteError, RouteView, Router};
 use crate::chip::{Coord, Grid};
@@ -15,7 +16,7 @@ use crate::rl::env::{RoutingEnv, WearMode};
 use crate::rl::ppo::{PpoConfig, TrainSpec, Trainer};
 use crate::sim::stream_seed;
 use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::sync::mpsc::{Receiver, Sender, channel};
 
 /// Fewest routing cycles between two fine-tuning rounds.
 pub const TWIN_GAP_CYCLES: u64 = 250;
@@ -48,14 +49,12 @@ struct Round {
 /// The router.
 pub struct TwinRouter {
     inner: RlRouter,
-    lockstep: bool,
     enabled: bool,
     cycles_since: u64,
     /// The estimate the last round was given (all healthy before the first).
     last_sent: Vec<f64>,
-    in_flight: bool,
     to_learner: Option<Sender<Job>>,
-    from_learner: Receiver<Result<Round, String>>,
+    from_learner: Replies<Round>,
     stats: LearningStats,
 }
 
@@ -69,7 +68,6 @@ impl TwinRouter {
     /// A router over a 4-channel `policy`, fine-tuning from the burn checkpoint beside its file;
     /// `lockstep` waits for each round.
     pub fn new(policy: Policy, lockstep: bool) -> Result<Self, RouteError> {
-        let ckpt = checkpoint_for(&policy.path);
         let bad = |reason: String| RouteError::Model {
             path: policy.path.display().to_string(),
             reason,
@@ -80,15 +78,7 @@ impl TwinRouter {
                 policy.shape.channels
             )));
         }
-        if policy.shape.height != policy.shape.width {
-            return Err(bad("rl-twin needs a square model input".into()));
-        }
-        if !ckpt.exists() {
-            return Err(bad(format!(
-                "rl-twin fine-tunes the burn checkpoint beside the model, and {} does not exist",
-                ckpt.display()
-            )));
-        }
+        let ckpt = learner_checkpoint(&policy, "rl-twin")?;
         let (to_learner, jobs) = channel::<Job>();
         let (back, from_learner) = channel();
         let (model, size) = (policy.path.clone(), policy.shape.height);
@@ -98,13 +88,11 @@ impl TwinRouter {
             .map_err(|e| bad(format!("cannot start the twin thread: {e}")))?;
         Ok(Self {
             inner: RlRouter::named(policy, "rl-twin"),
-            lockstep,
             enabled: true,
             cycles_since: 0,
             last_sent: Vec::new(),
-            in_flight: false,
             to_learner: Some(to_learner),
-            from_learner,
+            from_learner: Replies::new(from_learner, lockstep),
             stats: LearningStats {
                 enabled: true,
                 ..Default::default()
@@ -114,34 +102,24 @@ impl TwinRouter {
 
     /// Takes in a finished round, waiting for it in lockstep mode.
     fn swap_in(&mut self) -> Result<(), RouteError> {
-        if !self.in_flight {
-            return Ok(());
-        }
-        let got = if self.lockstep {
-            self.from_learner.recv().map_err(|_| TryRecvError::Disconnected)
-        } else {
-            self.from_learner.try_recv()
-        };
-        let reason = match got {
-            Ok(Ok(round)) => {
+        match self.from_learner.take() {
+            Ok(Some(round)) => {
                 self.inner.set_policy(round.policy);
                 self.stats.updates += 1;
                 self.stats.transitions += round.steps;
                 self.stats.episodes += round.episodes;
                 self.stats.recent_reward = round.mean_reward;
-                self.in_flight = false;
-                return Ok(());
+                Ok(())
             }
-            Err(TryRecvError::Empty) => return Ok(()),
-            Ok(Err(r)) => r,
-            Err(TryRecvError::Disconnected) => "the twin thread stopped".into(),
-        };
-        self.in_flight = false;
-        self.to_learner = None;
-        Err(RouteError::Unavailable {
-            router: "rl-twin".into(),
-            reason: format!("digital-twin fine-tuning failed: {reason}"),
-        })
+            Ok(None) => Ok(()),
+            Err(reason) => {
+                self.to_learner = None;
+                Err(RouteError::Unavailable {
+                    router: "rl-twin".into(),
+                    reason: format!("digital-twin fine-tuning failed: {reason}"),
+                })
+            }
+        }
     }
 
     /// Starts a round when the estimate moved enough and the gap since the last has passed.
@@ -150,7 +128,7 @@ impl TwinRouter {
         if self.last_sent.len() != cells {
             self.last_sent = vec![1.0; cells];
         }
-        if self.in_flight || self.cycles_since < TWIN_GAP_CYCLES {
+        if self.from_learner.in_flight || self.cycles_since < TWIN_GAP_CYCLES {
             return;
         }
         let health: Vec<f64> = (0..cells).map(|i| view.health.mean(i)).collect();
@@ -167,7 +145,7 @@ impl TwinRouter {
             health: health.clone(),
         };
         if tx.send(job).is_ok() {
-            self.in_flight = true;
+            self.from_learner.in_flight = true;
             self.last_sent = health;
             self.cycles_since = 0;
         } else {
@@ -203,10 +181,10 @@ impl Router for TwinRouter {
     }
 }
 
-/// The twin thread: on each job, one round of imitation on twins of the chip under the job's
-/// health, continuing from the previous round (the first from the checkpoint); exported and
-/// reloaded through tract. Runs until the router is dropped.
-fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: Sender<Result<Round, String>>) {
+/// A fine-tuning run on [`TWIN_ENVS`] digital twins of the chip `grid` (its missing electrodes
+/// fixed, moves succeeding with `health`) for a `size`×`size` 4-channel policy: imitation only,
+/// [`TWIN_STEPS`] per twin a round at [`TWIN_LR`]. Fresh weights: load a checkpoint to fine-tune.
+pub fn twin_trainer(grid: &Grid, health: &[f64], size: usize) -> Trainer {
     let spec = TrainSpec {
         size,
         channels: 4,
@@ -223,17 +201,22 @@ fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back
         imitate_lr: TWIN_LR,
         ..PpoConfig::default()
     };
-    let file = std::env::temp_dir().join(format!("dmfb-twin-{}-{:p}.onnx", std::process::id(), &spec));
+    let fixed = grid.missing_mask().to_vec();
+    let envs = (0..TWIN_ENVS)
+        .map(|k| RoutingEnv::twin(grid.clone(), fixed.clone(), health, size, 4, stream_seed(11, k as u64)))
+        .collect();
+    Trainer::with_envs(spec, cfg, envs)
+}
+
+/// The twin thread: on each job, one round of imitation on twins of the chip under the job's
+/// health, continuing from the previous round (the first from the checkpoint); exported and
+/// reloaded through tract. Runs until the router is dropped.
+fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: Sender<Result<Round, String>>) {
+    let file = std::env::temp_dir().join(format!("dmfb-twin-{}-{:p}.onnx", std::process::id(), &model));
     let mut trainer: Option<(Grid, Trainer)> = None;
     for job in jobs {
         if trainer.as_ref().is_none_or(|(g, _)| *g != job.grid) {
-            let envs = (0..TWIN_ENVS)
-                .map(|k| {
-                    let fixed = job.grid.missing_mask().to_vec();
-                    RoutingEnv::twin(job.grid.clone(), fixed, &job.health, size, 4, stream_seed(11, k as u64))
-                })
-                .collect();
-            let mut t = Trainer::with_envs(spec.clone(), cfg.clone(), envs);
+            let mut t = twin_trainer(&job.grid, &job.health, size);
             if let Err(e) = t.resume(&ckpt) {
                 let _ = back.send(Err(e));
                 return;
@@ -246,18 +229,12 @@ fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back
         let before = t.steps_done;
         t.iterate();
         let (episodes, mean_reward) = t.take_episodes();
-        let result = crate::rl::export::export_onnx(t.model(), 4, size, &file)
-            .and_then(|()| Policy::load(&file).map_err(|e| e.to_string()))
-            .map(|mut p| {
-                p.path = model.clone();
-                Round {
-                    policy: p,
-                    steps: t.steps_done - before,
-                    episodes,
-                    mean_reward,
-                }
-            });
-        let _ = std::fs::remove_file(&file);
+        let result = export_policy(t.model(), 4, size, &file, &model).map(|policy| Round {
+            policy,
+            steps: t.steps_done - before,
+            episodes,
+            mean_reward,
+        });
         if back.send(result).is_err() {
             return;
         }
