@@ -1,13 +1,13 @@
 //! dmfb: a bench console for digital microfluidic biochips — chip model, profiles, simulator,
-//! routers, the control-loop engine, and the console on top.
+//! health estimate, interlock, boards and camera, learned policies, routers, the control-loop
+//! engine, and the console and commands on top. ARCHITECTURE.md gives the layers.
 
-pub mod bench;
 pub mod board;
 pub mod chip;
-pub mod cli;
+pub mod cmd;
 pub mod engine;
-pub mod eval;
 pub mod health;
+pub mod interlock;
 pub mod profile;
 pub mod rl;
 pub mod route;

@@ -1,11 +1,54 @@
-//! The `dmfb` binary: parses the command line and maps failures to exit codes.
+//! The `dmfb` binary: parses the command line, runs it, and maps failures to exit codes:
+//! 2 bad input (profile, arguments, files, models), 1 runtime failure, 128 + N for signal N.
 
 use clap::Parser;
+use dmfb::cmd::CmdError;
+use dmfb::cmd::sim::RunError;
+use dmfb::engine::backend::BackendError;
+use dmfb::tui::ConsoleError;
+
+/// Bad input is 2, a signal 128 + its number, anything else 1.
+fn exit_code(e: &CmdError) -> i32 {
+    match e {
+        CmdError::Profile(_)
+        | CmdError::Route(_)
+        | CmdError::Vision(_)
+        | CmdError::Refused(_)
+        | CmdError::BadArg { .. }
+        | CmdError::NotAnElectrode { .. }
+        | CmdError::UnusedFlag { .. }
+        | CmdError::InFile { .. }
+        | CmdError::Read { .. } => 2,
+        CmdError::Run(r) => run_code(r),
+        CmdError::Console(c) => console_code(c),
+        CmdError::Engine(_) | CmdError::Train(_) | CmdError::Write { .. } | CmdError::Json(_) => 1,
+    }
+}
+
+fn run_code(e: &RunError) -> i32 {
+    match e {
+        RunError::Route(_)
+        | RunError::Lower(_)
+        | RunError::Request(_)
+        | RunError::DegradeFrac(_)
+        | RunError::ZeroCount => 2,
+        RunError::Engine(_) | RunError::Sim(_) | RunError::NotSeen(_) | RunError::Panicked(_) => 1,
+    }
+}
+
+fn console_code(e: &ConsoleError) -> i32 {
+    match e {
+        ConsoleError::Profile(_) | ConsoleError::Route(_) => 2,
+        ConsoleError::Backend(BackendError::Profile(_) | BackendError::NotBuilt) => 2,
+        ConsoleError::Backend(_) | ConsoleError::Terminal(_) => 1,
+        ConsoleError::Signal(sig) => 128 + sig,
+    }
+}
 
 fn main() {
-    let cli = dmfb::cli::Cli::parse();
-    if let Err(f) = dmfb::cli::run(cli) {
-        eprintln!("dmfb: {}", f.message);
-        std::process::exit(f.code);
+    let cli = dmfb::cmd::Cli::parse();
+    if let Err(e) = dmfb::cmd::run(cli) {
+        eprintln!("dmfb: {e}");
+        std::process::exit(exit_code(&e));
     }
 }

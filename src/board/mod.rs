@@ -8,7 +8,7 @@ pub mod shift_register;
 pub mod virtual_chain;
 
 use crate::chip::Coord;
-use crate::engine::interlock::CheckedFrame;
+use crate::interlock::CheckedFrame;
 use crate::sim::Simulator;
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -50,11 +50,13 @@ pub trait Board: Send {
 pub trait DropletSensor: Send {
     /// Positions of every droplet on the array (unordered; ids are the engine's business).
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError>;
-    /// The simulator's true health, row-major, for the oracle and the true-health view. Returns
-    /// false when the sensor is not a simulator.
-    fn truth_into(&self, _out: &mut Vec<f64>) -> bool {
-        false
-    }
+}
+
+/// The simulator's true health, for the oracle router and the console's true-health view: only
+/// a simulated backend has one.
+pub trait HealthTruth: Send {
+    /// Writes the true health of every electrode, row-major, into `out`.
+    fn truth_into(&self, out: &mut Vec<f64>);
 }
 
 /// A shared handle on one simulator, used as the board and as the sensor.
@@ -98,9 +100,10 @@ impl DropletSensor for SimChip {
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError> {
         Ok(self.lock().droplets().iter().map(|d| d.pos).collect())
     }
+}
 
-    fn truth_into(&self, out: &mut Vec<f64>) -> bool {
+impl HealthTruth for SimChip {
+    fn truth_into(&self, out: &mut Vec<f64>) {
         self.lock().true_health_into(out);
-        true
     }
 }

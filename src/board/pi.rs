@@ -2,7 +2,7 @@
 //! implement the embedded-hal traits the shift-register driver takes.
 
 use super::BoardError;
-use super::shift_register::{BitBangSpi, ShiftRegisterBoard, StdDelay};
+use super::shift_register::{BitBangSpi, ChainConfig, ShiftRegisterBoard, StdDelay};
 use crate::profile::{Interface, Profile};
 use embedded_hal::spi::SpiBus;
 use rppal::gpio::{Gpio, OutputPin};
@@ -154,5 +154,12 @@ pub fn open(profile: &Profile) -> Result<PiBoard, BoardError> {
             )
         }
     };
-    ShiftRegisterBoard::new(bus, latch, OptionalPin(oe), StdDelay, profile, label)
+    ShiftRegisterBoard::new(
+        bus,
+        latch,
+        OptionalPin(oe),
+        StdDelay,
+        ChainConfig::from_profile(profile),
+        label,
+    )
 }

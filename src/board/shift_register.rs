@@ -14,7 +14,7 @@
 use super::chain::ChainMap;
 use super::{Board, BoardError};
 use crate::chip::{Coord, Frame};
-use crate::engine::interlock::CheckedFrame;
+use crate::interlock::CheckedFrame;
 use crate::profile::{Lowering, Profile};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::digital::OutputPin;
@@ -62,6 +62,29 @@ impl Timing {
     }
 }
 
+/// What the driver needs to know of the bench: which bit drives what, how long a cycle holds,
+/// and how an electrode's voltage is lowered.
+#[derive(Debug, Clone)]
+pub struct ChainConfig {
+    /// The chain's bit map.
+    pub map: ChainMap,
+    /// Hold and grounding times of a cycle.
+    pub timing: Timing,
+    /// The voltage-lowering mechanism.
+    pub lowering: Lowering,
+}
+
+impl ChainConfig {
+    /// The chain, timing and lowering of `profile`'s bench.
+    pub fn from_profile(profile: &Profile) -> Self {
+        Self {
+            map: ChainMap::from_profile(profile),
+            timing: Timing::from_profile(profile),
+            lowering: profile.drive.lowering.clone(),
+        }
+    }
+}
+
 /// The 74HC595 relay board.
 pub struct ShiftRegisterBoard<SPI, LATCH, OE, D>
 where
@@ -96,15 +119,22 @@ where
     D: DelayNs,
 {
     /// Takes the bus and pins, latches all-off with the outputs disabled, then enables them.
-    pub fn new(spi: SPI, latch: LATCH, oe: OE, delay: D, profile: &Profile, label: String) -> Result<Self, BoardError> {
+    pub fn new(
+        spi: SPI,
+        latch: LATCH,
+        oe: OE,
+        delay: D,
+        config: ChainConfig,
+        label: String,
+    ) -> Result<Self, BoardError> {
         let mut b = Self {
             spi,
             latch,
             oe,
             delay,
-            map: ChainMap::from_profile(profile),
-            lowering: profile.drive.lowering.clone(),
-            timing: Timing::from_profile(profile),
+            map: config.map,
+            lowering: config.lowering,
+            timing: config.timing,
             on_rail: Vec::new(),
             duty: Vec::new(),
             label,

@@ -1,5 +1,6 @@
 //! Chip domain types: electrode coordinates, the electrode grid, directions and actuation frames.
 
+pub mod paths;
 pub mod rules;
 
 use serde::{Deserialize, Serialize};
@@ -47,6 +48,48 @@ impl Coord {
 impl fmt::Display for Coord {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "({},{})", self.row, self.col)
+    }
+}
+
+/// Why a `ROW,COL` text is not a coordinate.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CoordParseError {
+    /// No comma between row and column.
+    #[error("'{0}' is not ROW,COL")]
+    Shape(String),
+    /// The row is not a number.
+    #[error("'{text}': row '{row}' is not a number")]
+    Row {
+        /// The whole text.
+        text: String,
+        /// The row part.
+        row: String,
+    },
+    /// The column is not a number.
+    #[error("'{text}': column '{col}' is not a number")]
+    Col {
+        /// The whole text.
+        text: String,
+        /// The column part.
+        col: String,
+    },
+}
+
+impl std::str::FromStr for Coord {
+    type Err = CoordParseError;
+
+    /// Parses `ROW,COL` (spaces around either number are allowed).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (r, c) = s.split_once(',').ok_or_else(|| CoordParseError::Shape(s.into()))?;
+        let row = r.trim().parse().map_err(|_| CoordParseError::Row {
+            text: s.into(),
+            row: r.into(),
+        })?;
+        let col = c.trim().parse().map_err(|_| CoordParseError::Col {
+            text: s.into(),
+            col: c.into(),
+        })?;
+        Ok(Coord::new(row, col))
     }
 }
 

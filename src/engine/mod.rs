@@ -2,15 +2,17 @@
 //! [`Board`] and a [`DropletSensor`]. The console and the headless commands share it; the
 //! console drives it from a worker thread over channels ([`worker`]).
 
-pub mod interlock;
+pub mod backend;
+mod request;
 pub mod worker;
 
-use crate::board::{Board, BoardError, DropletSensor, SensorError};
+use crate::board::{Board, BoardError, DropletSensor, HealthTruth, SensorError};
 use crate::chip::{Coord, DropletId, Frame, Grid, Rect};
 use crate::health::HealthEstimate;
-use crate::profile::{Lowering, MoveModel, Profile};
-use crate::route::{DropletView, RouteError, RouteView, Router};
-use interlock::{Interlock, Refusal};
+use crate::interlock::{Interlock, Refusal};
+use crate::profile::{MoveModel, Profile};
+use crate::route::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind};
+pub use request::RequestError;
 use serde::Serialize;
 use std::collections::VecDeque;
 
@@ -119,6 +121,7 @@ pub struct Engine {
     interlock: Interlock,
     board: Box<dyn Board>,
     sensor: Box<dyn DropletSensor>,
+    truth_source: Option<Box<dyn HealthTruth>>,
     router: Box<dyn Router>,
     health: HealthEstimate,
     fixed_blocked: Vec<bool>,
@@ -166,11 +169,30 @@ impl Engine {
             profile,
             board,
             sensor,
+            truth_source: None,
             router,
         };
         engine.board.all_off()?;
         engine.resync()?;
         Ok(engine)
+    }
+
+    /// The engine with the simulator's true health available (for the oracle and the
+    /// true-health view); only a simulated backend has one.
+    pub fn with_truth(mut self, truth: Box<dyn HealthTruth>) -> Self {
+        self.truth_source = Some(truth);
+        self
+    }
+
+    /// Reads the true health into the engine's buffer; false when the backend has none.
+    fn read_truth(&mut self) -> bool {
+        match &self.truth_source {
+            Some(t) => {
+                t.truth_into(&mut self.truth);
+                true
+            }
+            None => false,
+        }
     }
 
     /// The chip profile.
@@ -218,18 +240,18 @@ impl Engine {
         &self.voltages
     }
 
-    /// The router's name.
-    pub fn router_name(&self) -> &str {
-        self.router.name()
+    /// Which router routes.
+    pub fn router_kind(&self) -> RouterKind {
+        self.router.kind()
     }
 
     /// What the router's online learning has done, if it learns.
-    pub fn learning(&self) -> Option<crate::route::online::LearningStats> {
+    pub fn learning(&self) -> Option<LearningStats> {
         self.router.learning()
     }
 
     /// Turns the router's online learning on or off (refused, with the reason, if it does not learn).
-    pub fn set_learning(&mut self, on: bool) -> Result<(), String> {
+    pub fn set_learning(&mut self, on: bool) -> Result<(), RouteError> {
         self.router.set_learning(on)
     }
 
@@ -240,7 +262,7 @@ impl Engine {
 
     /// The simulator's true health (empty when the sensor is not a simulator).
     pub fn truth(&mut self) -> &[f64] {
-        if !self.sensor.truth_into(&mut self.truth) {
+        if !self.read_truth() {
             self.truth.clear();
         }
         &self.truth
@@ -260,9 +282,9 @@ impl Engine {
 
     /// Replaces the router (e.g. the operator switched it in the console).
     pub fn set_router(&mut self, router: Box<dyn Router>) -> Result<(), RouteError> {
-        if router.needs_truth() && !self.sensor.truth_into(&mut self.truth) {
+        if router.needs_truth() && !self.read_truth() {
             return Err(RouteError::Unavailable {
-                router: router.name().to_string(),
+                router: router.kind().to_string(),
                 reason: "it needs the simulator's true health".into(),
             });
         }
@@ -284,18 +306,18 @@ impl Engine {
     }
 
     /// Sends droplet `id` to `dest`. Refused when `dest` is off limits or not an electrode.
-    pub fn route(&mut self, id: DropletId, dest: Coord) -> Result<(), String> {
+    pub fn route(&mut self, id: DropletId, dest: Coord) -> Result<(), RequestError> {
         if !self.grid.is_electrode(dest) {
-            return Err(format!("destination {dest} is not an electrode of this chip"));
+            return Err(RequestError::NotAnElectrode(dest));
         }
         if self.blocked[self.grid.index(dest)] {
-            return Err(format!("destination {dest} lies inside a module"));
+            return Err(RequestError::InsideModule(dest));
         }
         let d = self
             .droplets
             .iter_mut()
             .find(|d| d.id == id)
-            .ok_or_else(|| format!("no droplet #{id}"))?;
+            .ok_or(RequestError::NoDroplet(id))?;
         d.dest = Some(dest);
         d.task_cycles = 0;
         d.task_failed = 0;
@@ -315,38 +337,12 @@ impl Engine {
     }
 
     /// Sets electrode `c`'s drive voltage within the profile's mechanism and limits.
-    pub fn set_voltage(&mut self, c: Coord, vpp: f64) -> Result<(), String> {
+    pub fn set_voltage(&mut self, c: Coord, vpp: f64) -> Result<(), RequestError> {
         if !self.grid.is_electrode(c) {
-            return Err(format!("electrode {c} is not on this chip"));
+            return Err(RequestError::OffChip(c));
         }
-        let d = &self.profile.drive;
-        let nominal = (vpp - d.vpp).abs() < 1e-9;
-        if !nominal {
-            match d.lowering {
-                Lowering::None => {
-                    return Err("this bench cannot lower an electrode's voltage (drive.lowering = 'none')".into());
-                }
-                Lowering::Rail { rail_vpp } => {
-                    if (vpp - rail_vpp).abs() > 1e-9 {
-                        return Err(format!(
-                            "'{vpp}' Vpp: this bench switches electrodes between {} and the {rail_vpp} Vpp rail only",
-                            d.vpp
-                        ));
-                    }
-                }
-                Lowering::DutyCycle => {
-                    if !(vpp.is_finite() && vpp >= d.vpp_min && vpp <= d.vpp) {
-                        return Err(format!(
-                            "'{vpp}' Vpp is outside the allowed {}..{} Vpp",
-                            d.vpp_min, d.vpp
-                        ));
-                    }
-                }
-            }
-        }
-        self.board
-            .set_voltage_ratio(c, vpp / d.vpp)
-            .map_err(|e| e.to_string())?;
+        request::check_voltage(&self.profile.drive, vpp)?;
+        self.board.set_voltage_ratio(c, vpp / self.profile.drive.vpp)?;
         let i = self.grid.index(c);
         self.voltages[i] = vpp;
         Ok(())
@@ -434,7 +430,7 @@ impl Engine {
                 dest: d.dest,
             })
             .collect();
-        let truth_ok = self.router.needs_truth() && self.sensor.truth_into(&mut self.truth);
+        let truth_ok = self.router.needs_truth() && self.read_truth();
         let view = RouteView {
             grid: &self.grid,
             blocked: &self.blocked,

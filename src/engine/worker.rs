@@ -1,18 +1,21 @@
 //! The engine on its own thread: commands in over one channel, telemetry out over another, so
-//! the console never blocks on the board. The worker paces cycles, runs manual frames N times,
+//! the console never blocks on the board. The worker's loop is a tokio `select!` over the
+//! commands and the cycle timer (a tokio interval) on a runtime of its own thread, since a cycle
+//! blocks on the board, the camera and the policy. It paces cycles, runs manual frames N times,
 //! and leaves the board all-off whenever it stops.
 
 use super::{Engine, Event, Stats};
 use crate::chip::{Coord, DropletId, Frame, Rect};
-use crate::route::make_router_for;
+use crate::route::{LearningStats, RouterKind};
 use crate::sim::stream_seed;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
+use tokio::time::{Instant, Interval, MissedTickBehavior, interval_at};
 
 /// What the console asks of the engine.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,7 +37,7 @@ pub enum Command {
     /// Run one cycle now (also while paused).
     Step,
     /// Switch the router.
-    SetRouter(String),
+    SetRouter(RouterKind),
     /// Turn the router's online learning on or off.
     SetLearning(bool),
     /// Set the cycle period, milliseconds.
@@ -65,8 +68,8 @@ pub struct Snapshot {
     pub chip: String,
     /// Board description.
     pub backend: String,
-    /// Router name.
-    pub router: String,
+    /// The router.
+    pub router: RouterKind,
     /// Rows and columns.
     pub size: (usize, usize),
     /// Missing electrodes, row-major.
@@ -100,7 +103,7 @@ pub struct Snapshot {
     /// Manual repeats still to fire.
     pub repeats_left: u32,
     /// Online learning, when the router learns (`rl-online`).
-    pub learning: Option<crate::route::online::LearningStats>,
+    pub learning: Option<LearningStats>,
 }
 
 /// What the worker reports.
@@ -128,27 +131,48 @@ pub fn describe(e: &Event) -> String {
     }
 }
 
+/// The engine has stopped and takes no more commands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the engine has stopped")]
+pub struct Stopped;
+
 /// The console's handle on a running worker. Dropping it stops the worker and waits for it,
 /// so the board is all-off before the handle is gone (also when the console panics).
 pub struct WorkerHandle {
     /// Commands to the engine.
-    pub commands: Sender<Command>,
+    pub commands: UnboundedSender<Command>,
     /// Telemetry from the engine.
-    pub telemetry: Receiver<Telemetry>,
+    pub telemetry: UnboundedReceiver<Telemetry>,
     join: Option<JoinHandle<()>>,
     stopped: Arc<AtomicBool>,
 }
 
 impl WorkerHandle {
-    /// A flag the worker sets once it has stopped and the board is all-off; another thread
-    /// (the signal watcher) can wait on it while this handle is busy elsewhere.
+    /// A flag the worker sets once it has stopped and the board is all-off; another task
+    /// (the signal guard) can wait on it while this handle is busy elsewhere.
     pub fn stopped_flag(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.stopped)
     }
 
-    /// Sends a command; a stopped worker is reported as an error line.
-    pub fn send(&self, c: Command) -> Result<(), String> {
-        self.commands.send(c).map_err(|_| "the engine has stopped".to_string())
+    /// Sends a command.
+    pub fn send(&self, c: Command) -> Result<(), Stopped> {
+        self.commands.send(c).map_err(|_| Stopped)
+    }
+
+    /// The next telemetry within `timeout`, for callers outside an async runtime.
+    pub fn recv_timeout(&mut self, timeout: Duration) -> Option<Telemetry> {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            match self.telemetry.try_recv() {
+                Ok(t) => return Some(t),
+                Err(tokio::sync::mpsc::error::TryRecvError::Disconnected) => return None,
+                Err(tokio::sync::mpsc::error::TryRecvError::Empty) => {}
+            }
+            if std::time::Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
     }
 
     /// Stops the worker and waits for it.
@@ -168,14 +192,18 @@ impl Drop for WorkerHandle {
 
 /// Starts the engine on a worker thread with the given cycle period.
 pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
-    let (ctx, crx) = channel();
-    let (ttx, trx) = channel();
+    let (ctx, crx) = unbounded_channel();
+    let (ttx, trx) = unbounded_channel();
     let stopped = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stopped);
     let join = std::thread::Builder::new()
         .name("dmfb-engine".into())
         .spawn(move || {
-            Worker::new(engine, period_ms, ttx).run(crx);
+            let worker = Worker::new(engine, period_ms, ttx);
+            match tokio::runtime::Builder::new_current_thread().enable_time().build() {
+                Ok(rt) => rt.block_on(worker.run(crx)),
+                Err(e) => worker.stop(Some(format!("cannot start the engine's timer: {e}"))),
+            }
             flag.store(true, Ordering::SeqCst);
         })
         .ok();
@@ -189,16 +217,22 @@ pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
 
 struct Worker {
     engine: Engine,
-    out: Sender<Telemetry>,
+    out: UnboundedSender<Telemetry>,
     period: Duration,
     running: bool,
     manual: Option<(Frame, u32)>,
     rng: Pcg64Mcg,
-    last_cycle: Instant,
+}
+
+/// A cycle timer of `period` whose first tick is one period from now.
+fn cycle_timer(period: Duration) -> Interval {
+    let mut t = interval_at(Instant::now() + period, period);
+    t.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    t
 }
 
 impl Worker {
-    fn new(engine: Engine, period_ms: u64, out: Sender<Telemetry>) -> Self {
+    fn new(engine: Engine, period_ms: u64, out: UnboundedSender<Telemetry>) -> Self {
         let seed = stream_seed(engine.profile().simulator.seed, 11);
         Self {
             engine,
@@ -207,30 +241,40 @@ impl Worker {
             running: true,
             manual: None,
             rng: Pcg64Mcg::seed_from_u64(seed),
-            last_cycle: Instant::now(),
         }
     }
 
-    fn run(mut self, commands: Receiver<Command>) {
+    async fn run(mut self, mut commands: UnboundedReceiver<Command>) {
         self.publish();
+        let mut timer = cycle_timer(self.period);
         loop {
-            let wait = self.period.saturating_sub(self.last_cycle.elapsed());
-            match commands.recv_timeout(wait) {
-                Ok(Command::Quit) | Err(RecvTimeoutError::Disconnected) => break,
-                Ok(c) => {
-                    self.handle(c);
-                    self.publish();
-                    continue;
+            tokio::select! {
+                c = commands.recv() => match c {
+                    None | Some(Command::Quit) => break,
+                    Some(c) => {
+                        let (period, fired) = (self.period, matches!(c, Command::Fire(..)));
+                        self.handle(c);
+                        self.publish();
+                        if self.period != period || fired {
+                            timer = cycle_timer(self.period);
+                        }
+                    }
+                },
+                _ = timer.tick() => {
+                    if self.running && self.cycle_due() {
+                        self.cycle();
+                        self.publish();
+                    }
                 }
-                Err(RecvTimeoutError::Timeout) => {}
             }
-            if self.last_cycle.elapsed() >= self.period {
-                self.last_cycle = Instant::now();
-                if self.running && self.cycle_due() {
-                    self.cycle();
-                    self.publish();
-                }
-            }
+        }
+        self.stop(None);
+    }
+
+    /// Leaves the board all-off and says so.
+    fn stop(mut self, why: Option<String>) {
+        if let Some(why) = why {
+            self.log(why);
         }
         let _ = self.engine.all_off();
         drop(self.engine);
@@ -278,7 +322,7 @@ impl Worker {
             Command::Route(id, dest) => match self.engine.route(id, dest) {
                 Ok(()) => self.log(format!(
                     "routing droplet #{id} to {dest} with {}",
-                    self.engine.router_name()
+                    self.engine.router_kind()
                 )),
                 Err(e) => self.log(format!("route refused: {e}")),
             },
@@ -292,7 +336,6 @@ impl Worker {
                     self.log(format!("firing {} electrodes x{times}", frame.electrodes.len()));
                     self.manual = Some((frame, times));
                     self.cycle();
-                    self.last_cycle = Instant::now();
                 }
             }
             Command::SetVoltage(c, v) => match self.engine.set_voltage(c, v) {
@@ -302,12 +345,13 @@ impl Worker {
             Command::Run => self.running = true,
             Command::Pause => self.running = false,
             Command::Step => self.cycle(),
-            Command::SetRouter(name) => {
-                match make_router_for(&name, None, self.engine.grid().rows(), self.engine.grid().cols())
-                    .map_err(|e| e.to_string())
-                    .and_then(|r| self.engine.set_router(r).map_err(|e| e.to_string()))
+            Command::SetRouter(kind) => {
+                let (rows, cols) = (self.engine.grid().rows(), self.engine.grid().cols());
+                match kind
+                    .build(None, rows, cols, false)
+                    .and_then(|r| self.engine.set_router(r))
                 {
-                    Ok(()) => self.log(format!("router: {name}")),
+                    Ok(()) => self.log(format!("router: {kind}")),
                     Err(e) => self.log(format!("router not switched: {e}")),
                 }
             }
@@ -394,7 +438,7 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
     Snapshot {
         chip: p.name.clone(),
         backend: engine.board_name(),
-        router: engine.router_name().to_string(),
+        router: engine.router_kind(),
         size: (grid.rows(), grid.cols()),
         missing: grid.missing_mask().to_vec(),
         blocked: engine.blocked().to_vec(),

@@ -1,6 +1,6 @@
 //! Range and consistency checks on a parsed profile; every error names the key and the value.
 
-use super::{Lowering, Profile, ProfileError};
+use super::{Lowering, Profile, ProfileError, Wiring};
 use crate::chip::Coord;
 
 /// Largest array a profile may describe, per side.
@@ -181,135 +181,140 @@ fn check_drive(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
     Ok(())
 }
 
+/// Which output of the chain drives what, as the wiring is checked: a bit claimed twice or
+/// beyond the chain is an error naming the key.
+struct BitOwners<'a> {
+    ck: &'a Checker<'a>,
+    registers: usize,
+    owner: Vec<Option<String>>,
+}
+
+impl BitOwners<'_> {
+    fn capacity(&self) -> usize {
+        self.owner.len()
+    }
+
+    fn claim(&mut self, key: String, bit: usize, what: String) -> Result<(), ProfileError> {
+        let capacity = self.capacity();
+        if bit >= capacity {
+            let reason = format!("beyond the {capacity} outputs of {} registers", self.registers);
+            return Err(self.ck.fail(key, bit, reason));
+        }
+        if let Some(prev) = &self.owner[bit] {
+            return Err(self.ck.fail(key, bit, format!("already drives {prev}")));
+        }
+        self.owner[bit] = Some(what);
+        Ok(())
+    }
+
+    /// The first free bit at or after `from` (the capacity when none is free).
+    fn free_from(&self, from: usize) -> usize {
+        (from..self.capacity())
+            .find(|b| self.owner[*b].is_none())
+            .unwrap_or(self.capacity())
+    }
+}
+
+fn triple(e: &[usize; 3]) -> String {
+    format!("[{}, {}, {}]", e[0], e[1], e[2])
+}
+
 fn check_wiring(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(), ProfileError> {
     let Some(w) = &p.wiring else { return Ok(()) };
     if !(1..=64).contains(&w.registers) {
         return Err(ck.fail("wiring.registers", w.registers, "must be between 1 and 64"));
     }
-    let capacity = w.registers * 8;
-    let mut owner: Vec<Option<String>> = vec![None; capacity];
-    let claim = |owner: &mut Vec<Option<String>>, key: String, bit: usize, what: String| -> Result<(), ProfileError> {
-        if bit >= capacity {
-            return Err(ck.fail(
-                key,
-                bit,
-                format!("beyond the {capacity} outputs of {} registers", w.registers),
-            ));
-        }
-        if let Some(prev) = &owner[bit] {
-            return Err(ck.fail(key, bit, format!("already drives {prev}")));
-        }
-        owner[bit] = Some(what);
-        Ok(())
+    let mut bits = BitOwners {
+        ck,
+        registers: w.registers,
+        owner: vec![None; w.registers * 8],
     };
+    let next_bit = check_electrode_bits(w, &mut bits, grid)?;
+    check_reservoir_bits(p, w, &mut bits, next_bit)?;
+    check_rail_bits(p, w, &mut bits, grid)
+}
+
+/// Claims the electrodes' bits (row-major from 0 by default); returns the bit after the last.
+fn check_electrode_bits(w: &Wiring, bits: &mut BitOwners, grid: &crate::chip::Grid) -> Result<usize, ProfileError> {
     let mut next_bit = 0usize;
     if w.electrode_bits.is_empty() {
         for c in grid.coords().filter(|c| grid.is_electrode(*c)) {
-            claim(
-                &mut owner,
-                "wiring (row-major default)".into(),
-                next_bit,
-                format!("electrode {c}"),
-            )?;
+            bits.claim("wiring (row-major default)".into(), next_bit, format!("electrode {c}"))?;
             next_bit += 1;
         }
-    } else {
-        let mut seen = vec![false; grid.len()];
-        for (i, e) in w.electrode_bits.iter().enumerate() {
-            let c = Coord::new(e[0], e[1]);
-            if !grid.is_electrode(c) {
-                return Err(ck.fail(
-                    format!("wiring.electrode_bits[{i}]"),
-                    format!("[{}, {}, {}]", e[0], e[1], e[2]),
-                    "names no electrode of the array",
-                ));
-            }
-            if std::mem::replace(&mut seen[grid.index(c)], true) {
-                return Err(ck.fail(
-                    format!("wiring.electrode_bits[{i}]"),
-                    format!("[{}, {}, {}]", e[0], e[1], e[2]),
-                    "electrode mapped twice",
-                ));
-            }
-            claim(
-                &mut owner,
-                format!("wiring.electrode_bits[{i}]"),
-                e[2],
-                format!("electrode {c}"),
-            )?;
-            next_bit = next_bit.max(e[2] + 1);
-        }
-        if let Some(c) = grid.coords().find(|c| grid.is_electrode(*c) && !seen[grid.index(*c)]) {
-            return Err(ck.fail(
-                "wiring.electrode_bits",
-                format!("{} entries", w.electrode_bits.len()),
-                format!("electrode {c} has no bit"),
-            ));
-        }
+        return Ok(next_bit);
     }
-    for id in w.reservoir_bits.keys() {
-        if p.reservoir_index(id).is_none() {
-            return Err(ck.fail(
-                format!("wiring.reservoir_bits.{id}"),
-                id,
-                "names no reservoir of the profile",
-            ));
+    let mut seen = vec![false; grid.len()];
+    for (i, e) in w.electrode_bits.iter().enumerate() {
+        let c = Coord::new(e[0], e[1]);
+        let key = format!("wiring.electrode_bits[{i}]");
+        if !grid.is_electrode(c) {
+            return Err(bits.ck.fail(key, triple(e), "names no electrode of the array"));
         }
+        if std::mem::replace(&mut seen[grid.index(c)], true) {
+            return Err(bits.ck.fail(key, triple(e), "electrode mapped twice"));
+        }
+        bits.claim(key, e[2], format!("electrode {c}"))?;
+        next_bit = next_bit.max(e[2] + 1);
+    }
+    if let Some(c) = grid.coords().find(|c| grid.is_electrode(*c) && !seen[grid.index(*c)]) {
+        return Err(bits.ck.fail(
+            "wiring.electrode_bits",
+            format!("{} entries", w.electrode_bits.len()),
+            format!("electrode {c} has no bit"),
+        ));
+    }
+    Ok(next_bit)
+}
+
+/// Claims the reservoirs' relay bits (by default the free bits after the electrodes).
+fn check_reservoir_bits(p: &Profile, w: &Wiring, bits: &mut BitOwners, next_bit: usize) -> Result<(), ProfileError> {
+    if let Some(id) = w.reservoir_bits.keys().find(|id| p.reservoir_index(id).is_none()) {
+        return Err(bits.ck.fail(
+            format!("wiring.reservoir_bits.{id}"),
+            id,
+            "names no reservoir of the profile",
+        ));
     }
     for r in &p.reservoirs {
-        match w.reservoir_bits.get(&r.id) {
-            Some(bits) => {
-                if bits.len() != r.relays {
-                    return Err(ck.fail(
-                        format!("wiring.reservoir_bits.{}", r.id),
-                        format!("{bits:?}"),
-                        format!("reservoir has {} relays", r.relays),
-                    ));
-                }
-                for &b in bits {
-                    claim(
-                        &mut owner,
-                        format!("wiring.reservoir_bits.{}", r.id),
-                        b,
-                        format!("reservoir {}", r.id),
-                    )?;
-                }
+        let Some(given) = w.reservoir_bits.get(&r.id) else {
+            for _ in 0..r.relays {
+                let b = bits.free_from(next_bit);
+                let key = format!("wiring (default bit for reservoir {})", r.id);
+                bits.claim(key, b, format!("reservoir {}", r.id))?;
             }
-            None => {
-                for _ in 0..r.relays {
-                    let b = (next_bit..capacity).find(|b| owner[*b].is_none()).unwrap_or(capacity);
-                    claim(
-                        &mut owner,
-                        format!("wiring (default bit for reservoir {})", r.id),
-                        b,
-                        format!("reservoir {}", r.id),
-                    )?;
-                }
-            }
+            continue;
+        };
+        let key = format!("wiring.reservoir_bits.{}", r.id);
+        if given.len() != r.relays {
+            return Err(bits
+                .ck
+                .fail(key, format!("{given:?}"), format!("reservoir has {} relays", r.relays)));
+        }
+        for &b in given {
+            bits.claim(key.clone(), b, format!("reservoir {}", r.id))?;
         }
     }
+    Ok(())
+}
+
+/// Claims the low-voltage rail bank's bits (only with `drive.lowering = 'rail'`).
+fn check_rail_bits(
+    p: &Profile,
+    w: &Wiring,
+    bits: &mut BitOwners,
+    grid: &crate::chip::Grid,
+) -> Result<(), ProfileError> {
     for (i, e) in w.rail_bits.iter().enumerate() {
         let c = Coord::new(e[0], e[1]);
+        let key = format!("wiring.rail_bits[{i}]");
         if !matches!(p.drive.lowering, Lowering::Rail { .. }) {
-            return Err(ck.fail(
-                format!("wiring.rail_bits[{i}]"),
-                format!("[{}, {}, {}]", e[0], e[1], e[2]),
-                "drive.lowering is not 'rail'",
-            ));
+            return Err(bits.ck.fail(key, triple(e), "drive.lowering is not 'rail'"));
         }
         if !grid.is_electrode(c) {
-            return Err(ck.fail(
-                format!("wiring.rail_bits[{i}]"),
-                format!("[{}, {}, {}]", e[0], e[1], e[2]),
-                "names no electrode of the array",
-            ));
+            return Err(bits.ck.fail(key, triple(e), "names no electrode of the array"));
         }
-        claim(
-            &mut owner,
-            format!("wiring.rail_bits[{i}]"),
-            e[2],
-            format!("rail relay of {c}"),
-        )?;
+        bits.claim(key, e[2], format!("rail relay of {c}"))?;
     }
     Ok(())
 }

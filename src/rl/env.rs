@@ -3,9 +3,9 @@
 //! episode cap of 2·(H+W) steps, a random task and modules per episode, healthy or degrading.
 
 use super::encode::{ObsInput, ObsShape, encode, move_droplet};
+use crate::chip::paths::{bfs_distances, cost_to_go};
 use crate::chip::{Coord, Dir, Grid};
 use crate::profile::Profile;
-use crate::route::paths::{bfs_distances, cost_to_go};
 use crate::sim::degradation::Wear;
 use crate::sim::stream_seed;
 use crate::sim::tasks::TaskGenerator;
@@ -25,7 +25,7 @@ pub const REWARD_FARTHER: f32 = -0.8;
 const TEACHER_MIN_HEALTH: f64 = 1e-3;
 
 /// How electrodes wear in the environment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum WearMode {
     /// Every move succeeds.
     Healthy,
@@ -33,9 +33,11 @@ pub enum WearMode {
     Degrading,
     /// A fresh random wear map each episode (some electrodes weak, a few nearly dead), shown in
     /// the health channel when the observation has one: what `rl-health` is trained on.
+    #[value(alias = "randomized")]
     Randomised,
     /// The digital twin: one chip's health estimate, set with [`RoutingEnv::set_health`], the
     /// same in every episode until it is set again (what `rl-twin` fine-tunes on).
+    #[value(skip)]
     Twin,
 }
 

@@ -1,6 +1,7 @@
 //! ONNX export of a trained policy (burn-onnx) and its JSON sidecar: input shape, channels,
 //! board size, training steps, score against shortest paths, and the exact command.
 
+use super::TrainError;
 use super::policy::PolicyNet;
 use burn::prelude::*;
 use burn_onnx::export::OnnxExporter;
@@ -39,19 +40,21 @@ pub fn channel_names(channels: usize) -> Vec<String> {
 }
 
 /// Exports `model` (validation copy) for a `[1, channels, size, size]` input.
-pub fn export_onnx(model: &PolicyNet, channels: usize, size: usize, path: &Path) -> Result<(), String> {
+pub fn export_onnx(model: &PolicyNet, channels: usize, size: usize, path: &Path) -> Result<(), TrainError> {
     let device = Device::flex();
     let model = model.valid();
     let sample = Tensor::<4>::zeros([1, channels, size, size], &device);
     let onnx = OnnxExporter::new()
         .export(&model, sample, |m: &PolicyNet, x: Tensor<4>| m.forward(x))
-        .map_err(|e| format!("ONNX export failed: {e}"))?;
-    onnx.save(path)
-        .map_err(|e| format!("{}: cannot write model: {e}", path.display()))
+        .map_err(|e| TrainError::Export(e.to_string()))?;
+    onnx.save(path).map_err(|e| TrainError::WriteModel {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
 }
 
 /// Writes the sidecar JSON.
-pub fn write_sidecar(path: &Path, s: &Sidecar) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(s).map_err(|e| e.to_string())?;
-    std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
+pub fn write_sidecar(path: &Path, s: &Sidecar) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(s)?;
+    std::fs::write(path, text + "\n").map_err(TrainError::io(path))
 }

@@ -3,7 +3,11 @@
 
 pub mod encode;
 pub mod env;
+mod error;
 pub mod export;
 pub mod policy;
 pub mod ppo;
+pub mod run_files;
 pub mod train;
+
+pub use error::TrainError;

@@ -13,8 +13,7 @@ use burn::tensor::TensorData;
 use burn::tensor::activation::{log_softmax, softmax};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// PPO hyper-parameters.
 #[derive(Debug, Clone)]
@@ -246,12 +245,15 @@ impl Trainer {
     }
 
     /// Loads weights from a safetensors checkpoint; returns the steps recorded beside it.
-    pub fn resume(&mut self, checkpoint: &Path) -> Result<u64, String> {
+    pub fn resume(&mut self, checkpoint: &Path) -> Result<u64, super::TrainError> {
         use burn_store::{ModuleSnapshot, SafetensorsStore};
         let mut store = SafetensorsStore::from_file(checkpoint);
         self.model
             .load_from(&mut store)
-            .map_err(|e| format!("{}: cannot load checkpoint: {e:?}", checkpoint.display()))?;
+            .map_err(|e| super::TrainError::LoadCheckpoint {
+                path: checkpoint.to_path_buf(),
+                reason: format!("{e:?}"),
+            })?;
         let steps_file = checkpoint.with_extension("steps");
         let steps = std::fs::read_to_string(&steps_file)
             .ok()
@@ -262,13 +264,17 @@ impl Trainer {
     }
 
     /// Writes a safetensors checkpoint and the step count beside it.
-    pub fn checkpoint(&self, path: &Path) -> Result<(), String> {
+    pub fn checkpoint(&self, path: &Path) -> Result<(), super::TrainError> {
         use burn_store::{ModuleSnapshot, SafetensorsStore};
         let mut store = SafetensorsStore::from_file(path).overwrite(true);
         self.model
             .save_into(&mut store)
-            .map_err(|e| format!("{}: cannot save checkpoint: {e:?}", path.display()))?;
-        std::fs::write(path.with_extension("steps"), self.steps_done.to_string()).map_err(|e| e.to_string())
+            .map_err(|e| super::TrainError::SaveCheckpoint {
+                path: path.to_path_buf(),
+                reason: format!("{e:?}"),
+            })?;
+        let steps = path.with_extension("steps");
+        std::fs::write(&steps, self.steps_done.to_string()).map_err(super::TrainError::io(steps))
     }
 
     fn obs_batch(&self) -> Vec<f32> {
@@ -301,30 +307,26 @@ impl Trainer {
     /// cross-entropy to the teacher during the imitation phase).
     pub fn iterate(&mut self) {
         let imitate = self.imitating();
+        let collected = self.collect(imitate);
+        let (adv, ret) = self.advantages(&collected);
+        self.optimise(imitate, &collected, &adv, &ret);
+        self.steps_done += collected.actions.len() as u64;
+    }
+
+    /// Steps every environment `n_steps` times with the current policy (mixing in the
+    /// teacher's moves while imitating), recording what GAE and the updates need.
+    fn collect(&mut self, imitate: bool) -> Collected {
         let (e, t) = (self.cfg.envs, self.cfg.n_steps);
         let shape = self.envs[0].shape();
-        let obs_len = shape.len();
-        let n = e * t;
-        let mut obs = Vec::with_capacity(n * obs_len);
-        let mut targets: Vec<[f32; ACTIONS]> = Vec::with_capacity(if imitate { n } else { 0 });
-        let (mut actions, mut logps, mut values, mut rewards, mut dones) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
+        let dims = [e, shape.channels, shape.height, shape.width];
+        let mut c = Collected::with_capacity(e * t, shape.len(), imitate);
         let inference = self.model.valid();
         let plain = Device::flex();
         for _ in 0..t {
             let batch = self.obs_batch();
-            let (logits, value) = inference.forward(tensor4(
-                batch.clone(),
-                [e, shape.channels, shape.height, shape.width],
-                &plain,
-            ));
+            let (logits, value) = inference.forward(tensor4(batch.clone(), dims, &plain));
             let (logits, value) = (to_vec(logits), to_vec(value));
-            obs.extend_from_slice(&batch);
+            c.obs.extend_from_slice(&batch);
             for k in 0..e {
                 let (mut a, lp) = Self::sample(&mut self.rng, &logits[k * ACTIONS..(k + 1) * ACTIONS]);
                 if imitate {
@@ -332,87 +334,78 @@ impl Trainer {
                     if self.rng.random_bool(self.cfg.teacher_share) {
                         a = Self::sample(&mut self.rng, &teacher.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
                     }
-                    targets.push(teacher);
+                    c.targets.push(teacher);
                 }
                 let s = self.envs[k].step(a);
-                self.running[k] += f64::from(s.reward);
-                if s.done {
-                    self.episode_rewards.push(self.running[k]);
-                    self.running[k] = 0.0;
-                    self.envs[k].reset();
-                }
-                actions.push(a);
-                logps.push(lp);
-                values.push(value[k]);
-                rewards.push(s.reward);
-                dones.push(s.done);
+                self.record_reward(k, s.reward, s.done);
+                c.actions.push(a);
+                c.logps.push(lp);
+                c.values.push(value[k]);
+                c.rewards.push(s.reward);
+                c.dones.push(s.done);
             }
         }
-        let (_, last_v) = inference.forward(tensor4(
-            self.obs_batch(),
-            [e, shape.channels, shape.height, shape.width],
-            &plain,
-        ));
-        let last_v = to_vec(last_v);
-        // GAE over each environment's column (index = step * envs + env).
+        let (_, last_v) = inference.forward(tensor4(self.obs_batch(), dims, &plain));
+        c.last_values = to_vec(last_v);
+        c
+    }
+
+    /// Adds a step's reward to environment `k`'s episode, closing it when `done`.
+    fn record_reward(&mut self, k: usize, reward: f32, done: bool) {
+        self.running[k] += f64::from(reward);
+        if done {
+            self.episode_rewards.push(self.running[k]);
+            self.running[k] = 0.0;
+            self.envs[k].reset();
+        }
+    }
+
+    /// GAE advantages and returns over each environment's column (index = step * envs + env).
+    fn advantages(&self, c: &Collected) -> (Vec<f32>, Vec<f32>) {
+        let (e, n) = (self.cfg.envs, c.actions.len());
+        let t = n / e.max(1);
         let mut adv = vec![0f32; n];
         let mut ret = vec![0f32; n];
-        for (k, &bootstrap) in last_v.iter().enumerate().take(e) {
+        for (k, &bootstrap) in c.last_values.iter().enumerate().take(e) {
             let mut next_adv = 0f32;
             let mut next_v = bootstrap;
             for s in (0..t).rev() {
                 let i = s * e + k;
-                let live = if dones[i] { 0.0 } else { 1.0 };
-                let delta = rewards[i] + self.cfg.gamma * next_v * live - values[i];
+                let live = if c.dones[i] { 0.0 } else { 1.0 };
+                let delta = c.rewards[i] + self.cfg.gamma * next_v * live - c.values[i];
                 next_adv = delta + self.cfg.gamma * self.cfg.lambda * live * next_adv;
                 adv[i] = next_adv;
-                ret[i] = next_adv + values[i];
-                next_v = values[i];
+                ret[i] = next_adv + c.values[i];
+                next_v = c.values[i];
             }
         }
-        let mut order: Vec<usize> = (0..n).collect();
+        (adv, ret)
+    }
+
+    /// `epochs` shuffled passes of minibatch updates over the rollout; PPO stops early once
+    /// the policy's KL passes `target_kl`.
+    fn optimise(&mut self, imitate: bool, c: &Collected, adv: &[f32], ret: &[f32]) {
+        let shape = self.envs[0].shape();
+        let obs_len = shape.len();
+        let mut order: Vec<usize> = (0..c.actions.len()).collect();
         for _ in 0..self.cfg.epochs {
             self.shuffle(&mut order);
             for chunk in order.chunks(self.cfg.batch) {
                 if imitate {
-                    self.imitate(chunk, &obs, obs_len, shape, &targets, &ret);
+                    self.imitate(chunk, &c.obs, obs_len, shape, &c.targets, ret);
                 } else {
-                    self.update(chunk, &obs, obs_len, shape, &actions, &logps, &adv, &ret);
+                    self.update(chunk, &c.obs, obs_len, shape, &c.actions, &c.logps, adv, ret);
                 }
             }
             if !imitate
                 && self
                     .cfg
                     .target_kl
-                    .is_some_and(|limit| self.approx_kl(&obs, &actions, &logps, shape) > limit)
+                    .is_some_and(|limit| self.approx_kl(&c.obs, &c.actions, &c.logps, shape) > limit)
             {
                 break;
             }
         }
-        if std::env::var("DMFB_PPO_DEBUG").is_ok() {
-            // After the updates: did actions with positive advantage become likelier?
-            let m = self.model.valid();
-            let (mut up, mut down) = (0f64, 0f64);
-            for chunk in (0..n).collect::<Vec<_>>().chunks(256) {
-                let b = chunk.len();
-                let o: Vec<f32> = chunk
-                    .iter()
-                    .flat_map(|i| obs[i * obs_len..(i + 1) * obs_len].iter().copied())
-                    .collect();
-                let (l, _) = m.forward(tensor4(o, [b, shape.channels, shape.height, shape.width], &plain));
-                let l = to_vec(l);
-                for (k, &i) in chunk.iter().enumerate() {
-                    let row = &l[k * ACTIONS..(k + 1) * ACTIONS];
-                    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let z: f32 = row.iter().map(|x| (x - max).exp()).sum();
-                    let lp = row[actions[i]] - max - z.ln();
-                    let dl = f64::from(lp - logps[i]);
-                    if adv[i] > 0.0 { up += dl } else { down += dl }
-                }
-            }
-            eprintln!("sum dlogp: adv>0 {up:.4}  adv<=0 {down:.4}");
-        }
-        self.steps_done += n as u64;
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -622,41 +615,31 @@ pub fn evaluate_greedy(model: &PolicyNet, size: usize, channels: usize, tasks: u
     )
 }
 
-/// Paths written by a training run.
-#[derive(Debug, Clone)]
-pub struct RunFiles {
-    /// The ONNX model.
-    pub onnx: PathBuf,
-    /// The sidecar JSON.
-    pub sidecar: PathBuf,
-    /// The learning curve CSV.
-    pub curve: PathBuf,
-    /// The checkpoint.
-    pub checkpoint: PathBuf,
+/// One rollout as collected: per transition (index = step * envs + env) the observation, the
+/// teacher's distribution (imitation only), the action, its log-probability, the value, the
+/// reward and whether the episode ended; and each environment's value after the last step.
+struct Collected {
+    obs: Vec<f32>,
+    targets: Vec<[f32; ACTIONS]>,
+    actions: Vec<usize>,
+    logps: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    last_values: Vec<f32>,
 }
 
-impl RunFiles {
-    /// Files beside `onnx`: NAME.json, NAME.curve.csv, NAME.ckpt.safetensors.
-    pub fn beside(onnx: &Path) -> Self {
+impl Collected {
+    fn with_capacity(n: usize, obs_len: usize, imitate: bool) -> Self {
         Self {
-            onnx: onnx.to_path_buf(),
-            sidecar: onnx.with_extension("json"),
-            curve: onnx.with_extension("curve.csv"),
-            checkpoint: onnx.with_extension("ckpt.safetensors"),
+            obs: Vec::with_capacity(n * obs_len),
+            targets: Vec::with_capacity(if imitate { n } else { 0 }),
+            actions: Vec::with_capacity(n),
+            logps: Vec::with_capacity(n),
+            values: Vec::with_capacity(n),
+            rewards: Vec::with_capacity(n),
+            dones: Vec::with_capacity(n),
+            last_values: Vec::new(),
         }
     }
-}
-
-/// Appends one evaluation row to the learning-curve CSV (header on a new file).
-pub fn append_curve(path: &Path, p: &EvalPoint) -> std::io::Result<()> {
-    let new = !path.exists();
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
-    if new {
-        writeln!(f, "steps,mean_episode_reward,success,path_ratio")?;
-    }
-    writeln!(
-        f,
-        "{},{:.4},{:.4},{:.4}",
-        p.steps, p.mean_reward, p.success, p.path_ratio
-    )
 }

@@ -1,9 +1,10 @@
 //! `dmfb train`: runs PPO with a progress bar, evaluates and checkpoints periodically, and
 //! exports the ONNX model with its sidecar at the end.
 
-use super::env::WearMode;
+use super::TrainError;
 use super::export::{Sidecar, channel_names, export_onnx, write_sidecar};
-use super::ppo::{EvalPoint, PpoConfig, RunFiles, TrainSpec, Trainer, append_curve};
+use super::ppo::{EvalPoint, PpoConfig, TrainSpec, Trainer};
+use super::run_files::{RunFiles, append_curve};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
@@ -12,17 +13,23 @@ pub const EVAL_TASKS: usize = 200;
 
 /// Trains per `spec` with PPO settings `cfg`, writing the model to `out` (and its sidecar, curve and checkpoint beside
 /// it); resumes from the checkpoint when `resume` is set and one exists.
-pub fn train(spec: TrainSpec, cfg: PpoConfig, out: &Path, resume: bool, command: &str) -> Result<EvalPoint, String> {
+pub fn train(
+    spec: TrainSpec,
+    cfg: PpoConfig,
+    out: &Path,
+    resume: bool,
+    command: &str,
+) -> Result<EvalPoint, TrainError> {
     let files = RunFiles::beside(out);
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(TrainError::io(dir))?;
     }
     let mut trainer = Trainer::new(spec.clone(), cfg);
     if resume && files.checkpoint.exists() {
         let done = trainer.resume(&files.checkpoint)?;
         eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
     } else if files.curve.exists() {
-        std::fs::remove_file(&files.curve).map_err(|e| e.to_string())?;
+        std::fs::remove_file(&files.curve).map_err(TrainError::io(&files.curve))?;
     }
     let bar = ProgressBar::new(spec.steps);
     bar.set_style(
@@ -49,7 +56,7 @@ pub fn train(spec: TrainSpec, cfg: PpoConfig, out: &Path, resume: bool, command:
                 path_ratio,
                 mean_reward: trainer.take_mean_reward(),
             };
-            append_curve(&files.curve, &last).map_err(|e| format!("{}: {e}", files.curve.display()))?;
+            append_curve(&files.curve, &last).map_err(TrainError::io(&files.curve))?;
             trainer.checkpoint(&files.checkpoint)?;
             bar.set_message(format!(
                 "success {:.1}% path x{:.3} reward {:.2}",
@@ -84,14 +91,4 @@ pub fn train(spec: TrainSpec, cfg: PpoConfig, out: &Path, resume: bool, command:
     };
     write_sidecar(&files.sidecar, &sidecar)?;
     Ok(last)
-}
-
-/// Parses a wear mode name.
-pub fn wear_mode(name: &str) -> Result<WearMode, String> {
-    match name {
-        "healthy" => Ok(WearMode::Healthy),
-        "degrading" => Ok(WearMode::Degrading),
-        "randomised" | "randomized" => Ok(WearMode::Randomised),
-        other => Err(format!("--wear '{other}' is not one of healthy, degrading, randomised")),
-    }
 }

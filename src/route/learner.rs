@@ -1,12 +1,28 @@
-//! What the learning routers (`rl-online`, `rl-twin`) share about their background learner:
-//! the checkpoint it starts from, handing its new policies back through tract, and the router's
-//! end of its replies (waited for in lockstep mode, polled otherwise).
+//! The one background learner of the learning routers (`rl-online`, `rl-twin`): it owns the
+//! thread, the jobs sent and the replies awaited (waited for in lockstep mode, polled
+//! otherwise), whether learning is on, and the statistics the console shows; plus the checkpoint
+//! a learner starts from and the hand-back of a new policy through tract.
 
-use super::RouteError;
 use super::rl::Policy;
+use super::{LearningStats, RouteError, RouterKind};
+use crate::rl::TrainError;
 use crate::rl::policy::PolicyNet;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+
+/// Why a learner could not give back an update.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// Training, checkpoint loading or export failed.
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// The exported policy could not be loaded back through tract.
+    #[error(transparent)]
+    Reload(#[from] RouteError),
+}
+
+/// What a learner thread answers for each job.
+pub type Reply<R> = Result<R, LearnError>;
 
 /// The burn checkpoint `dmfb train` writes beside `model` (NAME.ckpt.safetensors).
 pub fn checkpoint_for(model: &Path) -> PathBuf {
@@ -15,7 +31,7 @@ pub fn checkpoint_for(model: &Path) -> PathBuf {
 
 /// The checkpoint `router` learns from, beside `policy`'s file; an error names the model when
 /// it is missing or the model's input is not square.
-pub(super) fn learner_checkpoint(policy: &Policy, router: &str) -> Result<PathBuf, RouteError> {
+pub(super) fn learner_checkpoint(policy: &Policy, router: RouterKind) -> Result<PathBuf, RouteError> {
     let bad = |reason: String| RouteError::Model {
         path: policy.path.display().to_string(),
         reason,
@@ -41,9 +57,10 @@ pub(super) fn export_policy(
     size: usize,
     scratch: &Path,
     shown_as: &Path,
-) -> Result<Policy, String> {
+) -> Result<Policy, LearnError> {
     let result = crate::rl::export::export_onnx(net, channels, size, scratch)
-        .and_then(|()| Policy::load(scratch).map_err(|e| e.to_string()))
+        .map_err(LearnError::from)
+        .and_then(|()| Policy::load(scratch).map_err(LearnError::from))
         .map(|mut p| {
             p.path = shown_as.to_path_buf();
             p
@@ -52,41 +69,112 @@ pub(super) fn export_policy(
     result
 }
 
-/// The router's end of a learner's replies.
-pub(super) struct Replies<T> {
-    rx: Receiver<Result<T, String>>,
+/// A learning router's background learner, taking jobs `J` and answering with updates `R`.
+pub(super) struct Learner<J, R> {
+    router: RouterKind,
+    jobs: Option<Sender<J>>,
+    replies: Receiver<Reply<R>>,
     lockstep: bool,
-    /// A job was sent and its reply not yet taken.
-    pub in_flight: bool,
+    in_flight: bool,
+    /// What learning has done, for the console and the reports.
+    pub stats: LearningStats,
 }
 
-impl<T> Replies<T> {
-    /// Replies arriving on `rx`; with `lockstep`, [`Replies::take`] waits for them.
-    pub fn new(rx: Receiver<Result<T, String>>, lockstep: bool) -> Self {
-        Self {
-            rx,
+impl<J: Send + 'static, R: Send + 'static> Learner<J, R> {
+    /// Starts `work` on its own thread for `router`; it reads jobs and sends one reply per job,
+    /// and ends when the router (the learner) is dropped. With `lockstep`, [`Learner::take`]
+    /// waits for each reply.
+    pub fn spawn(
+        router: RouterKind,
+        lockstep: bool,
+        work: impl FnOnce(Receiver<J>, Sender<Reply<R>>) + Send + 'static,
+    ) -> Result<Self, RouteError> {
+        let (jobs, job_rx) = channel();
+        let (reply_tx, replies) = channel();
+        std::thread::Builder::new()
+            .name(format!("dmfb-{router}"))
+            .spawn(move || work(job_rx, reply_tx))
+            .map_err(|e| RouteError::Learner {
+                router,
+                reason: format!("cannot start the learner thread: {e}"),
+            })?;
+        Ok(Self {
+            router,
+            jobs: Some(jobs),
+            replies,
             lockstep,
             in_flight: false,
-        }
+            stats: LearningStats {
+                enabled: true,
+                ..LearningStats::default()
+            },
+        })
     }
 
-    /// The awaited reply if it has come (in lockstep mode: once it comes); `Ok(None)` when none
-    /// is awaited or it is not there yet; the learner's error, or that it stopped.
-    pub fn take(&mut self) -> Result<Option<T>, String> {
+    /// Whether learning is on.
+    pub fn enabled(&self) -> bool {
+        self.stats.enabled
+    }
+
+    /// Turns learning on or off (an update in flight is still taken in).
+    pub fn set_enabled(&mut self, on: bool) {
+        self.stats.enabled = on;
+    }
+
+    /// Whether a job was sent and its reply not yet taken.
+    pub fn busy(&self) -> bool {
+        self.in_flight
+    }
+
+    /// Whether the learner can take a job: it is running and not busy.
+    pub fn ready(&self) -> bool {
+        self.jobs.is_some() && !self.in_flight
+    }
+
+    /// Sends a job; false when the learner is busy or has stopped.
+    pub fn send(&mut self, job: J) -> bool {
+        if self.in_flight {
+            return false;
+        }
+        let Some(tx) = &self.jobs else { return false };
+        if tx.send(job).is_ok() {
+            self.in_flight = true;
+        } else {
+            self.jobs = None;
+        }
+        self.in_flight
+    }
+
+    /// The awaited update if it has come (in lockstep mode: once it comes), counted in the
+    /// statistics; `Ok(None)` when none is awaited or it is not there yet. A failed or stopped
+    /// learner is an error, after which it takes no more jobs.
+    pub fn take(&mut self) -> Result<Option<R>, RouteError> {
         if !self.in_flight {
             return Ok(None);
         }
         let got = if self.lockstep {
-            self.rx.recv().map_err(|_| TryRecvError::Disconnected)
+            self.replies.recv().map_err(|_| TryRecvError::Disconnected)
         } else {
-            self.rx.try_recv()
+            self.replies.try_recv()
         };
         let reply = match got {
             Err(TryRecvError::Empty) => return Ok(None),
-            Ok(r) => r.map(Some),
-            Err(TryRecvError::Disconnected) => Err("the learner thread stopped".into()),
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(TryRecvError::Disconnected) => Err("the learner thread stopped".to_string()),
         };
         self.in_flight = false;
-        reply
+        match reply {
+            Ok(update) => {
+                self.stats.updates += 1;
+                Ok(Some(update))
+            }
+            Err(reason) => {
+                self.jobs = None;
+                Err(RouteError::Learner {
+                    router: self.router,
+                    reason,
+                })
+            }
+        }
     }
 }

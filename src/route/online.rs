@@ -7,16 +7,16 @@
 //! It acts as `rl` does, revisit guard included.
 
 pub use super::learner::checkpoint_for;
-use super::learner::{Replies, export_policy, learner_checkpoint};
-use super::paths::bfs_distances;
+use super::learner::{Learner, Reply, export_policy, learner_checkpoint};
 use super::rl::{Policy, RevisitGuard, encode_droplet, legal_by_logit};
-use super::{DropletView, RouteError, RouteView, Router, coordinate};
+use super::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind, coordinate};
+use crate::chip::paths::bfs_distances;
 use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::env::{REWARD_ARRIVE, REWARD_CLOSER, REWARD_FARTHER, REWARD_SAME};
 use crate::rl::ppo::{PpoConfig, Rollout, TrainSpec, Trainer};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender};
 
 /// Transitions per PPO update.
 pub const ONLINE_BATCH: usize = 256;
@@ -29,22 +29,6 @@ pub const ONLINE_EPOCHS: usize = 2;
 /// An update stops its epochs once the policy moved this far (mean KL), so a few hundred
 /// transitions from one chip cannot undo what training learned.
 pub const ONLINE_TARGET_KL: f32 = 0.01;
-
-/// What an adapting router's learner has done so far (shown by the console): `rl-online`'s
-/// PPO on the chip's transitions, or `rl-twin`'s rounds on its digital twin.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LearningStats {
-    /// Whether updates are being made.
-    pub enabled: bool,
-    /// Updates swapped in (PPO updates, or twin rounds).
-    pub updates: u64,
-    /// Transitions learned from (recorded on the chip, or simulated on the twin).
-    pub transitions: u64,
-    /// Episodes (tasks) finished while learning (on the chip, or on the twin).
-    pub episodes: u64,
-    /// Mean reward of recent episodes (the last 20 on the chip, the last round's on the twin).
-    pub recent_reward: f64,
-}
 
 /// A decision waiting for its outcome next cycle.
 #[derive(Debug, Clone)]
@@ -71,13 +55,10 @@ struct Transition {
 /// The router.
 pub struct OnlineRlRouter {
     policy: Policy,
-    enabled: bool,
     pending: BTreeMap<DropletId, Pending>,
     trajectories: BTreeMap<DropletId, Vec<Transition>>,
     recorded: usize,
-    to_learner: Option<Sender<Rollout>>,
-    from_learner: Replies<Policy>,
-    stats: LearningStats,
+    learner: Learner<Rollout, Policy>,
     /// Open episodes: the destination and the reward so far.
     episode_reward: BTreeMap<DropletId, (Coord, f64)>,
     recent: Vec<f64>,
@@ -86,7 +67,7 @@ pub struct OnlineRlRouter {
 
 impl std::fmt::Debug for OnlineRlRouter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "OnlineRlRouter({:?}, {:?})", self.policy, self.stats)
+        write!(f, "OnlineRlRouter({:?}, {:?})", self.policy, self.learner.stats)
     }
 }
 
@@ -94,30 +75,27 @@ impl OnlineRlRouter {
     /// A router over `policy`, learning from the checkpoint beside its file; `lockstep` waits
     /// for each update.
     pub fn new(policy: Policy, lockstep: bool) -> Result<Self, RouteError> {
-        let ckpt = learner_checkpoint(&policy, "rl-online")?;
-        let (to_learner, batches) = channel::<Rollout>();
-        let (back, from_learner) = channel();
+        if policy.shape.channels != 3 {
+            return Err(RouteError::Model {
+                path: policy.path.display().to_string(),
+                reason: format!(
+                    "rl-online routes a 3-channel policy, this one has {}",
+                    policy.shape.channels
+                ),
+            });
+        }
+        let ckpt = learner_checkpoint(&policy, RouterKind::RlOnline)?;
         let shape = policy.shape;
         let model = policy.path.clone();
-        std::thread::Builder::new()
-            .name("dmfb-online-ppo".into())
-            .spawn(move || learner(model, ckpt, shape.channels, shape.height, batches, back))
-            .map_err(|e| RouteError::Model {
-                path: policy.path.display().to_string(),
-                reason: format!("cannot start the learner thread: {e}"),
-            })?;
+        let learner = Learner::spawn(RouterKind::RlOnline, lockstep, move |batches, back| {
+            learn(model, ckpt, shape.channels, shape.height, batches, back)
+        })?;
         Ok(Self {
             policy,
-            enabled: true,
             pending: BTreeMap::new(),
             trajectories: BTreeMap::new(),
             recorded: 0,
-            to_learner: Some(to_learner),
-            from_learner: Replies::new(from_learner, lockstep),
-            stats: LearningStats {
-                enabled: true,
-                ..Default::default()
-            },
+            learner,
             episode_reward: BTreeMap::new(),
             recent: Vec::new(),
             guard: RevisitGuard::default(),
@@ -126,26 +104,15 @@ impl OnlineRlRouter {
 
     /// What the learner has done.
     pub fn stats(&self) -> LearningStats {
-        self.stats
+        self.learner.stats
     }
 
     /// Takes in a finished update, waiting for it in lockstep mode.
     fn swap_in(&mut self) -> Result<(), RouteError> {
-        match self.from_learner.take() {
-            Ok(Some(policy)) => {
-                self.policy = policy;
-                self.stats.updates += 1;
-                Ok(())
-            }
-            Ok(None) => Ok(()),
-            Err(reason) => {
-                self.to_learner = None;
-                Err(RouteError::Unavailable {
-                    router: "rl-online".into(),
-                    reason: format!("online learning failed: {reason}"),
-                })
-            }
+        if let Some(policy) = self.learner.take()? {
+            self.policy = policy;
         }
+        Ok(())
     }
 
     /// Ends the episodes of droplets that left the chip or were given another destination
@@ -168,8 +135,8 @@ impl OnlineRlRouter {
         if self.recent.len() > 20 {
             self.recent.remove(0);
         }
-        self.stats.episodes += 1;
-        self.stats.recent_reward = self.recent.iter().sum::<f64>() / self.recent.len() as f64;
+        self.learner.stats.episodes += 1;
+        self.learner.stats.recent_reward = self.recent.iter().sum::<f64>() / self.recent.len() as f64;
     }
 
     /// Turns each pending decision into a transition, from where the droplet is now.
@@ -207,7 +174,7 @@ impl OnlineRlRouter {
                 done,
             });
             self.recorded += 1;
-            self.stats.transitions += 1;
+            self.learner.stats.transitions += 1;
         }
     }
 
@@ -238,13 +205,7 @@ impl OnlineRlRouter {
             debug_assert!(batch.len() >= start);
         }
         self.recorded = 0;
-        if let Some(tx) = &self.to_learner {
-            if tx.send(batch).is_ok() {
-                self.from_learner.in_flight = true;
-            } else {
-                self.to_learner = None;
-            }
-        }
+        self.learner.send(batch);
     }
 
     fn rank(&self, view: &RouteView, d: &DropletView) -> Result<(Vec<Coord>, Option<Pending>), RouteError> {
@@ -253,11 +214,8 @@ impl OnlineRlRouter {
         };
         let grid = view.grid;
         let mut obs = vec![0.0; self.policy.shape.len()];
-        encode_droplet(&self.policy, "rl-online", view, d, dest, None, &mut obs)?;
-        let (logits, value) = self.policy.evaluate(&obs).map_err(|e| RouteError::Model {
-            path: self.policy.path.display().to_string(),
-            reason: e,
-        })?;
+        encode_droplet(&self.policy, RouterKind::RlOnline, view, d, dest, None, &mut obs)?;
+        let (logits, value) = self.policy.evaluate(&obs)?;
         let ranked = legal_by_logit(view, d.pos, &logits);
         let dist = bfs_distances(grid, view.blocked, dest);
         // Log-softmax over all four logits, as the trainer's policy.
@@ -280,8 +238,8 @@ impl OnlineRlRouter {
 }
 
 impl Router for OnlineRlRouter {
-    fn name(&self) -> &str {
-        "rl-online"
+    fn kind(&self) -> RouterKind {
+        RouterKind::RlOnline
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
@@ -296,7 +254,7 @@ impl Router for OnlineRlRouter {
             decisions.push(p);
         }
         let moves = coordinate(view.droplets, &candidates);
-        if self.enabled {
+        if self.learner.enabled() {
             for ((d, m), p) in view.droplets.iter().zip(&moves).zip(decisions) {
                 let (Some(to), Some(mut p)) = (m, p) else { continue };
                 let Some(dir) = Dir::ALL.iter().position(|dir| d.pos.step(*dir) == Some(*to)) else {
@@ -305,9 +263,9 @@ impl Router for OnlineRlRouter {
                 p.action = dir;
                 self.pending.insert(d.id, p);
             }
-            if self.recorded >= ONLINE_BATCH && !self.from_learner.in_flight && self.to_learner.is_some() {
+            if self.recorded >= ONLINE_BATCH && self.learner.ready() {
                 self.flush();
-            } else if self.from_learner.in_flight && self.recorded >= 4 * ONLINE_BATCH {
+            } else if self.learner.busy() && self.recorded >= 4 * ONLINE_BATCH {
                 // The learner is behind (background mode): keep the freshest transitions only.
                 self.trajectories.clear();
                 self.recorded = 0;
@@ -317,7 +275,7 @@ impl Router for OnlineRlRouter {
     }
 
     fn outcome(&mut self, view: &RouteView) {
-        if self.enabled {
+        if self.learner.enabled() {
             self.close_pending(view);
         } else {
             self.pending.clear();
@@ -325,12 +283,11 @@ impl Router for OnlineRlRouter {
     }
 
     fn learning(&self) -> Option<LearningStats> {
-        Some(self.stats)
+        Some(self.learner.stats)
     }
 
-    fn set_learning(&mut self, on: bool) -> Result<(), String> {
-        self.enabled = on;
-        self.stats.enabled = on;
+    fn set_learning(&mut self, on: bool) -> Result<(), RouteError> {
+        self.learner.set_enabled(on);
         if !on {
             self.pending.clear();
             self.trajectories.clear();
@@ -342,13 +299,13 @@ impl Router for OnlineRlRouter {
 
 /// The learner thread: PPO from the checkpoint on each batch, exported and reloaded through
 /// tract; runs until the router is dropped.
-fn learner(
+fn learn(
     model: PathBuf,
     ckpt: PathBuf,
     channels: usize,
     size: usize,
     batches: Receiver<Rollout>,
-    back: Sender<Result<Policy, String>>,
+    back: Sender<Reply<Policy>>,
 ) {
     let spec = TrainSpec {
         size,
@@ -370,7 +327,7 @@ fn learner(
     };
     let mut trainer = Trainer::new(spec, cfg);
     if let Err(e) = trainer.resume(&ckpt) {
-        let _ = back.send(Err(e));
+        let _ = back.send(Err(e.into()));
         return;
     }
     let file = std::env::temp_dir().join(format!("dmfb-online-{}-{:p}.onnx", std::process::id(), &trainer));

@@ -2,8 +2,8 @@
 //! fixed per task) and the expected-cost planners `adaptive` (health estimate) and `oracle`
 //! (simulator truth), replanned every cycle.
 
-use super::paths::{cost_to_go, shortest_path};
-use super::{DropletView, RouteError, RouteView, Router, coordinate};
+use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
+use crate::chip::paths::{cost_to_go, shortest_path};
 use crate::chip::{Coord, DropletId};
 use std::collections::HashMap;
 
@@ -15,8 +15,8 @@ pub struct StaticRouter {
 }
 
 impl Router for StaticRouter {
-    fn name(&self) -> &str {
-        "static"
+    fn kind(&self) -> RouterKind {
+        RouterKind::Static
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
@@ -78,10 +78,10 @@ impl CostRouter {
 }
 
 impl Router for CostRouter {
-    fn name(&self) -> &str {
+    fn kind(&self) -> RouterKind {
         match self.source {
-            HealthSource::Estimate => "adaptive",
-            HealthSource::Truth => "oracle",
+            HealthSource::Estimate => RouterKind::Adaptive,
+            HealthSource::Truth => RouterKind::Oracle,
         }
     }
 
@@ -95,7 +95,7 @@ impl Router for CostRouter {
             (HealthSource::Truth, Some(t)) => t.to_vec(),
             (HealthSource::Truth, None) => {
                 return Err(RouteError::Unavailable {
-                    router: "oracle".into(),
+                    router: RouterKind::Oracle.to_string(),
                     reason: "it reads the simulator's true health; the backend is not a simulator".into(),
                 });
             }

@@ -8,7 +8,7 @@
 //! destination is reached); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
 //! `[1, C, H, W]` (C = 3, or 4 with the wear channel), first output `[1, 4]` logits N, S, E, W.
 
-use super::{DropletView, RouteError, RouteView, Router, coordinate};
+use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::encode::{ObsInput, ObsShape, encode};
 use std::collections::BTreeMap;
@@ -92,9 +92,7 @@ impl Policy {
             },
             path: path.to_path_buf(),
         };
-        let logits = policy
-            .logits(&vec![0.0; policy.shape.len()])
-            .map_err(|e| bad(path, e))?;
+        let logits = policy.logits(&vec![0.0; policy.shape.len()])?;
         if logits.len() != 4 {
             return Err(bad(
                 path,
@@ -108,24 +106,22 @@ impl Policy {
     }
 
     /// Action logits (N, S, E, W) for one encoded observation.
-    pub fn logits(&self, obs: &[f32]) -> Result<Vec<f32>, String> {
+    pub fn logits(&self, obs: &[f32]) -> Result<Vec<f32>, RouteError> {
         self.evaluate(obs).map(|(l, _)| l)
     }
 
     /// Action logits and the state value (second output; 0 for a model without one).
-    pub fn evaluate(&self, obs: &[f32]) -> Result<(Vec<f32>, f32), String> {
+    pub fn evaluate(&self, obs: &[f32]) -> Result<(Vec<f32>, f32), RouteError> {
         let s = self.shape;
+        let fail = |e: &dyn std::fmt::Display| bad(&self.path, e);
         let input = tract_ndarray::Array4::from_shape_vec((1, s.channels, s.height, s.width), obs.to_vec())
-            .map_err(|e| e.to_string())?;
-        let out = self
-            .plan
-            .run(tvec!(Tensor::from(input).into()))
-            .map_err(|e| e.to_string())?;
-        let view = out[0].to_plain_array_view::<f32>().map_err(|e| e.to_string())?;
+            .map_err(|e| fail(&e))?;
+        let out = self.plan.run(tvec!(Tensor::from(input).into())).map_err(|e| fail(&e))?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(|e| fail(&e))?;
         let value = match out.get(1) {
             Some(v) => v
                 .to_plain_array_view::<f32>()
-                .map_err(|e| e.to_string())?
+                .map_err(|e| fail(&e))?
                 .iter()
                 .next()
                 .copied()
@@ -181,7 +177,7 @@ impl RevisitGuard {
 /// into `out` at the policy's size; a chip larger than the model is an error naming `router`.
 pub fn encode_droplet(
     policy: &Policy,
-    router: &str,
+    router: RouterKind,
     view: &RouteView,
     d: &DropletView,
     dest: Coord,
@@ -191,7 +187,7 @@ pub fn encode_droplet(
     let (grid, shape) = (view.grid, policy.shape);
     if grid.rows() > shape.height || grid.cols() > shape.width {
         return Err(RouteError::Unavailable {
-            router: router.into(),
+            router: router.to_string(),
             reason: format!(
                 "the model {} serves chips up to {}x{}, this chip is {}x{}",
                 policy.path.display(),
@@ -233,7 +229,7 @@ pub fn legal_by_logit(view: &RouteView, pos: Coord, logits: &[f32]) -> Vec<Coord
 #[derive(Debug)]
 pub struct RlRouter {
     policy: Policy,
-    name: &'static str,
+    kind: RouterKind,
     obs: Vec<f32>,
     guard: Option<RevisitGuard>,
 }
@@ -242,11 +238,15 @@ impl RlRouter {
     /// A router named `rl` (3 channels) or `rl-health` (4 channels) over `policy`, with the
     /// revisit guard.
     pub fn new(policy: Policy) -> Self {
-        let name = if policy.shape.channels > 3 { "rl-health" } else { "rl" };
+        let kind = if policy.shape.channels > 3 {
+            RouterKind::RlHealth
+        } else {
+            RouterKind::Rl
+        };
         Self {
             obs: vec![0.0; policy.shape.len()],
             policy,
-            name,
+            kind,
             guard: Some(RevisitGuard::default()),
         }
     }
@@ -254,16 +254,16 @@ impl RlRouter {
     /// The bare policy (`rl-raw`): the highest-scoring legal action, no revisit guard.
     pub fn raw(policy: Policy) -> Self {
         Self {
-            name: "rl-raw",
+            kind: RouterKind::RlRaw,
             guard: None,
             ..Self::new(policy)
         }
     }
 
-    /// A guarded router over `policy` reporting itself as `name` (e.g. `rl-twin`).
-    pub fn named(policy: Policy, name: &'static str) -> Self {
+    /// A guarded router over `policy` reporting itself as `kind` (e.g. `rl-twin`).
+    pub fn named(policy: Policy, kind: RouterKind) -> Self {
         Self {
-            name,
+            kind,
             ..Self::new(policy)
         }
     }
@@ -285,8 +285,8 @@ impl RlRouter {
             return Ok(Vec::new());
         };
         let health: Vec<f64> = (0..view.grid.len()).map(|i| view.health.mean(i)).collect();
-        encode_droplet(&self.policy, self.name, view, d, dest, Some(&health), &mut self.obs)?;
-        let logits = self.policy.logits(&self.obs).map_err(|e| bad(&self.policy.path, e))?;
+        encode_droplet(&self.policy, self.kind, view, d, dest, Some(&health), &mut self.obs)?;
+        let logits = self.policy.logits(&self.obs)?;
         let ranked = legal_by_logit(view, d.pos, &logits);
         Ok(match self.guard.as_mut() {
             Some(g) => g.order(d.id, ranked),
@@ -296,8 +296,8 @@ impl RlRouter {
 }
 
 impl Router for RlRouter {
-    fn name(&self) -> &str {
-        self.name
+    fn kind(&self) -> RouterKind {
+        self.kind
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {

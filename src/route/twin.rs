@@ -7,16 +7,15 @@
 //! export that the router swaps in at the start of a cycle without waiting. In lockstep mode
 //! (`dmfb eval`) the router waits for each round, so results do not depend on timing.
 
-use super::learner::{Replies, export_policy, learner_checkpoint};
-use super::online::LearningStats;
+use super::learner::{Learner, Reply, export_policy, learner_checkpoint};
 use super::rl::{Policy, RlRouter};
-use super::{RouteError, RouteView, Router};
+use super::{LearningStats, RouteError, RouteView, Router, RouterKind};
 use crate::chip::{Coord, Grid};
 use crate::rl::env::{RoutingEnv, WearMode};
 use crate::rl::ppo::{PpoConfig, TrainSpec, Trainer};
 use crate::sim::stream_seed;
 use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender};
 
 /// Fewest routing cycles between two fine-tuning rounds.
 pub const TWIN_GAP_CYCLES: u64 = 250;
@@ -49,18 +48,15 @@ struct Round {
 /// The router.
 pub struct TwinRouter {
     inner: RlRouter,
-    enabled: bool,
     cycles_since: u64,
     /// The estimate the last round was given (all healthy before the first).
     last_sent: Vec<f64>,
-    to_learner: Option<Sender<Job>>,
-    from_learner: Replies<Round>,
-    stats: LearningStats,
+    learner: Learner<Job, Round>,
 }
 
 impl std::fmt::Debug for TwinRouter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "TwinRouter({:?}, {:?})", self.inner, self.stats)
+        write!(f, "TwinRouter({:?}, {:?})", self.inner, self.learner.stats)
     }
 }
 
@@ -78,48 +74,29 @@ impl TwinRouter {
                 policy.shape.channels
             )));
         }
-        let ckpt = learner_checkpoint(&policy, "rl-twin")?;
-        let (to_learner, jobs) = channel::<Job>();
-        let (back, from_learner) = channel();
+        let ckpt = learner_checkpoint(&policy, RouterKind::RlTwin)?;
         let (model, size) = (policy.path.clone(), policy.shape.height);
-        std::thread::Builder::new()
-            .name("dmfb-twin".into())
-            .spawn(move || learner(model, ckpt, size, jobs, back))
-            .map_err(|e| bad(format!("cannot start the twin thread: {e}")))?;
+        let learner = Learner::spawn(RouterKind::RlTwin, lockstep, move |jobs, back| {
+            learn(model, ckpt, size, jobs, back)
+        })?;
         Ok(Self {
-            inner: RlRouter::named(policy, "rl-twin"),
-            enabled: true,
+            inner: RlRouter::named(policy, RouterKind::RlTwin),
             cycles_since: 0,
             last_sent: Vec::new(),
-            to_learner: Some(to_learner),
-            from_learner: Replies::new(from_learner, lockstep),
-            stats: LearningStats {
-                enabled: true,
-                ..Default::default()
-            },
+            learner,
         })
     }
 
     /// Takes in a finished round, waiting for it in lockstep mode.
     fn swap_in(&mut self) -> Result<(), RouteError> {
-        match self.from_learner.take() {
-            Ok(Some(round)) => {
-                self.inner.set_policy(round.policy);
-                self.stats.updates += 1;
-                self.stats.transitions += round.steps;
-                self.stats.episodes += round.episodes;
-                self.stats.recent_reward = round.mean_reward;
-                Ok(())
-            }
-            Ok(None) => Ok(()),
-            Err(reason) => {
-                self.to_learner = None;
-                Err(RouteError::Unavailable {
-                    router: "rl-twin".into(),
-                    reason: format!("digital-twin fine-tuning failed: {reason}"),
-                })
-            }
+        if let Some(round) = self.learner.take()? {
+            self.inner.set_policy(round.policy);
+            let stats = &mut self.learner.stats;
+            stats.transitions += round.steps;
+            stats.episodes += round.episodes;
+            stats.recent_reward = round.mean_reward;
         }
+        Ok(())
     }
 
     /// Starts a round when the estimate moved enough and the gap since the last has passed.
@@ -128,7 +105,7 @@ impl TwinRouter {
         if self.last_sent.len() != cells {
             self.last_sent = vec![1.0; cells];
         }
-        if self.from_learner.in_flight || self.cycles_since < TWIN_GAP_CYCLES {
+        if !self.learner.ready() || self.cycles_since < TWIN_GAP_CYCLES {
             return;
         }
         let health: Vec<f64> = (0..cells).map(|i| view.health.mean(i)).collect();
@@ -139,29 +116,25 @@ impl TwinRouter {
         if !moved {
             return;
         }
-        let Some(tx) = &self.to_learner else { return };
         let job = Job {
             grid: view.grid.clone(),
             health: health.clone(),
         };
-        if tx.send(job).is_ok() {
-            self.from_learner.in_flight = true;
+        if self.learner.send(job) {
             self.last_sent = health;
             self.cycles_since = 0;
-        } else {
-            self.to_learner = None;
         }
     }
 }
 
 impl Router for TwinRouter {
-    fn name(&self) -> &str {
-        "rl-twin"
+    fn kind(&self) -> RouterKind {
+        RouterKind::RlTwin
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
         self.swap_in()?;
-        if self.enabled {
+        if self.learner.enabled() {
             self.cycles_since += 1;
             self.maybe_send(view);
             // In lockstep the round just asked for is taken in before this cycle's decision.
@@ -171,12 +144,11 @@ impl Router for TwinRouter {
     }
 
     fn learning(&self) -> Option<LearningStats> {
-        Some(self.stats)
+        Some(self.learner.stats)
     }
 
-    fn set_learning(&mut self, on: bool) -> Result<(), String> {
-        self.enabled = on;
-        self.stats.enabled = on;
+    fn set_learning(&mut self, on: bool) -> Result<(), RouteError> {
+        self.learner.set_enabled(on);
         Ok(())
     }
 }
@@ -211,14 +183,14 @@ pub fn twin_trainer(grid: &Grid, health: &[f64], size: usize) -> Trainer {
 /// The twin thread: on each job, one round of imitation on twins of the chip under the job's
 /// health, continuing from the previous round (the first from the checkpoint); exported and
 /// reloaded through tract. Runs until the router is dropped.
-fn learner(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: Sender<Result<Round, String>>) {
+fn learn(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: Sender<Reply<Round>>) {
     let file = std::env::temp_dir().join(format!("dmfb-twin-{}-{:p}.onnx", std::process::id(), &model));
     let mut trainer: Option<(Grid, Trainer)> = None;
     for job in jobs {
         if trainer.as_ref().is_none_or(|(g, _)| *g != job.grid) {
             let mut t = twin_trainer(&job.grid, &job.health, size);
             if let Err(e) = t.resume(&ckpt) {
-                let _ = back.send(Err(e));
+                let _ = back.send(Err(e.into()));
                 return;
             }
             t.steps_done = 0;

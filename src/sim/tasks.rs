@@ -1,8 +1,8 @@
 //! Random routing tasks as in the paper: a start, a destination and a few concurrent 2×2/3×3
 //! modules that are off limits while the task runs.
 
+use crate::chip::paths::{UNREACHABLE, bfs_distances};
 use crate::chip::{Coord, Grid, Rect};
-use crate::route::paths::{UNREACHABLE, bfs_distances};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 

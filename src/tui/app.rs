@@ -3,7 +3,6 @@
 
 use crate::chip::{Coord, DropletId, Frame};
 use crate::engine::worker::{Command, Snapshot, Telemetry};
-use crate::route::ROUTER_NAMES;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::collections::{BTreeSet, VecDeque};
 
@@ -245,121 +244,230 @@ impl App {
         if self.move_cursor(code) {
             return Vec::new();
         }
-        let Some(snap) = self.snap.as_ref() else {
+        let (KeyCode::Char(ch), Some(snap)) = (code, self.snap.as_ref()) else {
             return Vec::new();
         };
-        let (running, period, router, nominal) = (snap.running, snap.period_ms, snap.router.clone(), snap.nominal_vpp);
-        let learning = snap.learning;
-        let reservoirs = snap.reservoirs.len();
-        let first_droplet = snap
-            .droplets
-            .iter()
-            .find(|d| d.dest.is_none())
-            .or(snap.droplets.first())
-            .map(|d| d.id);
-        match code {
-            KeyCode::Char('q') => {
+        let Some(action) = action_for(ch) else {
+            return Vec::new();
+        };
+        let (running, period, nominal) = (snap.running, snap.period_ms, snap.nominal_vpp);
+        match action {
+            Action::Quit => {
                 self.quit = true;
                 vec![Command::Quit]
             }
-            KeyCode::Char('?') => {
-                self.mode = Mode::Help;
+            Action::RandomTask => vec![Command::RandomTask],
+            Action::FireOnce => vec![Command::Fire(Frame::of(self.manual.iter().copied()), 1)],
+            Action::ResetVoltage => vec![Command::SetVoltage(self.cursor, nominal)],
+            Action::RunPause => vec![if running { Command::Pause } else { Command::Run }],
+            Action::Step => vec![Command::Step],
+            Action::NextRouter => vec![Command::SetRouter(snap.router.next())],
+            Action::ToggleLearning => self.toggle_learning(),
+            Action::Faster => vec![Command::SetPeriod((period / 2).max(10))],
+            Action::Slower => vec![Command::SetPeriod((period * 2).min(60_000))],
+            Action::AllOff => {
+                self.manual.clear();
+                vec![Command::AllOff]
+            }
+            other => {
+                self.change_mode(other);
                 Vec::new()
             }
-            KeyCode::Char('d') => {
-                if reservoirs == 0 {
-                    self.say("dispense refused: this chip has no reservoirs");
-                } else {
-                    self.mode = Mode::PickReservoir;
-                }
-                Vec::new()
-            }
-            KeyCode::Char('r') => {
-                match self.droplet_at(self.cursor).or(first_droplet) {
-                    Some(id) => self.mode = Mode::RouteDest(id),
-                    None => self.say("route refused: no droplet on the chip (dispense one with 'd')"),
-                }
-                Vec::new()
-            }
-            KeyCode::Char('t') => vec![Command::RandomTask],
-            KeyCode::Char('a') => {
+        }
+    }
+
+    /// The actions that only change the console's own state.
+    fn change_mode(&mut self, action: Action) {
+        match action {
+            Action::Help => self.mode = Mode::Help,
+            Action::Dispense => self.start_dispense(),
+            Action::Route => self.start_route(),
+            Action::ToggleManual => {
                 let c = self.cursor;
                 if !self.manual.remove(&c) {
                     self.manual.insert(c);
                 }
-                Vec::new()
             }
-            KeyCode::Char('c') => {
-                self.manual.clear();
-                Vec::new()
-            }
-            KeyCode::Char('f') => vec![Command::Fire(Frame::of(self.manual.iter().copied()), 1)],
-            KeyCode::Char('F') => {
-                self.mode = Mode::Typing(Prompt::Repeat, String::new());
-                Vec::new()
-            }
-            KeyCode::Char('v') => {
-                self.mode = Mode::Typing(Prompt::Voltage(self.cursor), String::new());
-                Vec::new()
-            }
-            KeyCode::Char('V') => vec![Command::SetVoltage(self.cursor, nominal)],
-            KeyCode::Char(' ') => vec![if running { Command::Pause } else { Command::Run }],
-            KeyCode::Char('s') => vec![Command::Step],
-            KeyCode::Char('R') => {
-                let k = ROUTER_NAMES
-                    .iter()
-                    .position(|r| *r == router)
-                    .map_or(0, |k| (k + 1) % ROUTER_NAMES.len());
-                vec![Command::SetRouter(ROUTER_NAMES[k].to_string())]
-            }
-            KeyCode::Char('o') => match learning {
-                Some(l) => vec![Command::SetLearning(!l.enabled)],
-                None => {
-                    self.say(format!(
-                        "online learning refused: router '{router}' does not learn online (R: switch to rl-online or rl-twin)"
-                    ));
-                    Vec::new()
-                }
-            },
-            KeyCode::Char('m') => {
+            Action::ClearManual => self.manual.clear(),
+            Action::FireRepeat => self.mode = Mode::Typing(Prompt::Repeat, String::new()),
+            Action::SetVoltage => self.mode = Mode::Typing(Prompt::Voltage(self.cursor), String::new()),
+            Action::NextView => {
                 self.view = match self.view {
                     View::Live => View::Health,
                     View::Health => View::Counts,
                     View::Counts => View::Truth,
                     View::Truth => View::Live,
                 };
+            }
+            _ => {}
+        }
+    }
+
+    fn start_dispense(&mut self) {
+        if self.snap.as_ref().is_some_and(|s| s.reservoirs.is_empty()) {
+            self.say("dispense refused: this chip has no reservoirs");
+        } else {
+            self.mode = Mode::PickReservoir;
+        }
+    }
+
+    fn start_route(&mut self) {
+        let first_droplet = self.snap.as_ref().and_then(|snap| {
+            snap.droplets
+                .iter()
+                .find(|d| d.dest.is_none())
+                .or(snap.droplets.first())
+                .map(|d| d.id)
+        });
+        match self.droplet_at(self.cursor).or(first_droplet) {
+            Some(id) => self.mode = Mode::RouteDest(id),
+            None => self.say("route refused: no droplet on the chip (dispense one with 'd')"),
+        }
+    }
+
+    fn toggle_learning(&mut self) -> Vec<Command> {
+        let Some(snap) = self.snap.as_ref() else {
+            return Vec::new();
+        };
+        match snap.learning {
+            Some(l) => vec![Command::SetLearning(!l.enabled)],
+            None => {
+                let router = snap.router;
+                self.say(format!(
+                    "online learning refused: router '{router}' does not learn online (R: switch to rl-online or rl-twin)"
+                ));
                 Vec::new()
             }
-            KeyCode::Char('+') => vec![Command::SetPeriod((period / 2).max(10))],
-            KeyCode::Char('-') => vec![Command::SetPeriod((period * 2).min(60_000))],
-            KeyCode::Char('x') | KeyCode::Char('!') => {
-                self.manual.clear();
-                vec![Command::AllOff]
-            }
-            _ => Vec::new(),
         }
     }
 }
 
-/// The help overlay's lines: every key the console knows.
-pub const HELP: &[(&str, &str)] = &[
-    ("arrows / hjkl", "move the cursor"),
-    ("d then 1-9", "dispense from a reservoir"),
-    ("r", "route the droplet under the cursor (or the first idle one)"),
-    ("  arrows, Tab", "  choose the destination / the next droplet"),
-    ("  Enter / Esc", "  go / cancel"),
-    ("t", "random task (dispenses a droplet when none is idle)"),
-    ("a", "add/remove the cursor electrode to the manual frame"),
-    ("f / F", "fire the manual frame once / N times at the cycle period"),
-    ("c", "clear the manual frame"),
-    ("v / V", "set / reset the cursor electrode's drive voltage"),
-    ("space", "run / pause"),
-    ("s", "single step (one cycle)"),
-    ("R", "switch router (static, adaptive, oracle, rl … rl-twin)"),
-    ("o", "toggle learning (rl-online, rl-twin)"),
-    ("m", "view: live, estimated health, counts, true health"),
-    ("+ / -", "faster / slower cycles"),
-    ("x or !", "ALL OFF: de-energise, cancel tasks, pause"),
-    ("q / Ctrl-C", "quit (board left all-off)"),
-    ("?", "this help"),
+/// What a key in normal mode does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// Quit (board left all-off).
+    Quit,
+    /// Open the help overlay.
+    Help,
+    /// Pick a reservoir to dispense from.
+    Dispense,
+    /// Choose a destination for a droplet.
+    Route,
+    /// A random task.
+    RandomTask,
+    /// Add or remove the cursor electrode in the manual frame.
+    ToggleManual,
+    /// Clear the manual frame.
+    ClearManual,
+    /// Fire the manual frame once.
+    FireOnce,
+    /// Fire the manual frame N times (asks for N).
+    FireRepeat,
+    /// Set the cursor electrode's drive voltage (asks for it).
+    SetVoltage,
+    /// Reset the cursor electrode's drive to nominal.
+    ResetVoltage,
+    /// Run or pause.
+    RunPause,
+    /// One cycle.
+    Step,
+    /// Switch to the next router.
+    NextRouter,
+    /// Learning on or off.
+    ToggleLearning,
+    /// The next grid view.
+    NextView,
+    /// Halve the cycle period.
+    Faster,
+    /// Double the cycle period.
+    Slower,
+    /// De-energise everything, cancel tasks, pause.
+    AllOff,
+}
+
+/// One row of the key table: how the help overlay names the keys, what it says they do, and
+/// the keys the handler maps to actions (none for rows that only explain).
+#[derive(Debug, Clone, Copy)]
+pub struct KeyRow {
+    /// The keys as the help shows them.
+    pub keys: &'static str,
+    /// What they do.
+    pub help: &'static str,
+    /// The normal-mode keys of this row and their actions.
+    pub binds: &'static [(char, Action)],
+}
+
+const fn row(keys: &'static str, help: &'static str, binds: &'static [(char, Action)]) -> KeyRow {
+    KeyRow { keys, help, binds }
+}
+
+/// The console's keys: the one table the key handler and the help overlay both read.
+pub const KEYS: &[KeyRow] = &[
+    row("arrows / hjkl", "move the cursor", &[]),
+    row("d then 1-9", "dispense from a reservoir", &[('d', Action::Dispense)]),
+    row(
+        "r",
+        "route the droplet under the cursor (or the first idle one)",
+        &[('r', Action::Route)],
+    ),
+    row("  arrows, Tab", "  choose the destination / the next droplet", &[]),
+    row("  Enter / Esc", "  go / cancel", &[]),
+    row(
+        "t",
+        "random task (dispenses a droplet when none is idle)",
+        &[('t', Action::RandomTask)],
+    ),
+    row(
+        "a",
+        "add/remove the cursor electrode to the manual frame",
+        &[('a', Action::ToggleManual)],
+    ),
+    row(
+        "f / F",
+        "fire the manual frame once / N times at the cycle period",
+        &[('f', Action::FireOnce), ('F', Action::FireRepeat)],
+    ),
+    row("c", "clear the manual frame", &[('c', Action::ClearManual)]),
+    row(
+        "v / V",
+        "set / reset the cursor electrode's drive voltage",
+        &[('v', Action::SetVoltage), ('V', Action::ResetVoltage)],
+    ),
+    row("space", "run / pause", &[(' ', Action::RunPause)]),
+    row("s", "single step (one cycle)", &[('s', Action::Step)]),
+    row(
+        "R",
+        "switch router (static, adaptive, oracle, rl … rl-twin)",
+        &[('R', Action::NextRouter)],
+    ),
+    row(
+        "o",
+        "toggle learning (rl-online, rl-twin)",
+        &[('o', Action::ToggleLearning)],
+    ),
+    row(
+        "m",
+        "view: live, estimated health, counts, true health",
+        &[('m', Action::NextView)],
+    ),
+    row(
+        "+ / -",
+        "faster / slower cycles",
+        &[('+', Action::Faster), ('-', Action::Slower)],
+    ),
+    row(
+        "x or !",
+        "ALL OFF: de-energise, cancel tasks, pause",
+        &[('x', Action::AllOff), ('!', Action::AllOff)],
+    ),
+    row("q / Ctrl-C", "quit (board left all-off)", &[('q', Action::Quit)]),
+    row("?", "this help", &[('?', Action::Help)]),
 ];
+
+/// The normal-mode action of key `ch`, from [`KEYS`].
+pub fn action_for(ch: char) -> Option<Action> {
+    KEYS.iter()
+        .flat_map(|r| r.binds.iter())
+        .find(|(k, _)| *k == ch)
+        .map(|(_, a)| *a)
+}

@@ -2,7 +2,7 @@
 //! columns per electrode when it fits, else half-block cells (two electrodes per character),
 //! else a half-block window that follows the cursor.
 
-use super::app::{App, HELP, Mode, Prompt, View};
+use super::app::{App, KEYS, Mode, Prompt, View};
 use crate::chip::Coord;
 use crate::engine::worker::Snapshot;
 use ratatui::Frame as TermFrame;
@@ -420,7 +420,7 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
 }
 
 fn draw_help(f: &mut TermFrame, area: Rect) {
-    let h = (HELP.len() as u16 + 2).min(area.height);
+    let h = (KEYS.len() as u16 + 2).min(area.height);
     let w = 78.min(area.width);
     let popup = Rect {
         x: area.x + (area.width - w) / 2,
@@ -428,12 +428,15 @@ fn draw_help(f: &mut TermFrame, area: Rect) {
         width: w,
         height: h,
     };
-    let lines: Vec<Line> = HELP
+    let lines: Vec<Line> = KEYS
         .iter()
-        .map(|(k, v)| {
+        .map(|row| {
             Line::from(vec![
-                Span::styled(format!("{k:<16}"), Style::default().add_modifier(Modifier::BOLD)),
-                Span::raw(*v),
+                Span::styled(
+                    format!("{:<16}", row.keys),
+                    Style::default().add_modifier(Modifier::BOLD),
+                ),
+                Span::raw(row.help),
             ])
         })
         .collect();

@@ -15,7 +15,7 @@ pub const GRAB_TIMEOUT: Duration = Duration::from_secs(3);
 /// A camera opened from the profile's `[camera]` section.
 pub struct V4l2Camera {
     requests: Sender<()>,
-    frames: Receiver<Result<RgbImage, String>>,
+    frames: Receiver<Result<RgbImage, VisionError>>,
     label: String,
 }
 
@@ -64,11 +64,11 @@ impl V4l2Camera {
                     let frame = cam
                         .frame()
                         .and_then(|f| f.decode_image::<RgbFormat>())
-                        .map_err(|e| e.to_string())
+                        .map_err(|e| VisionError::Lost(e.to_string()))
                         .and_then(|img| {
                             let (fw, fh) = (img.width(), img.height());
                             RgbImage::from_raw(fw, fh, img.into_raw())
-                                .ok_or_else(|| "frame buffer has the wrong size".to_string())
+                                .ok_or_else(|| VisionError::Lost("frame buffer has the wrong size".into()))
                         });
                     if frame_tx.send(frame).is_err() {
                         break;
@@ -96,8 +96,7 @@ impl FrameSource for V4l2Camera {
             .send(())
             .map_err(|_| VisionError::Lost("the capture thread stopped".into()))?;
         match self.frames.recv_timeout(GRAB_TIMEOUT) {
-            Ok(Ok(img)) => Ok(img),
-            Ok(Err(e)) => Err(VisionError::Lost(e)),
+            Ok(frame) => frame,
             Err(_) => Err(VisionError::Lost(format!(
                 "no frame within {} s",
                 GRAB_TIMEOUT.as_secs()

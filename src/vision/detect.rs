@@ -167,73 +167,19 @@ impl Detector {
             Some(reference) => cell_ratios(&rect, reference, false, rows, cols),
             None => cell_ratios(&rect, &template(&rect, rows, cols), true, rows, cols),
         };
-        // Lighting: a smooth field, estimated per cell as the median of its 5×5 neighbourhood.
-        let mut score = vec![0f32; rows * cols];
-        let mut neigh_l = Vec::with_capacity(25);
-        let mut neigh_c = Vec::with_capacity(25);
-        let mut neigh_m = Vec::with_capacity(25);
-        for r in 0..rows {
-            for c in 0..cols {
-                neigh_l.clear();
-                neigh_c.clear();
-                neigh_m.clear();
-                for rr in r.saturating_sub(2)..(r + 3).min(rows) {
-                    for cc in c.saturating_sub(2)..(c + 3).min(cols) {
-                        if (rr, cc) != (r, c) {
-                            let (m, ring) = ratios[rr * cols + cc];
-                            neigh_m.push((m[0] + m[1] + m[2]) / 3.0 - ring);
-                            neigh_l.push((m[0] + m[1] + m[2]) / 3.0);
-                            neigh_c.push(m[2] - m[0]);
-                        }
-                    }
-                }
-                let (m, ring) = ratios[r * cols + c];
-                let centre = (m[0] + m[1] + m[2]) / 3.0;
-                let lum = centre - median(&mut neigh_l);
-                let chroma = (m[2] - m[0]) - median(&mut neigh_c);
-                // Glare brightens a cell's centre above its neighbours; a droplet darkens it.
-                // Neighbours share misregistration and pad texture, so compare with them too.
-                let meniscus = if lum < GLARE_LUM {
-                    (centre - ring - median(&mut neigh_m)) / RING_UNIT
-                } else {
-                    0.0
-                };
-                score[r * cols + c] = (chroma.abs() / CHROMA_UNIT).max(-lum / DARK_UNIT).max(meniscus);
-            }
-        }
+        let score = cell_scores(&ratios, rows, cols);
         let occupied: Vec<bool> = score.iter().map(|s| *s >= THRESHOLD).collect();
         let mut ambiguous: Vec<Coord> = (0..rows * cols)
             .filter(|i| score[*i] > THRESHOLD / AMBIGUITY && score[*i] < THRESHOLD * AMBIGUITY)
             .map(|i| Coord::new(i / cols, i % cols))
             .collect();
-        // Group occupied cells (8-connected): one droplet per group.
-        let mut seen = vec![false; rows * cols];
         let mut droplets = Vec::new();
-        for start in 0..rows * cols {
-            if !occupied[start] || seen[start] {
-                continue;
-            }
-            let mut stack = vec![start];
-            let mut group = Vec::new();
-            seen[start] = true;
-            while let Some(i) = stack.pop() {
-                group.push(i);
-                let (r, c) = (i / cols, i % cols);
-                for rr in r.saturating_sub(1)..(r + 2).min(rows) {
-                    for cc in c.saturating_sub(1)..(c + 2).min(cols) {
-                        let j = rr * cols + cc;
-                        if occupied[j] && !seen[j] {
-                            seen[j] = true;
-                            stack.push(j);
-                        }
-                    }
-                }
-            }
+        for group in occupied_groups(&occupied, rows, cols) {
             let best = group
                 .iter()
                 .copied()
                 .max_by(|a, b| score[*a].total_cmp(&score[*b]))
-                .unwrap_or(start);
+                .unwrap_or(group[0]);
             if group.len() > 1 {
                 ambiguous.extend(group.iter().map(|i| Coord::new(i / cols, i % cols)));
             }
@@ -254,4 +200,72 @@ impl Detector {
             ambiguous,
         }
     }
+}
+
+/// Each cell's droplet score against its surroundings. Lighting is a smooth field, estimated per
+/// cell as the median of its 5×5 neighbourhood; glare brightens a cell's centre above its
+/// neighbours while a droplet darkens it, and neighbours share misregistration and pad texture,
+/// so the meniscus ring is compared with theirs too.
+fn cell_scores(ratios: &[([f32; 3], f32)], rows: usize, cols: usize) -> Vec<f32> {
+    let mut score = vec![0f32; rows * cols];
+    let (mut neigh_l, mut neigh_c, mut neigh_m) =
+        (Vec::with_capacity(25), Vec::with_capacity(25), Vec::with_capacity(25));
+    for r in 0..rows {
+        for c in 0..cols {
+            neigh_l.clear();
+            neigh_c.clear();
+            neigh_m.clear();
+            for rr in r.saturating_sub(2)..(r + 3).min(rows) {
+                for cc in c.saturating_sub(2)..(c + 3).min(cols) {
+                    if (rr, cc) != (r, c) {
+                        let (m, ring) = ratios[rr * cols + cc];
+                        neigh_m.push((m[0] + m[1] + m[2]) / 3.0 - ring);
+                        neigh_l.push((m[0] + m[1] + m[2]) / 3.0);
+                        neigh_c.push(m[2] - m[0]);
+                    }
+                }
+            }
+            let (m, ring) = ratios[r * cols + c];
+            let centre = (m[0] + m[1] + m[2]) / 3.0;
+            let lum = centre - median(&mut neigh_l);
+            let chroma = (m[2] - m[0]) - median(&mut neigh_c);
+            let meniscus = if lum < GLARE_LUM {
+                (centre - ring - median(&mut neigh_m)) / RING_UNIT
+            } else {
+                0.0
+            };
+            score[r * cols + c] = (chroma.abs() / CHROMA_UNIT).max(-lum / DARK_UNIT).max(meniscus);
+        }
+    }
+    score
+}
+
+/// The 8-connected groups of occupied cells, each in the order a depth-first search meets them
+/// (one droplet per group), groups in order of their first cell.
+fn occupied_groups(occupied: &[bool], rows: usize, cols: usize) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; rows * cols];
+    let mut groups = Vec::new();
+    for start in 0..rows * cols {
+        if !occupied[start] || seen[start] {
+            continue;
+        }
+        let mut stack = vec![start];
+        let mut group = Vec::new();
+        seen[start] = true;
+        while let Some(i) = stack.pop() {
+            group.push(i);
+            let (r, c) = (i / cols, i % cols);
+            for rr in r.saturating_sub(1)..(r + 2).min(rows) {
+                for cc in c.saturating_sub(1)..(c + 2).min(cols) {
+                    let j = rr * cols + cc;
+                    if occupied[j] && !seen[j] {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        groups.push(group);
+    }
+    groups
 }

@@ -2,6 +2,7 @@
 //! camera with feature `camera`), registration of the electrode array from its four image
 //! corners, and per-electrode droplet detection.
 
+pub mod calibrate;
 #[cfg(feature = "camera")]
 pub mod camera;
 pub mod detect;
@@ -29,6 +30,19 @@ pub enum VisionError {
     /// The camera could not deliver a frame.
     #[error("camera lost: {0}")]
     Lost(String),
+    /// No electrode pads could be found in a frame.
+    #[error("no electrode pads found in the frame (too dark or out of view)")]
+    NoPads,
+    /// A frame's size does not match the profile's camera.
+    #[error("{path}: image is {}x{}, the profile's camera is {}x{} (camera.resolution)", got.0, got.1, want.0, want.1)]
+    Resolution {
+        /// The image file.
+        path: String,
+        /// Its width and height.
+        got: (u32, u32),
+        /// The profile's camera resolution.
+        want: (u32, u32),
+    },
 }
 
 /// The camera settings of `profile`, or a default view of its array for simulated chips: a

@@ -45,8 +45,4 @@ impl<S: FrameSource> DropletSensor for CameraSensor<S> {
         self.last = Some(d);
         result
     }
-
-    fn truth_into(&self, out: &mut Vec<f64>) -> bool {
-        self.source.truth_into(out)
-    }
 }

@@ -16,10 +16,6 @@ pub trait FrameSource: Send {
     fn grab(&mut self) -> Result<RgbImage, VisionError>;
     /// A short description for the console.
     fn describe(&self) -> String;
-    /// The simulator's true health, when the frames come from a simulator.
-    fn truth_into(&self, _out: &mut Vec<f64>) -> bool {
-        false
-    }
 }
 
 /// Loads an image file as RGB.
@@ -135,10 +131,5 @@ impl FrameSource for SimFrames {
 
     fn describe(&self) -> String {
         "simulator frames".into()
-    }
-
-    fn truth_into(&self, out: &mut Vec<f64>) -> bool {
-        self.chip.lock().true_health_into(out);
-        true
     }
 }

@@ -3,14 +3,14 @@
 //! estimate (none on a healthy chip), lockstep runs repeat, and a model it cannot fine-tune is a
 //! clear error.
 
-mod common;
+use crate::common;
 
 use burn::prelude::*;
-use dmfb::eval::{RunConfig, run_routing};
+use dmfb::cmd::sim::{Lowered, RunConfig, RunResult, run_routing};
 use dmfb::profile::Profile;
 use dmfb::rl::env::RoutingEnv;
 use dmfb::rl::ppo::Trainer;
-use dmfb::route::make_router_with;
+use dmfb::route::RouterKind;
 use dmfb::route::twin::twin_trainer;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
@@ -59,17 +59,20 @@ fn twin_rounds_bring_the_shipped_policy_closer_to_the_teacher_on_this_chips_wear
     assert!(after < before * 0.8, "KL {before:.4} -> {after:.4}");
 }
 
-fn run(profile: &Profile, tasks: usize, lowered: Option<(dmfb::chip::Coord, f64)>) -> dmfb::eval::RunResult {
+fn run(profile: &Profile, tasks: usize, lowered: Option<Lowered>) -> RunResult {
     let mut cfg = RunConfig::for_profile(profile, tasks, 4);
     cfg.degrade_frac = Some(0.0);
     cfg.lowered = lowered;
-    run_routing(profile, "rl-twin", &cfg).expect("rl-twin runs")
+    run_routing(profile, RouterKind::RlTwin, &cfg).expect("rl-twin runs")
 }
 
 #[test]
 fn rounds_follow_the_health_estimate_and_lockstep_runs_repeat() {
     let profile = Profile::load(&repo("profiles/fabricated-6x6.toml")).expect("profile");
-    let lowered = Some((dmfb::chip::Coord::new(3, 4), 150.0));
+    let lowered = Some(Lowered {
+        at: dmfb::chip::Coord::new(3, 4),
+        vpp: 150.0,
+    });
     let a = run(&profile, 150, lowered);
     let updates = a.learning_updates.expect("rl-twin reports its rounds");
     assert!(updates >= 1, "a failing electrode starts a round: {a:?}");
@@ -84,7 +87,8 @@ fn rounds_follow_the_health_estimate_and_lockstep_runs_repeat() {
 
 #[test]
 fn a_model_rl_twin_cannot_fine_tune_is_a_clear_error() {
-    let three = make_router_with("rl-twin", Some(&repo("models/rl-10x10.onnx")), 6, 6, true)
+    let three = RouterKind::RlTwin
+        .build(Some(&repo("models/rl-10x10.onnx")), 6, 6, true)
         .err()
         .expect("a 3-channel model is refused");
     assert!(three.to_string().contains("4-channel"), "{three}");
@@ -92,7 +96,8 @@ fn a_model_rl_twin_cannot_fine_tune_is_a_clear_error() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let alone = dir.join("rl-health-alone.onnx");
     std::fs::copy(repo("models/rl-health-10x10.onnx"), &alone).expect("copy");
-    let err = make_router_with("rl-twin", Some(&alone), 6, 6, true)
+    let err = RouterKind::RlTwin
+        .build(Some(&alone), 6, 6, true)
         .err()
         .expect("no checkpoint beside it is refused");
     let msg = err.to_string();

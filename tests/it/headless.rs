@@ -134,10 +134,68 @@ fn adaptive_beats_static_once_the_chip_wears() {
 fn bad_arguments_exit_2_with_a_message() {
     let out = dmfb(&["sim", "--router", "teleport"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown router 'teleport'"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid value 'teleport' for '--router"));
     let out = dmfb(&["sim", "--degrade-frac", "2"]);
     assert_eq!(out.status.code(), Some(2));
     let out = dmfb(&["sim", "--profile", "no/such/file.toml"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/file.toml"));
+}
+
+#[test]
+fn a_model_flag_the_router_ignores_is_an_error_naming_both() {
+    let stderr = |out: &std::process::Output| String::from_utf8_lossy(&out.stderr).into_owned();
+    let out = dmfb(&[
+        "sim",
+        "--router",
+        "rl-health",
+        "--model",
+        "models/rl-10x10.onnx",
+        "--tasks",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--model") && stderr(&out).contains("rl-health"),
+        "{}",
+        stderr(&out)
+    );
+    let out = dmfb(&[
+        "sim",
+        "--router",
+        "static",
+        "--health-model",
+        "models/rl-health-10x10.onnx",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--health-model") && stderr(&out).contains("static"));
+    let args = [
+        "eval",
+        "--routers",
+        "static,adaptive",
+        "--model",
+        "models/rl-10x10.onnx",
+    ];
+    let out = dmfb(&[&args[..], &["--tasks", "2", "--seeds", "1"]].concat());
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("static,adaptive"), "{}", stderr(&out));
+    let out = dmfb(&["tui", "--router", "adaptive", "--model", "models/rl-10x10.onnx"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    // Used by one of the routers: accepted.
+    let args = ["eval", "--routers", "static,rl", "--model", "models/rl-10x10.onnx"];
+    let out = dmfb(&[&args[..], &["--tasks", "2", "--seeds", "1", "--json"]].concat());
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
+#[test]
+fn headless_runs_keep_stdout_to_the_result() {
+    // Not a terminal here: no progress bar anywhere, stdout is exactly the JSON.
+    let out = dmfb(&["sim", "--tasks", "5", "--json"]);
+    let v = json(&out);
+    assert_eq!(v["tasks"], 5);
+    assert!(
+        out.stderr.is_empty(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

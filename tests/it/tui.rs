@@ -7,7 +7,7 @@ use dmfb::chip::{Coord, Frame};
 use dmfb::engine::Engine;
 use dmfb::engine::worker::{self, Command, Telemetry};
 use dmfb::profile::Profile;
-use dmfb::route::make_router;
+use dmfb::route::RouterKind;
 use dmfb::sim::Simulator;
 use dmfb::tui::app::{App, Mode, View};
 use dmfb::tui::draw::{Palette, draw};
@@ -22,10 +22,11 @@ fn engine(profile: Profile) -> Engine {
     Engine::new(
         profile,
         Box::new(chip.clone()),
-        Box::new(chip),
-        make_router("adaptive").expect("router"),
+        Box::new(chip.clone()),
+        RouterKind::Adaptive.build(None, 10, 10, false).expect("router"),
     )
     .expect("engine")
+    .with_truth(Box::new(chip))
 }
 
 /// A scene with a routed droplet, an energised electrode, a lowered electrode and a manual frame.
@@ -172,7 +173,7 @@ fn keys_map_to_commands() {
     assert!(app.manual.is_empty(), "the panic key clears the manual frame");
     assert_eq!(
         app.on_key(key(KeyCode::Char('R'))),
-        vec![Command::SetRouter("oracle".into())]
+        vec![Command::SetRouter(RouterKind::Oracle)]
     );
     assert_eq!(app.on_key(key(KeyCode::Char(' '))), vec![Command::Run]);
     assert_eq!(
@@ -217,11 +218,11 @@ fn no_key_panics_in_any_mode() {
 }
 
 /// Waits for telemetry until `done` says so, or fails after a timeout.
-fn pump(handle: &worker::WorkerHandle, app: &mut App, done: impl Fn(&App) -> bool) {
+fn pump(handle: &mut worker::WorkerHandle, app: &mut App, done: impl Fn(&App) -> bool) {
     let deadline = Instant::now() + Duration::from_secs(20);
     while !done(app) {
         assert!(Instant::now() < deadline, "timed out; log: {:?}", app.log);
-        if let Ok(t) = handle.telemetry.recv_timeout(Duration::from_millis(100)) {
+        if let Some(t) = handle.recv_timeout(Duration::from_millis(100)) {
             app.on_telemetry(t);
         }
     }
@@ -229,17 +230,18 @@ fn pump(handle: &worker::WorkerHandle, app: &mut App, done: impl Fn(&App) -> boo
 
 #[test]
 fn dispense_route_arrive_through_the_worker() {
-    let handle = worker::spawn(engine(default_profile()), 10);
+    let mut handle = worker::spawn(engine(default_profile()), 10);
     let mut app = App::new(false);
-    pump(&handle, &mut app, |a| a.snap.is_some());
+    pump(&mut handle, &mut app, |a| a.snap.is_some());
+    let commands = handle.commands.clone();
     let send = |app: &mut App, code: KeyCode| {
         for c in app.on_key(key(code)) {
-            handle.send(c).expect("send");
+            commands.send(c).expect("send");
         }
     };
     send(&mut app, KeyCode::Char('d'));
     send(&mut app, KeyCode::Char('1'));
-    pump(&handle, &mut app, |a| {
+    pump(&mut handle, &mut app, |a| {
         a.snap.as_ref().is_some_and(|s| s.droplets.len() == 1)
     });
     let at = app.snap.as_ref().expect("snap").droplets[0].pos;
@@ -252,7 +254,7 @@ fn dispense_route_arrive_through_the_worker() {
     }
     send(&mut app, KeyCode::Left);
     send(&mut app, KeyCode::Enter);
-    pump(&handle, &mut app, |a| {
+    pump(&mut handle, &mut app, |a| {
         a.snap.as_ref().is_some_and(|s| s.stats.tasks_completed == 1)
     });
     let s = app.snap.as_ref().expect("snap");

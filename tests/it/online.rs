@@ -3,7 +3,7 @@
 //! can be paused; the console shows it and toggles it with `o`. Imitation lowers the
 //! cross-entropy to the teacher.
 
-mod common;
+use crate::common;
 
 use burn::prelude::*;
 use dmfb::board::SimChip;
@@ -14,7 +14,7 @@ use dmfb::rl::env::{RoutingEnv, WearMode};
 use dmfb::rl::export::export_onnx;
 use dmfb::rl::policy::PolicyNet;
 use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
-use dmfb::route::make_router_with;
+use dmfb::route::RouterKind;
 use dmfb::route::online::ONLINE_BATCH;
 use dmfb::sim::Simulator;
 use dmfb::sim::tasks::TaskGenerator;
@@ -55,8 +55,10 @@ fn engine(model: &std::path::Path, lockstep: bool) -> (Engine, SimChip, Profile)
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim-5x5.toml")).expect("profile");
     let profile = Profile::from_toml(&text, "sim-5x5.toml").expect("profile");
     let chip = SimChip::new(Simulator::new(&profile, 9));
-    let router = make_router_with("rl-online", Some(model), 5, 5, lockstep).expect("router");
-    let e = Engine::new(profile.clone(), Box::new(chip.clone()), Box::new(chip.clone()), router).expect("engine");
+    let router = RouterKind::RlOnline.build(Some(model), 5, 5, lockstep).expect("router");
+    let e = Engine::new(profile.clone(), Box::new(chip.clone()), Box::new(chip.clone()), router)
+        .expect("engine")
+        .with_truth(Box::new(chip.clone()));
     (e, chip, profile)
 }
 
@@ -118,9 +120,10 @@ fn paused_learning_records_nothing_and_other_routers_refuse() {
     let s = e.learning().expect("stats");
     assert!(!s.enabled);
     assert_eq!((s.transitions, s.updates), (0, 0));
-    e.set_router(dmfb::route::make_router("adaptive").expect("adaptive"))
+    e.set_router(RouterKind::Adaptive.build(None, 5, 5, true).expect("adaptive"))
         .expect("switch");
     let err = e.set_learning(true).expect_err("adaptive does not learn");
+    let err = err.to_string();
     assert!(err.contains("adaptive") && err.contains("rl-online"), "{err}");
     assert!(e.learning().is_none());
 }
@@ -130,7 +133,7 @@ fn rl_online_without_a_checkpoint_is_a_clear_error() {
     let onnx = temp("bare.onnx");
     let net = PolicyNet::new(3, 5, 1, &Device::flex());
     export_onnx(&net, 3, 5, &onnx).expect("export");
-    let Err(err) = make_router_with("rl-online", Some(&onnx), 5, 5, false) else {
+    let Err(err) = RouterKind::RlOnline.build(Some(&onnx), 5, 5, false) else {
         panic!("rl-online started without a checkpoint");
     };
     let text = err.to_string();
@@ -144,13 +147,14 @@ fn rl_online_without_a_checkpoint_is_a_clear_error() {
 fn the_console_shows_online_learning_and_o_toggles_it() {
     let m = model("console");
     let (e, _, _) = engine(&m, false);
-    let handle = worker::spawn(e, 10);
+    let mut handle = worker::spawn(e, 10);
+    let commands = handle.commands.clone();
     let mut app = App::new(false);
     let deadline = Instant::now() + Duration::from_secs(20);
-    let wait = |app: &mut App, done: &dyn Fn(&App) -> bool| {
+    let mut wait = |app: &mut App, done: &dyn Fn(&App) -> bool| {
         while !done(app) {
             assert!(Instant::now() < deadline, "timed out; log: {:?}", app.log);
-            if let Ok(t) = handle.telemetry.recv_timeout(Duration::from_millis(100)) {
+            if let Some(t) = handle.recv_timeout(Duration::from_millis(100)) {
                 app.on_telemetry(t);
             }
         }
@@ -159,7 +163,7 @@ fn the_console_shows_online_learning_and_o_toggles_it() {
     assert!(app.snap.as_ref().and_then(|s| s.learning).is_some_and(|l| l.enabled));
     for c in app.on_key(KeyEvent::new(KeyCode::Char('o'), KeyModifiers::NONE)) {
         assert_eq!(c, Command::SetLearning(false));
-        handle.send(c).expect("send");
+        commands.send(c).expect("send");
     }
     wait(&mut app, &|a| {
         a.snap.as_ref().and_then(|s| s.learning).is_some_and(|l| !l.enabled)
@@ -191,4 +195,65 @@ fn imitation_lowers_the_cross_entropy_to_the_teacher() {
     }
     let after = cross_entropy(&t);
     assert!(after < before - 0.3, "cross-entropy {before:.3} -> {after:.3}");
+}
+
+/// Log-probabilities of `actions` under `net` for the flat observations `obs` of `env`'s shape.
+fn log_probs(net: &PolicyNet, env: &RoutingEnv, obs: &[f32], actions: &[usize]) -> Vec<f32> {
+    let s = env.shape();
+    let input = Tensor::<4>::from_data(
+        burn::tensor::TensorData::new(obs.to_vec(), [actions.len(), s.channels, s.height, s.width]),
+        &Device::flex(),
+    );
+    let l: Vec<f32> = net.forward(input).0.into_data().try_into_vec().expect("logits");
+    actions
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| {
+            let row = &l[k * 4..(k + 1) * 4];
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            row[a] - max - row.iter().map(|x| (x - max).exp()).sum::<f32>().ln()
+        })
+        .collect()
+}
+
+#[test]
+fn a_ppo_update_makes_actions_with_positive_advantage_likelier() {
+    // What the removed DMFB_PPO_DEBUG print showed: after an update, the log-probability of the
+    // actions with a positive advantage rose and that of the others fell.
+    let mut env = RoutingEnv::new(&Profile::minimal(5, 5), 5, WearMode::Healthy, 3, 21);
+    let (mut obs, mut actions, mut adv) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..128 {
+        env.reset();
+        obs.extend_from_slice(env.observation());
+        actions.push(k % 4);
+        adv.push(if k % 3 == 0 { 1.0 } else { -0.5 });
+    }
+    let cfg = PpoConfig {
+        envs: 1,
+        batch: 64,
+        epochs: 2,
+        lr: 1e-3,
+        target_kl: None,
+        ..PpoConfig::default()
+    };
+    let mut t = Trainer::new(spec(5, 0, 0), cfg);
+    let logps = log_probs(&t.model().valid(), &env, &obs, &actions);
+    let ret = vec![0.0; actions.len()];
+    let rollout = dmfb::rl::ppo::Rollout {
+        obs: obs.clone(),
+        actions: actions.clone(),
+        logps: logps.clone(),
+        adv: adv.clone(),
+        ret,
+    };
+    t.learn(&rollout);
+    let after = log_probs(&t.model().valid(), &env, &obs, &actions);
+    let moved = |positive: bool| -> f32 {
+        (0..actions.len())
+            .filter(|&i| (adv[i] > 0.0) == positive)
+            .map(|i| after[i] - logps[i])
+            .sum()
+    };
+    assert!(moved(true) > 0.0, "positive-advantage actions: {}", moved(true));
+    assert!(moved(false) < 0.0, "other actions: {}", moved(false));
 }

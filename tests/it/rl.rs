@@ -12,7 +12,7 @@ use dmfb::rl::export::export_onnx;
 use dmfb::rl::policy::PolicyNet;
 use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
 use dmfb::route::rl::{Policy, RlRouter};
-use dmfb::route::{DropletView, RouteView, Router, make_router_for};
+use dmfb::route::{DropletView, RouteView, Router, RouterKind};
 use rand::{Rng, SeedableRng};
 
 fn temp(name: &str) -> std::path::PathBuf {
@@ -79,7 +79,10 @@ fn the_rl_router_pads_a_smaller_chip_and_refuses_a_larger_one() {
     let moves = router.decide(&view).expect("decide");
     let m = moves[0].expect("a move");
     assert!(m == Coord::new(0, 1) || m == Coord::new(1, 0), "only legal moves: {m}");
-    let err = make_router_for("rl", Some(&path), 12, 12).err().expect("too large");
+    let err = RouterKind::Rl
+        .build(Some(&path), 12, 12, false)
+        .err()
+        .expect("too large");
     assert!(err.to_string().contains("serves chips up to 10x10"), "{err}");
 }
 

@@ -5,7 +5,7 @@
 use dmfb::board::SimChip;
 use dmfb::engine::Engine;
 use dmfb::profile::Profile;
-use dmfb::route::make_router;
+use dmfb::route::RouterKind;
 use dmfb::sim::Simulator;
 use dmfb::sim::tasks::TaskGenerator;
 use dmfb::vision::camera_or_default;
@@ -164,9 +164,10 @@ fn route_tasks(closed_loop: bool, tasks: usize) -> Vec<u64> {
         profile.clone(),
         Box::new(chip.clone()),
         sensor,
-        make_router("adaptive").expect("r"),
+        RouterKind::Adaptive.build(None, 10, 10, true).expect("r"),
     )
-    .expect("engine");
+    .expect("engine")
+    .with_truth(Box::new(chip.clone()));
     let fixed = engine.blocked().to_vec();
     let mut generator = TaskGenerator::new(profile.grid(), fixed, 5);
     let mut out = Vec::new();

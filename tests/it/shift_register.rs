@@ -4,10 +4,10 @@
 
 use dmfb::board::Board;
 use dmfb::board::chain::ChainMap;
-use dmfb::board::shift_register::{BitBangSpi, NoPin, ShiftRegisterBoard};
+use dmfb::board::shift_register::{BitBangSpi, ChainConfig, NoPin, ShiftRegisterBoard};
 use dmfb::board::virtual_chain::{Role, VirtualChain, VirtualPin, VirtualSpi};
 use dmfb::chip::{Coord, Frame};
-use dmfb::engine::interlock::{CheckedFrame, Interlock};
+use dmfb::interlock::{CheckedFrame, Interlock};
 use dmfb::profile::Profile;
 use embedded_hal::delay::DelayNs;
 use rand::{Rng, SeedableRng};
@@ -49,7 +49,7 @@ fn board(p: &Profile) -> (VBoard, VirtualChain, Recorder) {
         chain.pin(Role::Latch),
         chain.pin(Role::OutputEnable),
         rec.clone(),
-        p,
+        ChainConfig::from_profile(p),
         "virtual".into(),
     )
     .expect("board");
@@ -223,8 +223,15 @@ fn bit_banged_gpio_drives_the_same_relays() {
         seen: Arc::default(),
     };
     let spi = BitBangSpi::new(chain.pin(Role::Data), chain.pin(Role::Clock));
-    let mut b =
-        ShiftRegisterBoard::new(spi, chain.pin(Role::Latch), NoPin, rec.clone(), &p, "gpio".into()).expect("board");
+    let mut b = ShiftRegisterBoard::new(
+        spi,
+        chain.pin(Role::Latch),
+        NoPin,
+        rec.clone(),
+        ChainConfig::from_profile(&p),
+        "gpio".into(),
+    )
+    .expect("board");
     let frame = Frame::of([Coord::new(0, 1), Coord::new(4, 5), Coord::new(5, 0)]);
     b.apply(&check(&p, &frame)).expect("apply");
     let (_, relays) = rec.take().into_iter().next().expect("hold");
@@ -265,7 +272,15 @@ fn the_wire_protocol_matches_the_datasheet_sequence() {
     let latch = Pin::new(&latch_seq);
     let oe = Pin::new(&[P::set(State::High), P::set(State::Low), P::set(State::High)]);
     let (mut spi_done, mut latch_done, mut oe_done) = (spi.clone(), latch.clone(), oe.clone());
-    let mut b = ShiftRegisterBoard::new(spi, latch, oe, NoopDelay::new(), &p, "mock".into()).expect("board");
+    let mut b = ShiftRegisterBoard::new(
+        spi,
+        latch,
+        oe,
+        NoopDelay::new(),
+        ChainConfig::from_profile(&p),
+        "mock".into(),
+    )
+    .expect("board");
     b.apply(&check(&p, &Frame::of([Coord::new(0, 0)]))).expect("apply");
     drop(b);
     spi_done.done();

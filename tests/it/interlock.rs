@@ -3,7 +3,7 @@
 //! independent formulation), and nothing is applied that it refused.
 
 use dmfb::chip::{Coord, Dir, Frame};
-use dmfb::engine::interlock::Interlock;
+use dmfb::interlock::Interlock;
 use dmfb::profile::Profile;
 use dmfb::sim::Simulator;
 use proptest::prelude::*;

@@ -1,6 +1,7 @@
 //! End to end in a real terminal (tmux): start the console, dispense, route a droplet to a chosen
 //! electrode, see it arrive and the statistics change, quit with exit code 0 and a restored
-//! terminal; then SIGHUP (as when an SSH session drops): terminal restored, board all-off.
+//! terminal; then SIGHUP (as when an SSH session drops) and SIGTERM: terminal restored, board
+//! all-off; and a whole session that vanishes.
 //! Skipped with a message when tmux is missing, unless DMFB_REQUIRE_TMUX=1 (CI sets it).
 
 use std::path::{Path, PathBuf};
@@ -176,12 +177,13 @@ fn console_pid(s: &Session) -> String {
     }
 }
 
-#[test]
-fn sighup_restores_the_terminal_and_leaves_the_board_all_off() {
+/// Sends `signal` (number `num`) to a console that is routing: terminal restored, board all-off,
+/// exit code 128 + `num`.
+fn signal_stops_the_console(tag: &str, signal: &str, num: i32) {
     if !have_tmux() {
         return;
     }
-    let s = Session::start("hup");
+    let s = Session::start(tag);
     s.run_console();
     s.wait_for("console ready");
     s.keys(&["t"]);
@@ -189,12 +191,26 @@ fn sighup_restores_the_terminal_and_leaves_the_board_all_off() {
     s.keys(&["t"]);
     s.wait_for("routing droplet #1");
     let pid = console_pid(&s);
-    Command::new("kill").args(["-HUP", &pid]).status().expect("kill");
-    assert_eq!(s.wait_file("rc").trim(), "129", "exit code 128 + SIGHUP");
+    Command::new("kill").args([signal, &pid]).status().expect("kill");
+    assert_eq!(
+        s.wait_file("rc").trim(),
+        (128 + num).to_string(),
+        "exit code 128 + {signal}"
+    );
     restored(&s);
     let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
     assert!(stderr.contains("board all-off"), "stderr: {stderr}");
-    assert!(stderr.contains("stopped by signal 1"), "stderr: {stderr}");
+    assert!(stderr.contains(&format!("stopped by signal {num}")), "stderr: {stderr}");
+}
+
+#[test]
+fn sighup_restores_the_terminal_and_leaves_the_board_all_off() {
+    signal_stops_the_console("hup", "-HUP", 1);
+}
+
+#[test]
+fn sigterm_restores_the_terminal_and_leaves_the_board_all_off() {
+    signal_stops_the_console("term", "-TERM", 15);
 }
 
 #[test]
@@ -221,4 +237,23 @@ fn a_dropped_session_still_leaves_the_board_all_off() {
         assert!(Instant::now() < deadline, "no all-off confirmation; stderr: {stderr}");
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+#[test]
+fn eval_on_a_terminal_shows_progress_on_stderr_and_keeps_stdout_json() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("progress");
+    let bin = env!("CARGO_BIN_EXE_dmfb");
+    let d = s.dir.display();
+    s.type_line(&format!(
+        "{bin} eval --tasks 1500 --seeds 2 --json >{d}/out.json; echo $? >{d}/rc; echo DONE"
+    ));
+    let screen = s.wait_for("eta");
+    assert!(screen.contains("/9000 tasks"), "progress bar:\n{screen}");
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    let out = std::fs::read_to_string(s.dir.join("out.json")).expect("out.json");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is only the JSON");
+    assert_eq!(v["tasks"], 1500);
 }

@@ -1,0 +1,79 @@
+//! Flags shared by several subcommands, as `#[command(flatten)]` groups: the profile, the
+//! models of the learned routers, and JSON output.
+
+use super::CmdError;
+use crate::profile::{Profile, ProfileError};
+use crate::route::{ModelFamily, RouterKind};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// `--profile`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ProfileArg {
+    /// Chip profile (default: the embedded sim-10x10).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+}
+
+impl ProfileArg {
+    /// The profile named, or the embedded default.
+    pub fn load(&self) -> Result<Profile, ProfileError> {
+        Profile::load_or_default(self.profile.as_deref())
+    }
+}
+
+/// `--model` and `--health-model`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ModelArgs {
+    /// ONNX policy for rl, rl-raw and rl-online (default: the smallest fitting models/rl-NxN.onnx;
+    /// rl-online also needs the checkpoint beside it).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// ONNX policy for rl-health and rl-twin (default: models/rl-health-NxN.onnx; rl-twin also
+    /// needs the checkpoint beside it).
+    #[arg(long)]
+    pub health_model: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    /// The model given for `family`, if any.
+    pub fn for_family(&self, family: ModelFamily) -> Option<&Path> {
+        match family {
+            ModelFamily::Rl => self.model.as_deref(),
+            ModelFamily::RlHealth => self.health_model.as_deref(),
+        }
+    }
+
+    /// The model given for `kind`'s family, if any.
+    pub fn for_router(&self, kind: RouterKind) -> Option<&Path> {
+        kind.model_family().and_then(|f| self.for_family(f))
+    }
+
+    /// An error when a model flag is given that none of `routers` uses (it would be ignored).
+    pub fn check_used_by(&self, routers: &[RouterKind]) -> Result<(), CmdError> {
+        for family in [ModelFamily::Rl, ModelFamily::RlHealth] {
+            let used = routers.iter().any(|r| r.model_family() == Some(family));
+            if self.for_family(family).is_some() && !used {
+                let names: Vec<&str> = routers.iter().map(|r| r.name()).collect();
+                return Err(CmdError::UnusedFlag {
+                    flag: family.flag(),
+                    routers: names.join(","),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `--json`.
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct JsonArg {
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Pretty JSON of `v`.
+pub fn to_json<T: serde::Serialize>(v: &T) -> Result<String, CmdError> {
+    Ok(serde_json::to_string_pretty(v)?)
+}

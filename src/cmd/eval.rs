@@ -1,0 +1,248 @@
+//! `dmfb eval`: every router on the same seeded tasks and the same initial wear, bucketed by
+//! chip age as in the paper's Fig. 8; routers run in parallel threads.
+
+use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
+use super::sim::{RunConfig, RunError, RunResult, run_routing};
+use super::{CmdError, progress};
+use crate::profile::Profile;
+use crate::route::RouterKind;
+use crate::sim::stream_seed;
+use clap::Args;
+use indicatif::ProgressBar;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// `dmfb eval`.
+#[derive(Debug, Clone, Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    profile: ProfileArg,
+    /// Comma-separated routers.
+    #[arg(long, value_enum, default_value = "static,adaptive,oracle", value_delimiter = ',')]
+    routers: Vec<RouterKind>,
+    #[command(flatten)]
+    models: ModelArgs,
+    /// Tasks per seed.
+    #[arg(long, default_value_t = 5000)]
+    tasks: usize,
+    /// Number of seeds (simulated chips).
+    #[arg(long, default_value_t = 3)]
+    seeds: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Chip-age buckets.
+    #[arg(long, default_value_t = 10)]
+    buckets: usize,
+    /// Fraction of degrading electrodes (overrides the profile).
+    #[arg(long)]
+    degrade_frac: Option<f64>,
+    #[command(flatten)]
+    json: JsonArg,
+}
+
+/// Settings of an evaluation.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// Routers to compare.
+    pub routers: Vec<RouterKind>,
+    /// Tasks per seed.
+    pub tasks: usize,
+    /// Number of seeds (chips), 0..seeds mixed with `base_seed`.
+    pub seeds: usize,
+    /// Base seed.
+    pub base_seed: u64,
+    /// Chip-age buckets (Fig. 8's x axis).
+    pub buckets: usize,
+    /// Overrides the profile's fraction of degrading electrodes.
+    pub degrade_frac: Option<f64>,
+    /// Models for the learned routers.
+    pub models: ModelArgs,
+    /// Advanced by one per task of every router and seed.
+    pub progress: ProgressBar,
+}
+
+/// One router's evaluation figures, averaged over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct RouterSummary {
+    /// Share of tasks completed.
+    pub completion: f64,
+    /// Failed moves per seed.
+    pub failed_moves: f64,
+    /// Mean cycles per task.
+    pub mean_cycles: f64,
+    /// Mean cycles per task in each chip-age bucket.
+    pub mean_cycles_by_bucket: Vec<f64>,
+    /// Rule violations on the simulated chip (must be 0).
+    pub violations: u64,
+    /// Updates a learning router swapped in, per seed (`None` for one that does not learn).
+    pub learning_updates: Option<f64>,
+}
+
+/// The result of `dmfb eval`.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// Profile label.
+    pub profile: String,
+    /// Tasks per seed.
+    pub tasks: usize,
+    /// Seeds.
+    pub seeds: usize,
+    /// Fraction of degrading electrodes used.
+    pub degrade_frac: f64,
+    /// Task index ranges of the buckets, inclusive.
+    pub buckets: Vec<[usize; 2]>,
+    /// Per router, by name.
+    pub routers: BTreeMap<String, RouterSummary>,
+    /// Router names in the order asked.
+    pub order: Vec<String>,
+}
+
+/// Task index ranges of `buckets` chip-age buckets over `tasks` tasks, inclusive.
+fn bucket_ranges(tasks: usize, buckets: usize) -> Vec<[usize; 2]> {
+    (0..buckets)
+        .map(|b| [b * tasks / buckets, ((b + 1) * tasks / buckets).max(1) - 1])
+        .filter(|[a, z]| a <= z)
+        .collect()
+}
+
+/// One router's runs over every seed.
+fn run_seeds(profile: &Profile, router: RouterKind, cfg: &EvalConfig) -> Result<Vec<RunResult>, RunError> {
+    (0..cfg.seeds)
+        .map(|k| {
+            let mut rc = RunConfig::for_profile(profile, cfg.tasks, stream_seed(cfg.base_seed, k as u64 + 100));
+            rc.degrade_frac = cfg.degrade_frac;
+            rc.models = cfg.models.clone();
+            rc.progress = cfg.progress.clone();
+            run_routing(profile, router, &rc)
+        })
+        .collect()
+}
+
+/// Averages one router's runs over its seeds.
+fn summarise(runs: &[RunResult], buckets: &[[usize; 2]]) -> RouterSummary {
+    let n = runs.len() as f64;
+    let by_bucket = buckets
+        .iter()
+        .map(|[a, z]| {
+            let sum: u64 = runs.iter().map(|r| r.per_task[*a..=*z].iter().sum::<u64>()).sum();
+            sum as f64 / (n * (z - a + 1) as f64)
+        })
+        .collect();
+    RouterSummary {
+        completion: runs.iter().map(|r| r.completed as f64 / r.tasks as f64).sum::<f64>() / n,
+        failed_moves: runs.iter().map(|r| r.failed_moves as f64).sum::<f64>() / n,
+        mean_cycles: runs.iter().map(|r| r.mean_cycles).sum::<f64>() / n,
+        mean_cycles_by_bucket: by_bucket,
+        violations: runs.iter().map(|r| r.violations).sum(),
+        learning_updates: runs
+            .iter()
+            .map(|r| r.learning_updates.map(|u| u as f64))
+            .sum::<Option<f64>>()
+            .map(|u| u / n),
+    }
+}
+
+/// Runs every router on the same seeded tasks and wear, in parallel threads per router.
+pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunError> {
+    if cfg.tasks == 0 || cfg.seeds == 0 || cfg.buckets == 0 {
+        return Err(RunError::ZeroCount);
+    }
+    for r in &cfg.routers {
+        r.build(cfg.models.for_router(*r), profile.grid.rows, profile.grid.cols, true)?;
+    }
+    let buckets = bucket_ranges(cfg.tasks, cfg.buckets);
+    let results: Vec<Result<Vec<RunResult>, RunError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = cfg
+            .routers
+            .iter()
+            .map(|r| (*r, s.spawn(move || run_seeds(profile, *r, cfg))))
+            .collect();
+        handles
+            .into_iter()
+            .map(|(r, h)| h.join().unwrap_or(Err(RunError::Panicked(r))))
+            .collect()
+    });
+    let mut routers = BTreeMap::new();
+    for (kind, runs) in cfg.routers.iter().zip(results) {
+        routers.insert(kind.to_string(), summarise(&runs?, &buckets));
+    }
+    Ok(EvalReport {
+        profile: profile.label(),
+        tasks: cfg.tasks,
+        seeds: cfg.seeds,
+        degrade_frac: cfg.degrade_frac.unwrap_or(profile.simulator.degrade_frac),
+        buckets,
+        routers,
+        order: cfg.routers.iter().map(|r| r.to_string()).collect(),
+    })
+}
+
+/// Renders an evaluation as a text table: one row per bucket, one column per router.
+pub fn render_table(r: &EvalReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "profile {}  tasks {}  seeds {}  degrading {:.0}%",
+        r.profile,
+        r.tasks,
+        r.seeds,
+        r.degrade_frac * 100.0
+    );
+    let _ = write!(s, "{:<14}", "tasks");
+    for name in &r.order {
+        let _ = write!(s, "{name:>12}");
+    }
+    s.push('\n');
+    for (b, [a, z]) in r.buckets.iter().enumerate() {
+        let _ = write!(s, "{:<14}", format!("{a}-{z}"));
+        for name in &r.order {
+            let _ = write!(s, "{:>12.2}", r.routers[name].mean_cycles_by_bucket[b]);
+        }
+        s.push('\n');
+    }
+    type Cell = fn(&RouterSummary) -> String;
+    let rows: [(&str, Cell); 5] = [
+        ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
+        ("completion", |x| format!("{:.1}%", x.completion * 100.0)),
+        ("failed moves", |x| format!("{:.0}", x.failed_moves)),
+        ("violations", |x| format!("{}", x.violations)),
+        ("updates", |x| {
+            x.learning_updates.map_or("-".into(), |u| format!("{u:.0}"))
+        }),
+    ];
+    for (label, f) in rows {
+        let _ = write!(s, "{label:<14}");
+        for name in &r.order {
+            let _ = write!(s, "{:>12}", f(&r.routers[name]));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Runs `dmfb eval`.
+pub fn run(args: EvalArgs) -> Result<(), CmdError> {
+    let profile = args.profile.load()?;
+    args.models.check_used_by(&args.routers)?;
+    let total = (args.routers.len() * args.seeds * args.tasks) as u64;
+    let cfg = EvalConfig {
+        routers: args.routers,
+        tasks: args.tasks,
+        seeds: args.seeds,
+        base_seed: args.seed,
+        buckets: args.buckets,
+        degrade_frac: args.degrade_frac,
+        models: args.models,
+        progress: progress::bar(total, "tasks"),
+    };
+    let report = evaluate(&profile, &cfg)?;
+    cfg.progress.finish_and_clear();
+    if args.json.json {
+        println!("{}", to_json(&report)?);
+    } else {
+        print!("{}", render_table(&report));
+    }
+    Ok(())
+}

@@ -1,0 +1,71 @@
+//! The command line (clap): `dmfb` opens the console; each subcommand lives in a module of its
+//! own here, with the flags it shares with others as flattened groups ([`args`]).
+
+pub mod actuate;
+pub mod args;
+pub mod calibrate;
+pub mod detect;
+mod error;
+pub mod eval;
+pub mod profile;
+mod progress;
+pub mod render;
+pub mod sim;
+pub mod train;
+pub mod tui;
+
+pub use error::CmdError;
+
+use clap::{Parser, Subcommand};
+
+/// Bench console for digital microfluidic biochips.
+#[derive(Debug, Parser)]
+#[command(name = "dmfb", version, about)]
+pub struct Cli {
+    /// What to do; without a subcommand the console opens on the simulator.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Open the console.
+    Tui(tui::TuiArgs),
+    /// Run N seeded routing tasks headless with one router.
+    Sim(sim::SimArgs),
+    /// Compare routers on the same seeded tasks and wear (the paper's Fig. 8).
+    Eval(eval::EvalArgs),
+    /// Train a routing policy with PPO and export it as ONNX.
+    Train(train::TrainArgs),
+    /// Fire electrodes N times for degradation studies (counts before and after).
+    Actuate(actuate::ActuateArgs),
+    /// Detect droplets in one camera image.
+    Detect(detect::DetectArgs),
+    /// Render a synthetic camera frame of the simulated chip.
+    Render(render::RenderArgs),
+    /// Find (or set) the array's corners in a camera frame and write them into a profile.
+    Calibrate(calibrate::CalibrateArgs),
+    /// Chip profile tools.
+    Profile {
+        /// What to do with a profile.
+        #[command(subcommand)]
+        action: profile::ProfileAction,
+    },
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), CmdError> {
+    match cli.command {
+        None => tui::run(tui::TuiArgs::default()),
+        Some(Command::Tui(a)) => tui::run(a),
+        Some(Command::Sim(a)) => sim::run(a),
+        Some(Command::Eval(a)) => eval::run(a),
+        Some(Command::Train(a)) => train::run(a),
+        Some(Command::Actuate(a)) => actuate::run(a),
+        Some(Command::Detect(a)) => detect::run(a),
+        Some(Command::Render(a)) => render::run(a),
+        Some(Command::Calibrate(a)) => calibrate::run(a),
+        Some(Command::Profile { action }) => profile::run(action),
+    }
+}

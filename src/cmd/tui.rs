@@ -1,0 +1,58 @@
+//! `dmfb tui` (and `dmfb` alone): the console.
+
+use super::CmdError;
+use super::args::ProfileArg;
+use crate::engine::backend::BackendKind;
+use crate::route::RouterKind;
+use crate::tui::{ConsoleOptions, run_console};
+use clap::Args;
+use std::path::PathBuf;
+
+/// `dmfb tui`.
+#[derive(Debug, Clone, Args)]
+pub struct TuiArgs {
+    #[command(flatten)]
+    profile: ProfileArg,
+    /// Backend: the simulator or the bench.
+    #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
+    backend: BackendKind,
+    /// The router.
+    #[arg(long, value_enum, default_value_t = RouterKind::Adaptive)]
+    router: RouterKind,
+    /// ONNX policy for the rl, rl-raw, rl-online, rl-health or rl-twin router.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Cycle period in ms (default: the profile's, at most 250 ms on the simulator).
+    #[arg(long)]
+    period_ms: Option<u64>,
+}
+
+impl Default for TuiArgs {
+    /// What `dmfb` alone opens: the simulator, the embedded profile, `adaptive`.
+    fn default() -> Self {
+        Self {
+            profile: ProfileArg::default(),
+            backend: BackendKind::Sim,
+            router: RouterKind::Adaptive,
+            model: None,
+            period_ms: None,
+        }
+    }
+}
+
+/// Runs the console.
+pub fn run(args: TuiArgs) -> Result<(), CmdError> {
+    if args.model.is_some() && args.router.model_family().is_none() {
+        return Err(CmdError::UnusedFlag {
+            flag: "--model",
+            routers: args.router.to_string(),
+        });
+    }
+    Ok(run_console(ConsoleOptions {
+        profile: args.profile.profile.as_deref(),
+        backend: args.backend,
+        router: args.router,
+        model: args.model.as_deref(),
+        period_ms: args.period_ms,
+    })?)
+}

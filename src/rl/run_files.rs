@@ -1,0 +1,45 @@
+//! The files of a training run beside its model: the sidecar, the learning-curve CSV and the
+//! checkpoint.
+
+use super::ppo::EvalPoint;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Paths written by a training run.
+#[derive(Debug, Clone)]
+pub struct RunFiles {
+    /// The ONNX model.
+    pub onnx: PathBuf,
+    /// The sidecar JSON.
+    pub sidecar: PathBuf,
+    /// The learning curve CSV.
+    pub curve: PathBuf,
+    /// The checkpoint.
+    pub checkpoint: PathBuf,
+}
+
+impl RunFiles {
+    /// Files beside `onnx`: NAME.json, NAME.curve.csv, NAME.ckpt.safetensors.
+    pub fn beside(onnx: &Path) -> Self {
+        Self {
+            onnx: onnx.to_path_buf(),
+            sidecar: onnx.with_extension("json"),
+            curve: onnx.with_extension("curve.csv"),
+            checkpoint: onnx.with_extension("ckpt.safetensors"),
+        }
+    }
+}
+
+/// Appends one evaluation row to the learning-curve CSV (header on a new file).
+pub fn append_curve(path: &Path, p: &EvalPoint) -> std::io::Result<()> {
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+    if new {
+        writeln!(f, "steps,mean_episode_reward,success,path_ratio")?;
+    }
+    writeln!(
+        f,
+        "{},{:.4},{:.4},{:.4}",
+        p.steps, p.mean_reward, p.success, p.path_ratio
+    )
+}

@@ -1,0 +1,193 @@
+//! The routers by kind: one enum names every router, says which model family it needs and
+//! whether it learns, and builds it. Nothing else matches on a router's name.
+
+use super::planners::{CostRouter, HealthSource, StaticRouter};
+use super::{RouteError, Router, online, rl, twin};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// Every router the console and the headless commands can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum)]
+pub enum RouterKind {
+    /// The paper's baseline: a fixed shortest path around modules on the healthy chip.
+    Static,
+    /// Minimum expected cycles on the health estimate, replanned every cycle.
+    Adaptive,
+    /// The same on the simulator's true health (simulation only).
+    Oracle,
+    /// An ONNX policy with the revisit guard.
+    Rl,
+    /// The bare policy: its best legal move, no guard.
+    RlRaw,
+    /// `rl` that keeps learning on the chip with PPO.
+    RlOnline,
+    /// The 4-channel policy that sees the health estimate.
+    RlHealth,
+    /// `rl-health` fine-tuned on a digital twin of the chip.
+    RlTwin,
+}
+
+/// The two families of shipped policies (`models/FAMILY-NxN.onnx`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModelFamily {
+    /// 3-channel policies (`--model`).
+    Rl,
+    /// 4-channel policies that see the health estimate (`--health-model`).
+    RlHealth,
+}
+
+impl ModelFamily {
+    /// The file-name prefix of the family's shipped models.
+    pub fn prefix(self) -> &'static str {
+        match self {
+            ModelFamily::Rl => "rl",
+            ModelFamily::RlHealth => "rl-health",
+        }
+    }
+
+    /// The command-line flag that names a model of this family in `sim` and `eval`.
+    pub fn flag(self) -> &'static str {
+        match self {
+            ModelFamily::Rl => "--model",
+            ModelFamily::RlHealth => "--health-model",
+        }
+    }
+}
+
+impl RouterKind {
+    /// Every kind, in the order the console cycles through them.
+    pub const ALL: [RouterKind; 8] = [
+        RouterKind::Static,
+        RouterKind::Adaptive,
+        RouterKind::Oracle,
+        RouterKind::Rl,
+        RouterKind::RlRaw,
+        RouterKind::RlOnline,
+        RouterKind::RlHealth,
+        RouterKind::RlTwin,
+    ];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            RouterKind::Static => "static",
+            RouterKind::Adaptive => "adaptive",
+            RouterKind::Oracle => "oracle",
+            RouterKind::Rl => "rl",
+            RouterKind::RlRaw => "rl-raw",
+            RouterKind::RlOnline => "rl-online",
+            RouterKind::RlHealth => "rl-health",
+            RouterKind::RlTwin => "rl-twin",
+        }
+    }
+
+    /// The kind named `name`, if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The policy family the router runs, if it runs one.
+    pub fn model_family(self) -> Option<ModelFamily> {
+        match self {
+            RouterKind::Static | RouterKind::Adaptive | RouterKind::Oracle => None,
+            RouterKind::Rl | RouterKind::RlRaw | RouterKind::RlOnline => Some(ModelFamily::Rl),
+            RouterKind::RlHealth | RouterKind::RlTwin => Some(ModelFamily::RlHealth),
+        }
+    }
+
+    /// Whether the router keeps learning while it routes.
+    pub fn learns(self) -> bool {
+        matches!(self, RouterKind::RlOnline | RouterKind::RlTwin)
+    }
+
+    /// The next kind in [`RouterKind::ALL`], wrapping round.
+    pub fn next(self) -> Self {
+        let k = Self::ALL.iter().position(|x| *x == self).unwrap_or(0);
+        Self::ALL[(k + 1) % Self::ALL.len()]
+    }
+
+    /// Builds the router for a `rows`×`cols` chip, loading its policy from `model` or the
+    /// smallest shipped model that fits; with `lockstep`, a learning router waits for each
+    /// update it asks for (reproducible headless runs), else it learns without stalling a cycle.
+    pub fn build(
+        self,
+        model: Option<&Path>,
+        rows: usize,
+        cols: usize,
+        lockstep: bool,
+    ) -> Result<Box<dyn Router>, RouteError> {
+        let Some(family) = self.model_family() else {
+            return Ok(match self {
+                RouterKind::Static => Box::new(StaticRouter::default()),
+                RouterKind::Oracle => Box::new(CostRouter::new(HealthSource::Truth)),
+                _ => Box::new(CostRouter::new(HealthSource::Estimate)),
+            });
+        };
+        let path = match model {
+            Some(p) => p.to_path_buf(),
+            None => default_model(family, rows, cols)?,
+        };
+        let policy = load_fitting(&path, rows, cols)?;
+        Ok(match self {
+            RouterKind::RlOnline => Box::new(online::OnlineRlRouter::new(policy, lockstep)?),
+            RouterKind::RlTwin => Box::new(twin::TwinRouter::new(policy, lockstep)?),
+            RouterKind::RlRaw => Box::new(rl::RlRouter::raw(policy)),
+            _ => Box::new(rl::RlRouter::new(policy)),
+        })
+    }
+}
+
+impl fmt::Display for RouterKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Loads the policy at `path` and checks that it serves a `rows`×`cols` chip.
+fn load_fitting(path: &Path, rows: usize, cols: usize) -> Result<rl::Policy, RouteError> {
+    let policy = rl::Policy::load(path)?;
+    if policy.shape.height < rows || policy.shape.width < cols {
+        return Err(RouteError::Model {
+            path: path.display().to_string(),
+            reason: format!(
+                "serves chips up to {}x{}, this chip is {rows}x{cols}",
+                policy.shape.height, policy.shape.width
+            ),
+        });
+    }
+    Ok(policy)
+}
+
+/// Where the learned routers look for their default models: `$DMFB_MODELS`, else `models/`
+/// in the working directory, else the `models/` of the source tree the binary was built from.
+pub fn models_dir() -> PathBuf {
+    if let Ok(d) = std::env::var("DMFB_MODELS") {
+        return d.into();
+    }
+    let local = PathBuf::from("models");
+    if local.is_dir() {
+        local
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
+    }
+}
+
+/// The smallest shipped model of `family` that serves a `rows`×`cols` chip.
+pub fn default_model(family: ModelFamily, rows: usize, cols: usize) -> Result<PathBuf, RouteError> {
+    let side = rows.max(cols);
+    let dir = models_dir();
+    let prefix = family.prefix();
+    for size in [10, 20, 30, 35] {
+        let p = dir.join(format!("{prefix}-{size}x{size}.onnx"));
+        if size >= side && p.exists() {
+            return Ok(p);
+        }
+    }
+    Err(RouteError::Unavailable {
+        router: prefix.to_string(),
+        reason: format!(
+            "no {prefix} model for a {rows}x{cols} chip in {} (train one with dmfb train, or pass --model)",
+            dir.display()
+        ),
+    })
+}

@@ -1,0 +1,18 @@
+//! The one integration-test binary (it links burn, tract and ratatui once): one module per area.
+
+mod architecture;
+mod bench;
+mod common;
+mod golden;
+mod headless;
+mod interlock;
+mod interop;
+mod models;
+mod online;
+mod profiles;
+mod rl;
+mod shift_register;
+mod tmux_e2e;
+mod tui;
+mod twin;
+mod vision;
