@@ -38,7 +38,7 @@ fn run_code(e: &RunError) -> i32 {
 
 fn console_code(e: &ConsoleError) -> i32 {
     match e {
-        ConsoleError::Profile(_) | ConsoleError::Route(_) => 2,
+        ConsoleError::Profile(_) | ConsoleError::Route(_) | ConsoleError::NoTerminal => 2,
         ConsoleError::Backend(BackendError::Profile(_) | BackendError::NotBuilt) => 2,
         ConsoleError::Backend(_) | ConsoleError::Terminal(_) => 1,
         ConsoleError::Signal(sig) => 128 + sig,

@@ -446,15 +446,6 @@ impl Trainer {
         let policy_loss = s1.min_pair(s2).mean().neg();
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let entropy = (softmax(logits, 1) * logp_all).sum_dim(1).mean().neg();
-        if std::env::var("DMFB_PPO_DEBUG").is_ok() {
-            let f = |t: &Tensor<1>| to_vec(t.clone())[0];
-            eprintln!(
-                "pg {:.4} v {:.4} ent {:.4}",
-                f(&policy_loss),
-                f(&value_loss),
-                f(&entropy)
-            );
-        }
         let loss = policy_loss + value_loss.mul_scalar(self.cfg.value_coef) - entropy.mul_scalar(self.cfg.entropy);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         self.model = self.optim.step(self.cfg.lr, self.model.clone(), grads);

@@ -53,6 +53,9 @@ pub enum ConsoleError {
     /// The terminal or the event loop failed.
     #[error("terminal error: {0}")]
     Terminal(#[from] std::io::Error),
+    /// Standard input or output is not a terminal.
+    #[error("the console needs a terminal on stdin and stdout (for headless runs use dmfb sim or dmfb eval)")]
+    NoTerminal,
     /// A signal stopped the console (the board was left all-off).
     #[error("stopped by signal {0}")]
     Signal(i32),
@@ -84,6 +87,10 @@ enum ConsoleEvent {
 
 /// Opens the console and runs it until the operator quits or a signal arrives.
 pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
+    use std::io::IsTerminal;
+    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+        return Err(ConsoleError::NoTerminal);
+    }
     let profile = Profile::load_or_default(opts.profile)?;
     let period = opts.period_ms.unwrap_or(match opts.backend {
         BackendKind::Sim => profile.drive.cycle_ms.min(250),
@@ -107,7 +114,7 @@ async fn console(mut handle: WorkerHandle) -> Result<(), ConsoleError> {
     let mut signals = signals::guard(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
-    let mut terminal = ratatui::init();
+    let mut terminal = ratatui::try_init().inspect_err(|_| ratatui::restore())?;
     let mut app = App::new(truecolor_terminal());
     app.say("console ready: '?' lists the keys");
     let outcome = event_loop(&mut terminal, &mut app, &mut handle, &mut signals).await;

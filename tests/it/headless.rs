@@ -199,3 +199,19 @@ fn headless_runs_keep_stdout_to_the_result() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn the_console_without_a_terminal_is_a_clear_error_not_a_panic() {
+    // As from a cron job or a pipe: stdin and stdout are not a terminal.
+    for args in [&[][..], &["tui"][..]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run dmfb");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains("needs a terminal"), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}

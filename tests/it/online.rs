@@ -7,8 +7,8 @@ use crate::common;
 
 use burn::prelude::*;
 use dmfb::board::SimChip;
-use dmfb::engine::Engine;
 use dmfb::engine::worker::{self, Command};
+use dmfb::engine::{Engine, backend};
 use dmfb::profile::Profile;
 use dmfb::rl::env::{RoutingEnv, WearMode};
 use dmfb::rl::export::export_onnx;
@@ -16,7 +16,6 @@ use dmfb::rl::policy::PolicyNet;
 use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
 use dmfb::route::RouterKind;
 use dmfb::route::online::ONLINE_BATCH;
-use dmfb::sim::Simulator;
 use dmfb::sim::tasks::TaskGenerator;
 use dmfb::tui::app::App;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
@@ -54,11 +53,8 @@ fn model(name: &str) -> std::path::PathBuf {
 fn engine(model: &std::path::Path, lockstep: bool) -> (Engine, SimChip, Profile) {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/sim-5x5.toml")).expect("profile");
     let profile = Profile::from_toml(&text, "sim-5x5.toml").expect("profile");
-    let chip = SimChip::new(Simulator::new(&profile, 9));
     let router = RouterKind::RlOnline.build(Some(model), 5, 5, lockstep).expect("router");
-    let e = Engine::new(profile.clone(), Box::new(chip.clone()), Box::new(chip.clone()), router)
-        .expect("engine")
-        .with_truth(Box::new(chip.clone()));
+    let (e, chip) = backend::simulated(profile.clone(), &profile.simulator, 9, router).expect("engine");
     (e, chip, profile)
 }
 

@@ -2,13 +2,11 @@
 //! colour checks on the cells that carry meaning, and key sequences through the real engine
 //! worker (dispense → route → arrive).
 
-use dmfb::board::SimChip;
 use dmfb::chip::{Coord, Frame};
-use dmfb::engine::Engine;
 use dmfb::engine::worker::{self, Command, Telemetry};
+use dmfb::engine::{Engine, backend};
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
-use dmfb::sim::Simulator;
 use dmfb::tui::app::{App, Mode, View};
 use dmfb::tui::draw::{Palette, draw};
 use ratatui::Terminal;
@@ -18,15 +16,9 @@ use ratatui::style::Color;
 use std::time::{Duration, Instant};
 
 fn engine(profile: Profile) -> Engine {
-    let chip = SimChip::new(Simulator::new(&profile, 1));
-    Engine::new(
-        profile,
-        Box::new(chip.clone()),
-        Box::new(chip.clone()),
-        RouterKind::Adaptive.build(None, 10, 10, false).expect("router"),
-    )
-    .expect("engine")
-    .with_truth(Box::new(chip))
+    let router = RouterKind::Adaptive.build(None, 10, 10, false).expect("router");
+    let spec = profile.simulator.clone();
+    backend::simulated(profile, &spec, 1, router).expect("engine").0
 }
 
 /// A scene with a routed droplet, an energised electrode, a lowered electrode and a manual frame.
