@@ -1,12 +1,19 @@
 //! The one place that builds an engine for a backend: the simulator (for the console, the
-//! headless commands and the tests) or the bench (relay driver on the Pi, droplets seen by the
-//! camera).
+//! headless commands and the tests), the simulator seen through the camera pipeline (rendered
+//! frames and the detector: the closed loop without a bench), or the bench (relay driver on the
+//! Pi, droplets seen by the camera).
 
 use super::{Engine, EngineError};
 use crate::board::SimChip;
 use crate::profile::{Profile, SimulatorSpec};
 use crate::route::Router;
 use crate::sim::Simulator;
+use crate::vision::detect::Detector;
+use crate::vision::register::Registration;
+use crate::vision::sensor::CameraSensor;
+use crate::vision::source::SimFrames;
+use crate::vision::synth::Conditions;
+use crate::vision::{VisionError, camera_or_default};
 use std::fmt;
 
 /// What the engine drives.
@@ -39,6 +46,9 @@ pub enum BackendError {
     /// The hardware (SPI, GPIO, camera) could not be opened.
     #[error("{0}")]
     Hardware(String),
+    /// The camera's registration or frames failed.
+    #[error(transparent)]
+    Vision(#[from] VisionError),
     /// The engine could not start.
     #[error(transparent)]
     Engine(#[from] EngineError),
@@ -55,6 +65,28 @@ pub fn simulated(
     let chip = SimChip::new(Simulator::with_spec(&profile, spec, seed));
     let engine = Engine::new(profile, Box::new(chip.clone()), Box::new(chip.clone()), router)?
         .with_truth(Box::new(chip.clone()));
+    Ok((engine, chip))
+}
+
+/// An engine over a simulated chip that sees its droplets through the camera pipeline: frames
+/// of the simulator rendered under `conditions`, registered from the profile's camera (or the
+/// default view), and detected against a rendered frame of the empty chip. The simulator stays
+/// the board and the source of truth.
+pub fn simulated_camera(
+    profile: Profile,
+    spec: &SimulatorSpec,
+    seed: u64,
+    router: Box<dyn Router>,
+    conditions: Conditions,
+) -> Result<(Engine, SimChip), BackendError> {
+    let chip = SimChip::new(Simulator::with_spec(&profile, spec, seed));
+    let cam = camera_or_default(&profile);
+    let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols)?;
+    let frames = SimFrames::new(chip.clone(), reg, cam.resolution, conditions);
+    let detector = Detector::with_reference(reg, &frames.reference());
+    let sensor = CameraSensor::new(frames, detector);
+    let engine =
+        Engine::new(profile, Box::new(chip.clone()), Box::new(sensor), router)?.with_truth(Box::new(chip.clone()));
     Ok((engine, chip))
 }
 

@@ -28,7 +28,7 @@ pub const TWIN_ENVS: usize = 8;
 pub const TWIN_STEPS: usize = 64;
 /// Learning rate of the rounds: a third of training's imitation rate, since a trained policy
 /// is being adjusted (at 1e-3 its distance to the teacher jumped up and down from round to
-/// round; tests/twin.rs measures it).
+/// round; tests/it/twin.rs measures it).
 pub const TWIN_LR: f64 = 3e-4;
 
 /// One fine-tuning job: the chip's array and its health estimate now.

@@ -2,17 +2,14 @@
 //! finds rendered droplets, `dmfb calibrate` recovers the corners, and the simulated closed loop
 //! (simulator board + rendered frames → detector → engine) routes with the outcomes of truth.
 
-use dmfb::board::SimChip;
-use dmfb::engine::Engine;
+use dmfb::engine::backend;
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
-use dmfb::sim::Simulator;
 use dmfb::sim::tasks::TaskGenerator;
 use dmfb::vision::camera_or_default;
 use dmfb::vision::detect::Detector;
 use dmfb::vision::register::Registration;
 use dmfb::vision::sensor::CameraSensor;
-use dmfb::vision::source::SimFrames;
 use dmfb::vision::synth::Conditions;
 use std::process::Command;
 
@@ -142,10 +139,9 @@ fn detect_finds_rendered_droplets_and_calibrate_recovers_the_corners() {
 fn route_tasks(closed_loop: bool, tasks: usize) -> Vec<u64> {
     let mut profile = Profile::default_embedded();
     profile.simulator.actuations_per_step = 5; // wear within a short test, so moves fail too
-    let chip = SimChip::new(Simulator::new(&profile, 9));
-    let sensor: Box<dyn dmfb::board::DropletSensor> = if closed_loop {
-        let cam = camera_or_default(&profile);
-        let reg = Registration::from_corners(cam.corners, 10, 10).expect("reg");
+    let router = RouterKind::Adaptive.build(None, 10, 10, true).expect("r");
+    let spec = profile.simulator.clone();
+    let (mut engine, chip) = if closed_loop {
         let cond = Conditions {
             gain: 1.1,
             gradient: (0.15, -0.1),
@@ -154,20 +150,10 @@ fn route_tasks(closed_loop: bool, tasks: usize) -> Vec<u64> {
             noise: 5.0,
             seed: 3,
         };
-        let frames = SimFrames::new(chip.clone(), reg, cam.resolution, cond);
-        let detector = Detector::with_reference(reg, &frames.reference());
-        Box::new(CameraSensor::new(frames, detector))
+        backend::simulated_camera(profile.clone(), &spec, 9, router, cond).expect("engine")
     } else {
-        Box::new(chip.clone())
+        backend::simulated(profile.clone(), &spec, 9, router).expect("engine")
     };
-    let mut engine = Engine::new(
-        profile.clone(),
-        Box::new(chip.clone()),
-        sensor,
-        RouterKind::Adaptive.build(None, 10, 10, true).expect("r"),
-    )
-    .expect("engine")
-    .with_truth(Box::new(chip.clone()));
     let fixed = engine.blocked().to_vec();
     let mut generator = TaskGenerator::new(profile.grid(), fixed, 5);
     let mut out = Vec::new();

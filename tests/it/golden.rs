@@ -20,9 +20,10 @@ fn check(name: &str, args: &[&str]) {
     assert_eq!(got.trim_end(), want.trim_end(), "{name}: output changed");
 }
 
-#[test]
-fn eval_of_every_router_on_sim_10x10_is_unchanged() {
-    let args = ["eval", "--profile", "profiles/sim-10x10.toml", "--routers", ALL];
+/// `dmfb eval` of every router on `profile`: 20 tasks, 2 seeds, 4 buckets, base seed 3.
+fn check_eval(profile: &str) {
+    let path = format!("profiles/{profile}.toml");
+    let args = ["eval", "--profile", &path, "--routers", ALL];
     let rest = [
         "--tasks",
         "20",
@@ -34,24 +35,17 @@ fn eval_of_every_router_on_sim_10x10_is_unchanged() {
         "3",
         "--json",
     ];
-    check("eval-sim-10x10", &[&args[..], &rest[..]].concat());
+    check(&format!("eval-{profile}"), &[&args[..], &rest[..]].concat());
+}
+
+#[test]
+fn eval_of_every_router_on_sim_10x10_is_unchanged() {
+    check_eval("sim-10x10");
 }
 
 #[test]
 fn eval_of_every_router_on_the_fabricated_chip_is_unchanged() {
-    let args = ["eval", "--profile", "profiles/fabricated-6x6.toml", "--routers", ALL];
-    let rest = [
-        "--tasks",
-        "20",
-        "--seeds",
-        "2",
-        "--buckets",
-        "4",
-        "--seed",
-        "3",
-        "--json",
-    ];
-    check("eval-fabricated-6x6", &[&args[..], &rest[..]].concat());
+    check_eval("fabricated-6x6");
 }
 
 #[test]
