@@ -69,6 +69,15 @@ pub enum Refusal {
     /// Dispensing onto a port that is occupied or too close to a droplet.
     #[error("cannot dispense onto {0}: a droplet is on or next to it")]
     PortBusy(Coord),
+    /// A reservoir port that a routed droplet is heading for (a droplet dispensed there would
+    /// block it for good).
+    #[error("reservoir port {port} is droplet #{droplet}'s destination or next to it")]
+    PortReserved {
+        /// The port.
+        port: Coord,
+        /// The droplet routed there.
+        droplet: crate::chip::DropletId,
+    },
 }
 
 /// A frame that passed the interlock, with the droplet positions it is expected to produce.

@@ -43,6 +43,8 @@ pub struct TrackedDroplet {
     pub task_cycles: u64,
     /// Failed moves on the current task.
     pub task_failed: u64,
+    /// Cycles in a row it has waited on its task without a move.
+    pub waiting: u64,
 }
 
 /// Something that happened, for the event log.
@@ -80,6 +82,27 @@ pub enum Event {
         /// Where it was pulled.
         toward: Coord,
     },
+    /// A routed droplet has waited [`crate::profile::RoutingSpec::stall_cycles`] cycles without
+    /// a move.
+    Stalled {
+        /// The droplet.
+        id: DropletId,
+        /// Where it waits.
+        at: Coord,
+        /// Cycles waited.
+        cycles: u64,
+        /// Why, as far as the engine can tell.
+        reason: String,
+    },
+    /// The engine gave up a droplet's task; the droplet stays where it is, idle.
+    Abandoned {
+        /// The droplet.
+        id: DropletId,
+        /// The destination given up.
+        dest: Coord,
+        /// Why.
+        reason: String,
+    },
     /// The interlock refused a frame.
     Refused(String),
     /// Anything else worth a log line.
@@ -101,6 +124,10 @@ pub struct Stats {
     pub task_cycles: Vec<u64>,
     /// Frames refused by the interlock.
     pub refusals: u64,
+    /// Times a routed droplet was reported stalled.
+    pub stalls: u64,
+    /// Tasks the engine gave up.
+    pub abandoned: u64,
 }
 
 /// What one cycle did.
@@ -321,6 +348,7 @@ impl Engine {
         d.dest = Some(dest);
         d.task_cycles = 0;
         d.task_failed = 0;
+        d.waiting = 0;
         Ok(())
     }
 
@@ -411,6 +439,7 @@ impl Engine {
                     dest: None,
                     task_cycles: 0,
                     task_failed: 0,
+                    waiting: 0,
                 });
                 self.log(Event::Appeared { id, at: *s });
             }
@@ -440,8 +469,15 @@ impl Engine {
             move_model: self.move_model,
         };
         let moves = self.router.decide(&view)?;
+        let waiting: Vec<DropletId> = views
+            .iter()
+            .zip(&moves)
+            .filter(|(v, m)| m.is_none() && v.dest.is_some_and(|g| g != v.pos))
+            .map(|(v, _)| v.id)
+            .collect();
         let frame = Frame::of(moves.into_iter().flatten());
         let report = self.actuate(frame)?;
+        self.supervise(&waiting);
         // Tell the router where its droplets went (a learning router turns this into rewards),
         // with the destinations it was routing them to, before arrivals cleared them.
         let after: Vec<DropletView> = self
@@ -546,18 +582,71 @@ impl Engine {
     /// Dispenses a droplet from reservoir `index` onto its port (one cycle).
     pub fn dispense(&mut self, index: usize) -> Result<CycleReport, EngineError> {
         let Some(port) = self.profile.port(index) else {
-            let r = Refusal::NoReservoir(index);
-            self.stats.refusals += 1;
-            self.log(Event::Refused(r.to_string()));
-            return Ok(CycleReport {
-                refused: Some(r),
-                ..CycleReport::default()
-            });
+            return Ok(self.refuse(Refusal::NoReservoir(index)));
         };
+        let heading = self
+            .droplets
+            .iter()
+            .find(|d| d.dest.is_some_and(|g| g.chebyshev(port) <= 1));
+        if let Some(d) = heading {
+            let droplet = d.id;
+            return Ok(self.refuse(Refusal::PortReserved { port, droplet }));
+        }
         self.actuate(Frame {
             electrodes: vec![port],
             reservoirs: vec![index],
         })
+    }
+
+    /// Counts and logs a refusal made before anything was energised.
+    fn refuse(&mut self, r: Refusal) -> CycleReport {
+        self.stats.refusals += 1;
+        self.log(Event::Refused(r.to_string()));
+        CycleReport {
+            refused: Some(r),
+            ..CycleReport::default()
+        }
+    }
+
+    /// After a cycle: counts how long each droplet in `waiting` has waited without a move,
+    /// reports a stall every `stall_cycles`, and gives the task up when its destination is held
+    /// by an idle droplet (at the first report) or at three times `stall_cycles`.
+    fn supervise(&mut self, waiting: &[DropletId]) {
+        let k = self.profile.routing.stall_cycles.max(1);
+        let mut events = Vec::new();
+        let positions: Vec<(DropletId, Coord, bool)> =
+            self.droplets.iter().map(|d| (d.id, d.pos, d.dest.is_none())).collect();
+        for d in &mut self.droplets {
+            d.waiting = if waiting.contains(&d.id) { d.waiting + 1 } else { 0 };
+            let Some(dest) = d.dest.filter(|_| d.waiting >= k && d.waiting % k == 0) else {
+                continue;
+            };
+            let holder = positions
+                .iter()
+                .find(|(id, at, idle)| *id != d.id && *idle && at.chebyshev(dest) <= 1);
+            let reason = match holder {
+                Some((id, at, _)) => format!("its destination {dest} is held by idle droplet #{id} at {at}"),
+                None => format!("no safe move for {} cycles", d.waiting),
+            };
+            self.stats.stalls += u64::from(d.waiting == k);
+            if d.waiting < 3 * k {
+                events.push(Event::Stalled {
+                    id: d.id,
+                    at: d.pos,
+                    cycles: d.waiting,
+                    reason: reason.clone(),
+                });
+            }
+            if holder.is_some() || d.waiting >= 3 * k {
+                self.stats.abandoned += 1;
+                d.dest = None;
+                d.waiting = 0;
+                events.push(Event::Abandoned { id: d.id, dest, reason });
+            }
+        }
+        for e in events {
+            self.log(e);
+        }
     }
 
     /// De-energises everything now.

@@ -126,6 +126,10 @@ pub fn describe(e: &Event) -> String {
             format!("droplet #{id} arrived in {cycles} cycles ({failed} failed moves)")
         }
         Event::MoveFailed { id, at, toward } => format!("droplet #{id} did not move {at} -> {toward}"),
+        Event::Stalled { id, at, cycles, reason } => {
+            format!("droplet #{id} stalled at {at} for {cycles} cycles: {reason}")
+        }
+        Event::Abandoned { id, dest, reason } => format!("droplet #{id} gave up its task to {dest}: {reason}"),
         Event::Refused(r) => format!("interlock refused: {r}"),
         Event::Note(n) => n.clone(),
     }

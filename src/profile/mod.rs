@@ -75,9 +75,34 @@ pub struct Profile {
     /// Simulator settings (degradation model, seed).
     #[serde(default)]
     pub simulator: SimulatorSpec,
+    /// How the engine supervises routing (stalls).
+    #[serde(default)]
+    pub routing: RoutingSpec,
     /// Where the profile was loaded from (not part of the file).
     #[serde(skip)]
     pub source: PathBuf,
+}
+
+/// `[routing]`: how the engine supervises routed droplets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoutingSpec {
+    /// Cycles a routed droplet may wait without a move (no safe move, a blocked destination)
+    /// before the engine reports it stalled; at three times this it gives up the task and says why.
+    #[serde(default = "default_stall_cycles")]
+    pub stall_cycles: u64,
+}
+
+fn default_stall_cycles() -> u64 {
+    8
+}
+
+impl Default for RoutingSpec {
+    fn default() -> Self {
+        Self {
+            stall_cycles: default_stall_cycles(),
+        }
+    }
 }
 
 /// `[grid]`: the array size and its missing electrodes.
@@ -397,6 +422,7 @@ impl Profile {
             wiring: None,
             camera: None,
             simulator: SimulatorSpec::default(),
+            routing: RoutingSpec::default(),
             source: PathBuf::from("<generated>"),
         }
     }

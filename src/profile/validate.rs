@@ -59,7 +59,15 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
     check_drive(p, &ck)?;
     check_wiring(p, &ck, &grid)?;
     check_camera(p, &ck)?;
-    check_simulator(p, &ck)
+    check_simulator(p, &ck)?;
+    if !(1..=10_000).contains(&p.routing.stall_cycles) {
+        return Err(ck.fail(
+            "routing.stall_cycles",
+            p.routing.stall_cycles,
+            "must be between 1 and 10000",
+        ));
+    }
+    Ok(())
 }
 
 fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(), ProfileError> {

@@ -12,6 +12,7 @@ mod online;
 mod profiles;
 mod rl;
 mod shift_register;
+mod stall;
 mod tmux_e2e;
 mod tui;
 mod twin;
