@@ -52,6 +52,38 @@ fn actuate_adds_exactly_n_counts() {
     assert_eq!(off.status.code(), Some(2));
 }
 
+/// The droplets `dmfb detect --json` found in `image` on the fabricated chip, as (row, col).
+fn detected(image: &str) -> Vec<(u64, u64)> {
+    let out = dmfb(&[
+        "detect",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--image",
+        image,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let cell = |d: &serde_json::Value| {
+        (
+            d["pos"]["row"].as_u64().unwrap_or(99),
+            d["pos"]["col"].as_u64().unwrap_or(99),
+        )
+    };
+    v["droplets"].as_array().expect("droplets").iter().map(cell).collect()
+}
+
+#[test]
+fn detect_reads_jpeg_frames_as_cameras_deliver_them() {
+    let frame = temp("frame.jpg");
+    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
+    let out = dmfb(&[&args[..], &["--droplet", "1,1", "--droplet", "4,3", "--seed", "4"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(&frame).expect("frame");
+    assert_eq!(&bytes[..3], &[0xFF, 0xD8, 0xFF], "a JPEG file (SOI marker)");
+    assert_eq!(detected(&frame), vec![(1, 1), (4, 3)]);
+}
+
 #[test]
 fn detect_finds_rendered_droplets_and_calibrate_recovers_the_corners() {
     let frame = temp("frame.png");
@@ -69,28 +101,7 @@ fn detect_finds_rendered_droplets_and_calibrate_recovers_the_corners() {
         "4",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let out = dmfb(&[
-        "detect",
-        "--profile",
-        "profiles/fabricated-6x6.toml",
-        "--image",
-        &frame,
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    let found: Vec<(u64, u64)> = v["droplets"]
-        .as_array()
-        .expect("droplets")
-        .iter()
-        .map(|d| {
-            (
-                d["pos"]["row"].as_u64().unwrap_or(99),
-                d["pos"]["col"].as_u64().unwrap_or(99),
-            )
-        })
-        .collect();
-    assert_eq!(found, vec![(1, 1), (4, 3)]);
+    assert_eq!(detected(&frame), vec![(1, 1), (4, 3)]);
 
     let plain = temp("plain.png");
     assert!(
