@@ -248,12 +248,12 @@ fn eval_on_a_terminal_shows_progress_on_stderr_and_keeps_stdout_json() {
     let bin = env!("CARGO_BIN_EXE_dmfb");
     let d = s.dir.display();
     s.type_line(&format!(
-        "{bin} eval --tasks 1500 --seeds 2 --json >{d}/out.json; echo $? >{d}/rc; echo DONE"
+        "{bin} eval --tasks 5000 --seeds 2 --json >{d}/out.json; echo $? >{d}/rc; echo DONE"
     ));
     let screen = s.wait_for("eta");
-    assert!(screen.contains("/9000 tasks"), "progress bar:\n{screen}");
+    assert!(screen.contains("/30000 tasks"), "progress bar:\n{screen}");
     assert_eq!(s.wait_file("rc").trim(), "0");
     let out = std::fs::read_to_string(s.dir.join("out.json")).expect("out.json");
     let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is only the JSON");
-    assert_eq!(v["tasks"], 1500);
+    assert_eq!(v["tasks"], 5000);
 }
