@@ -31,7 +31,10 @@ fn run_code(e: &RunError) -> i32 {
         | RunError::Lower(_)
         | RunError::Request(_)
         | RunError::DegradeFrac(_)
-        | RunError::ZeroCount => 2,
+        | RunError::ZeroCount
+        | RunError::Count { .. }
+        | RunError::DuplicateRouter(_)
+        | RunError::NoTask(_) => 2,
         RunError::Engine(_) | RunError::Sim(_) | RunError::NotSeen(_) | RunError::Panicked(_) => 1,
     }
 }

@@ -21,10 +21,10 @@ pub struct ActuateArgs {
     #[arg(long = "electrode", required = true)]
     electrodes: Vec<Coord>,
     /// Times to fire.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
     times: u32,
-    /// Period between firings, ms (the board holds each for the profile's cycle).
-    #[arg(long, default_value_t = 0)]
+    /// Period between firings, ms, at most 60 000 (the board holds each for the profile's cycle).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=60_000))]
     period_ms: u64,
     #[command(flatten)]
     json: JsonArg,

@@ -40,7 +40,7 @@ pub enum CornersParseError {
     #[error("'{0}' is not x,y")]
     Point(String),
     /// A coordinate that is not a number.
-    #[error("'{0}' is not a number")]
+    #[error("'{0}' is not a pixel coordinate (a finite number within ±1e6)")]
     Number(String),
     /// Not four points.
     #[error("needs 4 points (TL;TR;BR;BL), got {0}")]
@@ -51,7 +51,13 @@ impl std::str::FromStr for Corners {
     type Err = CornersParseError;
 
     fn from_str(text: &str) -> Result<Self, Self::Err> {
-        let number = |v: &str| v.trim().parse::<f64>().map_err(|_| CornersParseError::Number(v.into()));
+        let number = |v: &str| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && x.abs() <= 1e6)
+                .ok_or_else(|| CornersParseError::Number(v.into()))
+        };
         let pts: Vec<[f64; 2]> = text
             .split(';')
             .map(|p| {

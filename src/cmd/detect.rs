@@ -40,15 +40,24 @@ pub fn detector(profile: &Profile, reference: Option<&RgbImage>) -> Result<Detec
 }
 
 /// Runs detection on an image file.
-pub fn detect(profile: &Profile, image: &Path, reference: Option<&Path>) -> Result<Detection, VisionError> {
+pub fn detect(profile: &Profile, image: &Path, reference_path: Option<&Path>) -> Result<Detection, VisionError> {
     let frame = load_image(image)?;
-    let reference = reference.map(load_image).transpose()?;
+    let reference = reference_path.map(load_image).transpose()?;
     let cam = camera_or_default(profile);
     if frame.dimensions() != (cam.resolution[0], cam.resolution[1]) {
         return Err(VisionError::Resolution {
             path: image.display().to_string(),
             got: frame.dimensions(),
             want: (cam.resolution[0], cam.resolution[1]),
+        });
+    }
+    if let (Some(r), Some(path)) = (&reference, reference_path)
+        && r.dimensions() != frame.dimensions()
+    {
+        return Err(VisionError::Resolution {
+            path: path.display().to_string(),
+            got: r.dimensions(),
+            want: frame.dimensions(),
         });
     }
     Ok(detector(profile, reference.as_ref())?.detect(&frame))

@@ -2,7 +2,7 @@
 //! chip age as in the paper's Fig. 8; routers run in parallel threads.
 
 use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
-use super::sim::{RunConfig, RunError, RunResult, run_routing};
+use super::sim::{MAX_TASKS, RunConfig, RunError, RunResult, check_count, run_routing};
 use super::{CmdError, progress};
 use crate::profile::Profile;
 use crate::route::RouterKind;
@@ -23,19 +23,19 @@ pub struct EvalArgs {
     #[command(flatten)]
     models: ModelArgs,
     /// Tasks per seed.
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 5000)]
     tasks: usize,
     /// Number of seeds (simulated chips).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 3)]
     seeds: usize,
     /// Base seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
     seed: u64,
-    /// Chip-age buckets.
-    #[arg(long, default_value_t = 10)]
+    /// Chip-age buckets (at most one per task).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 10)]
     buckets: usize,
     /// Fraction of degrading electrodes (overrides the profile).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     degrade_frac: Option<f64>,
     #[command(flatten)]
     json: JsonArg,
@@ -148,10 +148,20 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
     if cfg.tasks == 0 || cfg.seeds == 0 || cfg.buckets == 0 {
         return Err(RunError::ZeroCount);
     }
+    check_count("--tasks", cfg.tasks, MAX_TASKS)?;
+    check_count("--seeds", cfg.seeds, 1000)?;
+    if let Some(r) = cfg
+        .routers
+        .iter()
+        .enumerate()
+        .find_map(|(i, r)| cfg.routers[..i].contains(r).then_some(*r))
+    {
+        return Err(RunError::DuplicateRouter(r));
+    }
     for r in &cfg.routers {
         r.build(cfg.models.for_router(*r), profile.grid.rows, profile.grid.cols, true)?;
     }
-    let buckets = bucket_ranges(cfg.tasks, cfg.buckets);
+    let buckets = bucket_ranges(cfg.tasks, cfg.buckets.min(cfg.tasks));
     let results: Vec<Result<Vec<RunResult>, RunError>> = std::thread::scope(|s| {
         let handles: Vec<_> = cfg
             .routers
@@ -226,7 +236,9 @@ pub fn render_table(r: &EvalReport) -> String {
 pub fn run(args: EvalArgs) -> Result<(), CmdError> {
     let profile = args.profile.load()?;
     args.models.check_used_by(&args.routers)?;
-    let total = (args.routers.len() * args.seeds * args.tasks) as u64;
+    let total = (args.routers.len() as u64)
+        .saturating_mul(args.seeds as u64)
+        .saturating_mul(args.tasks as u64);
     let cfg = EvalConfig {
         routers: args.routers,
         tasks: args.tasks,
@@ -237,6 +249,12 @@ pub fn run(args: EvalArgs) -> Result<(), CmdError> {
         models: args.models,
         progress: progress::bar(total, "tasks"),
     };
+    if args.buckets > args.tasks && args.tasks > 0 {
+        eprintln!(
+            "dmfb: --buckets {} is more than --tasks {}: one bucket per task",
+            args.buckets, args.tasks
+        );
+    }
     let report = evaluate(&profile, &cfg)?;
     cfg.progress.finish_and_clear();
     if args.json.json {

@@ -23,7 +23,7 @@ pub struct RenderArgs {
     #[arg(long)]
     out: PathBuf,
     /// Seed of light, glare and noise.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
     seed: u64,
     /// Even light, no glare.
     #[arg(long)]

@@ -25,17 +25,17 @@ pub struct SimArgs {
     #[command(flatten)]
     models: ModelArgs,
     /// Number of routing tasks.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 100)]
     tasks: usize,
     /// Drive one electrode below nominal, ROW,COL:VPP (degradation injection); the JSON then
     /// lists the tasks whose droplet passed over it.
     #[arg(long)]
     lower: Option<Lowered>,
     /// Seed of wear, tasks and outcomes.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
     seed: u64,
     /// Fraction of degrading electrodes (overrides the profile).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     degrade_frac: Option<f64>,
     #[command(flatten)]
     json: JsonArg,
@@ -106,12 +106,40 @@ pub enum RunError {
     /// A count that must be positive is zero.
     #[error("--tasks, --seeds and --buckets must be at least 1")]
     ZeroCount,
+    /// A count out of range.
+    #[error("{flag} '{value}' must be between 1 and {max}")]
+    Count {
+        /// The flag.
+        flag: &'static str,
+        /// Its value.
+        value: usize,
+        /// The most allowed.
+        max: usize,
+    },
+    /// The same router twice in `--routers`.
+    #[error("--routers names '{0}' twice")]
+    DuplicateRouter(RouterKind),
+    /// The chip has no two free electrodes side by side.
+    #[error("{0}: no routing task exists on this chip (no two free electrodes side by side)")]
+    NoTask(String),
     /// The engine did not see the droplet the run placed.
     #[error("the placed droplet at {0} was not seen")]
     NotSeen(Coord),
     /// A router's run panicked.
     #[error("the run of router '{0}' panicked")]
     Panicked(RouterKind),
+}
+
+/// Most tasks of one run.
+pub const MAX_TASKS: usize = 10_000_000;
+
+/// An error unless `1 <= value <= max`.
+pub fn check_count(flag: &'static str, value: usize, max: usize) -> Result<(), RunError> {
+    if (1..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(RunError::Count { flag, value, max })
+    }
 }
 
 /// Settings of one routing run.
@@ -196,8 +224,8 @@ impl RunResult {
             violations: 0,
             refusals: 0,
             mean_shortest_path: 0.0,
-            per_task: Vec::with_capacity(cfg.tasks),
-            per_task_completed: Vec::with_capacity(cfg.tasks),
+            per_task: Vec::with_capacity(cfg.tasks.min(100_000)),
+            per_task_completed: Vec::with_capacity(cfg.tasks.min(100_000)),
             lowered_visits: cfg.lowered.map(|_| Vec::new()),
             learning_updates: None,
         }
@@ -237,8 +265,12 @@ fn simulated_engine(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> R
 
 /// Runs `router` over `cfg.tasks` seeded routing tasks on a simulated `profile` chip.
 pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Result<RunResult, RunError> {
+    check_count("--tasks", cfg.tasks, MAX_TASKS)?;
     let (mut engine, chip) = simulated_engine(profile, router, cfg)?;
     let fixed = engine.blocked().to_vec();
+    if !TaskGenerator::has_task(engine.grid(), &fixed) {
+        return Err(RunError::NoTask(profile.label()));
+    }
     let mut tasks = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 3));
     let mut out = RunResult::empty(router, cfg);
     let mut shortest_total = 0u64;

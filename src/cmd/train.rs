@@ -14,35 +14,35 @@ pub struct TrainArgs {
     #[arg(long)]
     size: usize,
     /// Environment steps.
-    #[arg(long, default_value_t = 300_000)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 300_000)]
     steps: u64,
     /// Output model, e.g. models/rl-10x10.onnx (sidecar, curve and checkpoint beside it).
     #[arg(long)]
     out: PathBuf,
     /// Observation channels: 3 (rl) or 4 with the health channel (rl-health).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 3)]
     channels: usize,
     /// Wear while training.
     #[arg(long, value_enum, default_value_t = WearMode::Healthy)]
     wear: WearMode,
     /// Seed of the tasks, the wear and the initial weights (a seed fixes the run).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
     seed: u64,
     /// Evaluate and checkpoint every this many steps.
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 20_000)]
     eval_every: u64,
     /// Continue from the checkpoint beside --out.
     #[arg(long)]
     resume: bool,
     /// Learning rate of PPO (the paper's default 2.5e-4).
-    #[arg(long, default_value_t = 2.5e-4)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 2.5e-4)]
     lr: f64,
     /// Imitate the expected-cost teacher (shortest paths; with 4 channels, around worn
     /// electrodes) for the first this many steps, then PPO (0: PPO from the start).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0)]
     imitate_steps: u64,
     /// Learning rate while imitating.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1e-3)]
     imitate_lr: f64,
     /// Stop each PPO rollout's epochs once the policy's mean KL passes this (stable-baselines'
     /// target_kl); default: all epochs.

@@ -83,6 +83,20 @@ pub struct Profile {
     pub source: PathBuf,
 }
 
+/// The largest profile file read (a profile is a few kilobytes; this stops `/dev/zero`).
+pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
+
+/// `text` cut to at most `max` characters, with an ellipsis when cut (a parser message can quote
+/// a whole huge line).
+fn shortened(text: &str, max: usize) -> String {
+    if text.chars().count() <= max {
+        return text.to_string();
+    }
+    let mut s: String = text.chars().take(max).collect();
+    s.push_str(" …");
+    s
+}
+
 /// `[routing]`: how the engine supervises routed droplets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -360,10 +374,25 @@ impl Default for SimulatorSpec {
 impl Profile {
     /// Loads and validates a profile file.
     pub fn load(path: &Path) -> Result<Profile, ProfileError> {
+        use std::io::Read;
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
+        let io = |source| ProfileError::Io {
             file: file.clone(),
             source,
+        };
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_PROFILE_BYTES + 1).read_to_end(&mut bytes))
+            .map_err(io)?;
+        if bytes.len() as u64 > MAX_PROFILE_BYTES {
+            return Err(ProfileError::Parse {
+                file,
+                message: format!("larger than {MAX_PROFILE_BYTES} bytes: not a chip profile"),
+            });
+        }
+        let text = String::from_utf8(bytes).map_err(|e| ProfileError::Parse {
+            file: file.clone(),
+            message: format!("not UTF-8 text: {e}"),
         })?;
         Self::from_toml(&text, &file).map(|mut p| {
             p.source = path.to_path_buf();
@@ -375,7 +404,7 @@ impl Profile {
     pub fn from_toml(text: &str, file: &str) -> Result<Profile, ProfileError> {
         let mut profile: Profile = toml::from_str(text).map_err(|e| ProfileError::Parse {
             file: file.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            message: shortened(e.to_string().trim_end(), 600),
         })?;
         profile.source = PathBuf::from(file);
         validate(&profile, file)?;

@@ -33,6 +33,18 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
     if p.name.trim().is_empty() {
         return Err(ck.fail("name", &p.name, "must not be empty"));
     }
+    if p.name.chars().any(char::is_control) || p.description.chars().any(|c| c.is_control() && c != '\n') {
+        let key = if p.name.chars().any(char::is_control) {
+            "name"
+        } else {
+            "description"
+        };
+        return Err(ck.fail(
+            key,
+            "(text with control characters)",
+            "must not contain control characters or escapes",
+        ));
+    }
     let (rows, cols) = (p.grid.rows, p.grid.cols);
     if !(2..=MAX_SIDE).contains(&rows) {
         return Err(ck.fail("grid.rows", rows, format!("must be between 2 and {MAX_SIDE}")));
@@ -98,6 +110,14 @@ fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Resu
                 "must be an electrode on the array's edge",
             ));
         }
+        if let Some(j) = p.reservoirs[..i].iter().position(|o| o.port == r.port) {
+            let other = &p.reservoirs[j].id;
+            return Err(ck.fail(
+                format!("reservoirs[{i}].port"),
+                show(r.port),
+                format!("is also reservoir {other}'s port"),
+            ));
+        }
         if !(1..=4).contains(&r.relays) {
             return Err(ck.fail(format!("reservoirs[{i}].relays"), r.relays, "must be between 1 and 4"));
         }
@@ -120,6 +140,15 @@ fn check_modules(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
         }
     }
     let rects = p.module_rects();
+    for (i, m) in rects.iter().enumerate() {
+        if let Some(j) = rects[..i].iter().position(|o| m.cells().any(|c| o.contains(c))) {
+            return Err(ck.fail(
+                format!("modules[{i}]"),
+                &p.modules[i].name,
+                format!("overlaps module '{}'", p.modules[j].name),
+            ));
+        }
+    }
     for (i, r) in p.reservoirs.iter().enumerate() {
         let port = Coord::new(r.port[0], r.port[1]);
         if let Some(j) = rects.iter().position(|m| m.contains(port)) {

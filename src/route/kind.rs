@@ -186,8 +186,9 @@ pub fn default_model(family: ModelFamily, rows: usize, cols: usize) -> Result<Pa
     Err(RouteError::Unavailable {
         router: prefix.to_string(),
         reason: format!(
-            "no {prefix} model for a {rows}x{cols} chip in {} (train one with dmfb train, or pass --model)",
-            dir.display()
+            "no {prefix} model for a {rows}x{cols} chip in {} (train one with dmfb train, or pass {})",
+            dir.display(),
+            family.flag()
         ),
     })
 }

@@ -48,6 +48,9 @@ impl Policy {
         if !path.exists() {
             return Err(bad(path, "no such file"));
         }
+        if path.is_dir() {
+            return Err(bad(path, "is a directory, not an ONNX model file"));
+        }
         let model = tract_onnx::onnx()
             .model_for_path(path)
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
@@ -100,6 +103,12 @@ impl Policy {
                     "first output has {} values; the contract is 4 action logits",
                     logits.len()
                 ),
+            ));
+        }
+        if logits.iter().any(|x| !x.is_finite()) {
+            return Err(bad(
+                path,
+                "its action logits are not finite (NaN or infinite) on an empty chip",
             ));
         }
         Ok(policy)

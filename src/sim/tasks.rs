@@ -2,7 +2,7 @@
 //! modules that are off limits while the task runs.
 
 use crate::chip::paths::{UNREACHABLE, bfs_distances};
-use crate::chip::{Coord, Grid, Rect};
+use crate::chip::{Coord, Dir, Grid, Rect};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
@@ -28,6 +28,18 @@ pub struct TaskGenerator {
 }
 
 impl TaskGenerator {
+    /// Whether `grid` has a routing task at all: two free electrodes side by side (without one,
+    /// drawing a task would never end).
+    pub fn has_task(grid: &Grid, fixed: &[bool]) -> bool {
+        let free = |c: Coord| grid.is_electrode(c) && !fixed[grid.index(c)];
+        grid.coords().filter(|c| free(*c)).any(|c| {
+            [Dir::S, Dir::E]
+                .into_iter()
+                .filter_map(|d| c.step(d))
+                .any(|n| grid.in_bounds(n) && free(n))
+        })
+    }
+
     /// A generator for `grid`, where `fixed` marks electrodes that are always off limits.
     pub fn new(grid: Grid, fixed: Vec<bool>, seed: u64) -> Self {
         Self {

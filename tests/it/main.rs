@@ -5,6 +5,7 @@ mod bench;
 mod common;
 mod golden;
 mod headless;
+mod hostile;
 mod interlock;
 mod interop;
 mod models;

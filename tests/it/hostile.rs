@@ -1,0 +1,178 @@
+//! Hostile input (issue 14, section 3): arguments and files that used to hang, crash or run
+//! without bound now exit 2 within seconds with a message naming the argument or key.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn temp_dir() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dmfb-hostile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+/// Runs dmfb with `args` (and `env`), killing it after 10 s; returns (exit code, stderr).
+fn run(args: &[&str], env: &[(&str, &str)]) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(args)
+        .envs(env.iter().copied())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run dmfb");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            let out = child.wait_with_output().expect("output");
+            return (status.code(), String::from_utf8_lossy(&out.stderr).into_owned());
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("dmfb {args:?} hung (killed after 10 s)");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn refused(args: &[&str], expect: &str) {
+    refused_with(args, &[], expect);
+}
+
+fn refused_with(args: &[&str], env: &[(&str, &str)], expect: &str) {
+    let (code, stderr) = run(args, env);
+    assert_eq!(code, Some(2), "dmfb {args:?}: {stderr}");
+    assert!(
+        stderr.contains(expect),
+        "dmfb {args:?}: expected '{expect}' in:\n{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "dmfb {args:?} panicked:\n{stderr}");
+}
+
+#[test]
+fn counts_without_bound_are_refused() {
+    refused(
+        &["sim", "--tasks", "18446744073709551615"],
+        "--tasks '18446744073709551615' must be between 1 and",
+    );
+    refused(&["sim", "--tasks", "1000000000000"], "--tasks");
+    refused(&["sim", "--tasks", "0"], "--tasks '0' must be between 1");
+    refused(&["eval", "--tasks", "1000000000000"], "--tasks");
+    refused(
+        &["eval", "--routers", "static,static"],
+        "--routers names 'static' twice",
+    );
+    refused(
+        &["actuate", "--electrode", "1,1", "--period-ms", "18446744073709551615"],
+        "--period-ms",
+    );
+    refused(&["sim", "--tasks", "-1"], "invalid value '-1' for '--tasks");
+}
+
+#[test]
+fn more_buckets_than_tasks_give_one_bucket_per_task_and_say_so() {
+    for buckets in ["100", "18446744073709551615"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+            .args(["eval", "--tasks", "3", "--seeds", "1", "--buckets", buckets, "--json"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("run dmfb");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert!(stderr.contains("one bucket per task"), "{stderr}");
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(v["buckets"], serde_json::json!([[0, 0], [1, 1], [2, 2]]));
+    }
+}
+
+#[test]
+fn a_chip_without_a_routing_task_is_refused_not_looped_on() {
+    let dir = temp_dir();
+    let drive = "[drive]\nvpp = 200.0\nfrequency_hz = 1000.0\ncycle_ms = 1000\nvpp_min = 100.0\nvpp_max = 200.0\n";
+    // A 2x2 chip whose free electrodes touch only diagonally, and one with a module over all but one.
+    let shapes = [
+        ("diagonal", "[grid]\nrows = 2\ncols = 2\nmissing = [[0, 1], [1, 0]]\n"),
+        (
+            "covered",
+            "[grid]\nrows = 3\ncols = 3\n\n[[modules]]\nname = \"m\"\norigin = [0, 0]\nsize = [3, 2]\n\n[[modules]]\nname = \"n\"\norigin = [0, 2]\nsize = [2, 1]\n",
+        ),
+    ];
+    for (name, grid) in shapes {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, format!("name = \"{name}\"\n{grid}\n{drive}")).expect("write");
+        let path = p.display().to_string();
+        let (code, stderr) = run(&["profile", "check", &path], &[]);
+        assert_eq!(code, Some(0), "{name} is a valid profile: {stderr}");
+        refused(
+            &["sim", "--profile", &path, "--tasks", "3"],
+            "no routing task exists on this chip",
+        );
+    }
+}
+
+#[test]
+fn corners_that_are_not_finite_are_refused() {
+    for corners in ["nan,nan;1,1;2,2;3,3", "inf,1;1,1;2,2;3,3", "1e308,1;1,1;2,2;3,3"] {
+        let args = [
+            "calibrate",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--image",
+            "x.png",
+        ];
+        refused(
+            &[&args[..], &["--corners", corners]].concat(),
+            "is not a pixel coordinate",
+        );
+    }
+}
+
+#[test]
+fn files_that_are_not_what_they_claim_are_clear_errors() {
+    refused(&["profile", "check", "/dev/zero"], "larger than 1048576 bytes");
+    refused(&["sim", "--router", "rl", "--model", "models"], "is a directory");
+    let dir = temp_dir();
+    let nested = dir.join("nested.toml");
+    std::fs::write(&nested, format!("name = {}", "[".repeat(100_000))).expect("write");
+    let path = nested.display().to_string();
+    let (code, stderr) = run(&["profile", "check", &path], &[]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.len() < 2000, "the message quotes {} bytes", stderr.len());
+}
+
+#[test]
+fn a_missing_health_model_names_the_health_model_flag() {
+    let empty = temp_dir().join("no-models");
+    std::fs::create_dir_all(&empty).expect("dir");
+    let env = [("DMFB_MODELS", empty.to_str().expect("utf-8"))];
+    refused_with(
+        &["sim", "--router", "rl-health", "--tasks", "1"],
+        &env,
+        "--health-model",
+    );
+    refused_with(&["sim", "--router", "rl", "--tasks", "1"], &env, "pass --model");
+}
+
+#[test]
+fn a_reference_of_another_size_than_the_frame_is_refused() {
+    let dir = temp_dir();
+    let frame = dir.join("frame.png");
+    let small = dir.join("small.png");
+    let f = frame.display().to_string();
+    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &f];
+    assert_eq!(run(&args, &[]).0, Some(0));
+    image::RgbImage::new(10, 10).save(&small).expect("save");
+    let s = small.display().to_string();
+    let args = [
+        "detect",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--image",
+        &f,
+        "--reference",
+        &s,
+    ];
+    refused(&args, "image is 10x10");
+    assert!(Path::new(&s).exists());
+}
