@@ -54,7 +54,7 @@ pub fn detect(profile: &Profile, image: &Path, reference_path: Option<&Path>) ->
     if let (Some(r), Some(path)) = (&reference, reference_path)
         && r.dimensions() != frame.dimensions()
     {
-        return Err(VisionError::Resolution {
+        return Err(VisionError::ReferenceSize {
             path: path.display().to_string(),
             got: r.dimensions(),
             want: frame.dimensions(),

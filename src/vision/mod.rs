@@ -33,6 +33,16 @@ pub enum VisionError {
     /// No electrode pads could be found in a frame.
     #[error("no electrode pads found in the frame (too dark or out of view)")]
     NoPads,
+    /// A reference frame's size does not match the frame's.
+    #[error("{path}: the reference is {}x{}, the frame is {}x{}", got.0, got.1, want.0, want.1)]
+    ReferenceSize {
+        /// The reference image.
+        path: String,
+        /// Its width and height.
+        got: (u32, u32),
+        /// The frame's.
+        want: (u32, u32),
+    },
     /// A frame's size does not match the profile's camera.
     #[error("{path}: image is {}x{}, the profile's camera is {}x{} (camera.resolution)", got.0, got.1, want.0, want.1)]
     Resolution {

@@ -173,6 +173,6 @@ fn a_reference_of_another_size_than_the_frame_is_refused() {
         "--reference",
         &s,
     ];
-    refused(&args, "image is 10x10");
+    refused(&args, "the reference is 10x10, the frame is 640x480");
     assert!(Path::new(&s).exists());
 }
