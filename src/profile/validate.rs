@@ -66,6 +66,13 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
         }
     }
     let grid = p.grid();
+    if !grid.coords().any(|c| grid.is_electrode(c)) {
+        return Err(ck.fail(
+            "grid.missing",
+            format!("{} entries", p.grid.missing.len()),
+            "leaves no electrode",
+        ));
+    }
     check_reservoirs(p, &ck, &grid)?;
     check_modules(p, &ck)?;
     check_drive(p, &ck)?;

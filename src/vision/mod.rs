@@ -25,7 +25,9 @@ pub enum VisionError {
         reason: String,
     },
     /// The four corners do not define a usable mapping.
-    #[error("camera.corners {0:?} do not define a perspective mapping")]
+    #[error(
+        "camera.corners {0:?} do not define a perspective mapping (TL, TR, BR, BL must go clockwise round a convex area)"
+    )]
     BadCorners([[f64; 2]; 4]),
     /// The camera could not deliver a frame.
     #[error("camera lost: {0}")]

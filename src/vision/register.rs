@@ -21,6 +21,9 @@ impl Registration {
     /// From the image points of the array's top-left, top-right, bottom-right and bottom-left
     /// corners (outer edges of the corner electrodes).
     pub fn from_corners(corners: [[f64; 2]; 4], rows: usize, cols: usize) -> Result<Self, VisionError> {
+        if !convex_clockwise(&corners) {
+            return Err(VisionError::BadCorners(corners));
+        }
         let (w, h) = ((cols as u32 * CELL_PX) as f32, (rows as u32 * CELL_PX) as f32);
         let image = corners.map(|c| (c[0] as f32, c[1] as f32));
         let chip = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)];
@@ -61,4 +64,15 @@ impl Registration {
         );
         out
     }
+}
+
+/// Whether TL, TR, BR, BL (image coordinates, y down) go round a convex quadrilateral clockwise,
+/// every turn by more than a pixel's worth: a bow-tie, a reversed order or three corners in a
+/// line is refused.
+fn convex_clockwise(c: &[[f64; 2]; 4]) -> bool {
+    (0..4).all(|i| {
+        let (a, b, d) = (c[i], c[(i + 1) % 4], c[(i + 2) % 4]);
+        let cross = (b[0] - a[0]) * (d[1] - b[1]) - (b[1] - a[1]) * (d[0] - b[0]);
+        cross.is_finite() && cross > 1.0
+    })
 }

@@ -129,6 +129,32 @@ fn corners_that_are_not_finite_are_refused() {
 }
 
 #[test]
+fn corners_that_are_not_a_clockwise_quadrilateral_are_refused() {
+    let dir = temp_dir();
+    let frame = dir.join("corners-frame.png").display().to_string();
+    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
+    assert_eq!(run(&args, &[]).0, Some(0));
+    // A bow-tie (TR and BR swapped), three corners in a line, and the order reversed.
+    for corners in [
+        "0,0;100,100;100,0;0,100",
+        "0,0;50,0;100,0;0,100",
+        "0,0;0,100;100,100;100,0",
+    ] {
+        let args = [
+            "calibrate",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--image",
+            &frame,
+        ];
+        refused(
+            &[&args[..], &["--corners", corners]].concat(),
+            "do not define a perspective mapping",
+        );
+    }
+}
+
+#[test]
 fn files_that_are_not_what_they_claim_are_clear_errors() {
     refused(&["profile", "check", "/dev/zero"], "larger than 1048576 bytes");
     refused(&["sim", "--router", "rl", "--model", "models"], "is a directory");
