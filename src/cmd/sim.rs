@@ -4,7 +4,7 @@
 use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
 use super::{CmdError, progress};
 use crate::board::SimChip;
-use crate::chip::{Coord, CoordParseError, paths, rules};
+use crate::chip::{Coord, CoordParseError, DropletId, paths, rules};
 use crate::engine::{Engine, EngineError, RequestError, backend};
 use crate::profile::Profile;
 use crate::route::{RouteError, RouterKind};
@@ -276,8 +276,9 @@ pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Re
     let mut shortest_total = 0u64;
     for _ in 0..cfg.tasks {
         let task = tasks.next_task();
-        shortest_total += start_task(&mut engine, &chip, &task)?;
-        let (cycles, arrived) = run_task(&mut engine, &chip, &task, cfg, &mut out)?;
+        let (id, shortest) = start_task(&mut engine, &chip, &task)?;
+        shortest_total += shortest;
+        let (cycles, arrived) = run_task(&mut engine, &chip, id, &task, cfg, &mut out)?;
         out.per_task.push(cycles);
         out.per_task_completed.push(arrived);
         out.cycles_total += cycles;
@@ -292,8 +293,8 @@ pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Re
     Ok(out)
 }
 
-/// Places the task's droplet, sets its modules and routes it; returns its shortest path.
-fn start_task(engine: &mut Engine, chip: &SimChip, task: &Task) -> Result<u64, RunError> {
+/// Places the task's droplet, sets its modules and routes it; returns its id and its shortest path.
+fn start_task(engine: &mut Engine, chip: &SimChip, task: &Task) -> Result<(DropletId, u64), RunError> {
     chip.lock().clear_droplets();
     chip.lock().place(task.start)?;
     engine.set_task_modules(task.modules.clone());
@@ -305,22 +306,18 @@ fn start_task(engine: &mut Engine, chip: &SimChip, task: &Task) -> Result<u64, R
         .map(|d| d.id)
         .ok_or(RunError::NotSeen(task.start))?;
     engine.route(id, task.dest)?;
-    Ok(u64::from(shortest))
+    Ok((id, u64::from(shortest)))
 }
 
 /// Steps the engine until the task's droplet arrives or the cap; returns (cycles, arrived).
 fn run_task(
     engine: &mut Engine,
     chip: &SimChip,
+    id: DropletId,
     task: &Task,
     cfg: &RunConfig,
     out: &mut RunResult,
 ) -> Result<(u64, bool), RunError> {
-    let id = engine
-        .droplets()
-        .first()
-        .map(|d| d.id)
-        .ok_or(RunError::NotSeen(task.start))?;
     let mut before: Vec<Coord> = chip.lock().droplets().iter().map(|d| d.pos).collect();
     let mut cycles = 0;
     while cycles < cfg.cycle_cap {

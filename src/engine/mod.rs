@@ -612,6 +612,9 @@ impl Engine {
     /// reports a stall every `stall_cycles`, and gives the task up when its destination is held
     /// by an idle droplet (at the first report) or at three times `stall_cycles`.
     fn supervise(&mut self, waiting: &[DropletId]) {
+        if waiting.is_empty() && self.droplets.iter().all(|d| d.waiting == 0) {
+            return;
+        }
         let k = self.profile.routing.stall_cycles.max(1);
         let mut events = Vec::new();
         let positions: Vec<(DropletId, Coord, bool)> =
