@@ -3,15 +3,17 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod backend;
+mod plan;
 mod request;
 pub mod worker;
 
 use crate::board::{Board, BoardError, DropletSensor, HealthTruth, SensorError};
 use crate::chip::{Coord, DropletId, Frame, Grid, Rect};
 use crate::health::HealthEstimate;
-use crate::interlock::{Interlock, Refusal};
+use crate::interlock::{Allowance, CheckedFrame, Interlock, Refusal};
 use crate::profile::{MoveModel, Profile};
 use crate::route::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind};
+pub use plan::CyclePlan;
 pub use request::RequestError;
 use serde::Serialize;
 use std::collections::VecDeque;
@@ -103,6 +105,31 @@ pub enum Event {
         /// Why.
         reason: String,
     },
+    /// Two droplets were merged on purpose (a planned merge).
+    Merged {
+        /// The droplet that goes on (the merged one).
+        kept: DropletId,
+        /// The droplet absorbed into it.
+        absorbed: DropletId,
+        /// Where the merged droplet is.
+        at: Coord,
+    },
+    /// A droplet was split on purpose into two (a planned split).
+    Split {
+        /// The droplet split (it keeps its id for one half).
+        from: DropletId,
+        /// The id of the other half.
+        into: DropletId,
+        /// Where the other half is.
+        at: Coord,
+    },
+    /// A droplet was drawn into a reservoir on purpose (waste, output).
+    Drained {
+        /// The droplet.
+        id: DropletId,
+        /// The reservoir's port.
+        port: Coord,
+    },
     /// The interlock refused a frame.
     Refused(String),
     /// Anything else worth a log line.
@@ -139,6 +166,24 @@ pub struct CycleReport {
     pub arrived: Vec<DropletId>,
     /// The refusal, when the interlock stopped the frame.
     pub refused: Option<Refusal>,
+    /// Droplets seen for the first time (dispensed), with where.
+    pub appeared: Vec<(DropletId, Coord)>,
+    /// Planned merges that happened: (the droplet kept, the one absorbed).
+    pub merged: Vec<(DropletId, DropletId)>,
+    /// Planned splits that happened: (the droplet split, the id of its other half).
+    pub split: Vec<(DropletId, DropletId)>,
+    /// Droplets drawn into a reservoir as planned.
+    pub drained: Vec<DropletId>,
+}
+
+/// How one observation matched the tracked droplets.
+struct Matched {
+    /// Per droplet still tracked, whether its pull succeeded (None: no pull or unclear).
+    outcomes: Vec<Option<bool>>,
+    /// Tracked droplets no longer seen, with their last position.
+    lost: Vec<(DropletId, Coord)>,
+    /// Droplets seen for the first time, with their id and position.
+    appeared: Vec<(DropletId, Coord)>,
 }
 
 /// The control loop over one board, one sensor and one router.
@@ -381,11 +426,22 @@ impl Engine {
     /// tracked droplet that is no longer seen is dropped with an event.
     pub fn resync(&mut self) -> Result<(), EngineError> {
         let seen = self.sensor.observe()?;
-        self.match_observation(&seen, &[]);
+        let m = self.match_observation(&seen, &[]);
+        self.log_unplanned(&m);
         Ok(())
     }
 
-    fn match_observation(&mut self, seen: &[Coord], pulls: &[Option<Coord>]) -> Vec<Option<bool>> {
+    /// Logs every loss and appearance of `m` as such.
+    fn log_unplanned(&mut self, m: &Matched) {
+        for &(id, at) in &m.lost {
+            self.log(Event::Lost { id, at });
+        }
+        for &(id, at) in &m.appeared {
+            self.log(Event::Appeared { id, at });
+        }
+    }
+
+    fn match_observation(&mut self, seen: &[Coord], pulls: &[Option<Coord>]) -> Matched {
         let mut taken = vec![false; seen.len()];
         let mut outcomes = vec![None; self.droplets.len()];
         let mut keep = vec![true; self.droplets.len()];
@@ -416,7 +472,7 @@ impl Engine {
             let ok = keep[k];
             k += 1;
             if !ok {
-                lost.push(Event::Lost { id: d.id, at: d.pos });
+                lost.push((d.id, d.pos));
             }
             ok
         });
@@ -426,9 +482,7 @@ impl Engine {
             .filter(|(_, k)| *k)
             .map(|(o, _)| o)
             .collect();
-        for e in lost {
-            self.log(e);
-        }
+        let mut appeared = Vec::new();
         for (j, s) in seen.iter().enumerate() {
             if !taken[j] {
                 let id = self.next_id;
@@ -441,10 +495,14 @@ impl Engine {
                     task_failed: 0,
                     waiting: 0,
                 });
-                self.log(Event::Appeared { id, at: *s });
+                appeared.push((id, *s));
             }
         }
-        outcomes
+        Matched {
+            outcomes,
+            lost,
+            appeared,
+        }
     }
 
     /// One routing cycle: the router proposes moves, the interlock checks them, the board
@@ -504,17 +562,15 @@ impl Engine {
     /// Applies an operator frame (manual actuation, dispensing) through the interlock.
     pub fn actuate(&mut self, frame: Frame) -> Result<CycleReport, EngineError> {
         let positions: Vec<Coord> = self.droplets.iter().map(|d| d.pos).collect();
-        let checked = match self.interlock.check(&frame, &positions, &self.blocked) {
-            Ok(c) => c,
-            Err(r) => {
-                self.stats.refusals += 1;
-                self.log(Event::Refused(r.to_string()));
-                return Ok(CycleReport {
-                    refused: Some(r),
-                    ..CycleReport::default()
-                });
-            }
-        };
+        match self.interlock.check(&frame, &positions, &self.blocked) {
+            Ok(checked) => self.apply_checked(checked, &Allowance::default()),
+            Err(r) => Ok(self.refuse(r)),
+        }
+    }
+
+    /// Energises a frame the interlock passed (with the exceptions `allow` it was checked
+    /// under), observes, and updates the droplets, the health estimate and the statistics.
+    fn apply_checked(&mut self, checked: CheckedFrame, allow: &Allowance) -> Result<CycleReport, EngineError> {
         if let Err(e) = self.board.apply(&checked) {
             let _ = self.board.all_off();
             return Err(e.into());
@@ -531,20 +587,35 @@ impl Engine {
                 return Err(e.into());
             }
         };
-        let before: Vec<Coord> = positions;
-        let outcomes = self.match_observation(&seen, checked.pulls());
+        let before: Vec<(DropletId, Coord)> = self.droplets.iter().map(|d| (d.id, d.pos)).collect();
+        let matched = self.match_observation(&seen, checked.pulls());
         let mut report = CycleReport {
             frame: checked.frame().clone(),
             ..CycleReport::default()
         };
+        self.classify(&matched, &before, allow, &mut report);
+        self.score_moves(&matched.outcomes, &before, checked.pulls(), &mut report);
+        Ok(report)
+    }
+
+    /// Per tracked droplet after a cycle: counts its task's cycles, records its move's outcome
+    /// in the health estimate, and closes its task when it has arrived.
+    fn score_moves(
+        &mut self,
+        outcomes: &[Option<bool>],
+        before: &[(DropletId, Coord)],
+        pulls: &[Option<Coord>],
+        report: &mut CycleReport,
+    ) {
         let mut log = Vec::new();
         for (k, outcome) in outcomes.iter().enumerate() {
             let d = &mut self.droplets[k];
             if d.dest.is_some() {
                 d.task_cycles += 1;
             }
-            if let (Some(success), Some(toward)) = (*outcome, checked.pulls().get(k).copied().flatten()) {
-                let from = before[k];
+            let from = before.iter().find(|(id, _)| *id == d.id).map(|b| b.1);
+            let pull = before.iter().position(|(id, _)| *id == d.id).and_then(|j| pulls.get(j).copied().flatten());
+            if let (Some(success), Some(toward), Some(from)) = (*outcome, pull, from) {
                 let i = match self.move_model {
                     MoveModel::Source => self.grid.index(from),
                     MoveModel::Target => self.grid.index(toward),
@@ -576,7 +647,6 @@ impl Engine {
         for e in log {
             self.log(e);
         }
-        Ok(report)
     }
 
     /// Dispenses a droplet from reservoir `index` onto its port (one cycle).
@@ -584,6 +654,9 @@ impl Engine {
         let Some(port) = self.profile.port(index) else {
             return Ok(self.refuse(Refusal::NoReservoir(index)));
         };
+        if !self.profile.dispenses(index) {
+            return Ok(self.refuse(Refusal::Sink(index)));
+        }
         let heading = self
             .droplets
             .iter()

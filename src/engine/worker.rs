@@ -130,6 +130,9 @@ pub fn describe(e: &Event) -> String {
             format!("droplet #{id} stalled at {at} for {cycles} cycles: {reason}")
         }
         Event::Abandoned { id, dest, reason } => format!("droplet #{id} gave up its task to {dest}: {reason}"),
+        Event::Merged { kept, absorbed, at } => format!("droplet #{absorbed} merged into #{kept} at {at}"),
+        Event::Split { from, into, at } => format!("droplet #{from} split: new droplet #{into} at {at}"),
+        Event::Drained { id, port } => format!("droplet #{id} drawn into the reservoir at {port}"),
         Event::Refused(r) => format!("interlock refused: {r}"),
         Event::Note(n) => n.clone(),
     }

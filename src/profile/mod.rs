@@ -146,6 +146,21 @@ pub struct Reservoir {
     /// Number of relays the reservoir uses (the fabricated chip has two per reservoir).
     #[serde(default = "one")]
     pub relays: usize,
+    /// Whether it dispenses (`source`, the default) or only takes droplets in (`sink`: waste or
+    /// output). Any reservoir can take a droplet back in; a sink holds nothing to dispense.
+    #[serde(default)]
+    pub kind: ReservoirKind,
+}
+
+/// What a reservoir is for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReservoirKind {
+    /// Holds a reagent and dispenses it.
+    #[default]
+    Source,
+    /// Takes droplets in (waste, collected output); cannot dispense.
+    Sink,
 }
 
 fn one() -> usize {
@@ -162,6 +177,43 @@ pub struct ModuleSpec {
     pub origin: [usize; 2],
     /// Size `[rows, cols]`.
     pub size: [usize; 2],
+    /// What the module does. `obstacle` (the default) is an area routing always avoids; the
+    /// other kinds are areas an assay uses (routing avoids them only while they are in use).
+    #[serde(default)]
+    pub kind: ModuleKind,
+}
+
+/// What a module is for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModuleKind {
+    /// Electrodes routing never uses (a fixed module of another kind of operation).
+    #[default]
+    Obstacle,
+    /// A mixing area: a droplet is shuttled round a loop of its electrodes.
+    Mixer,
+    /// A detection site (optical detector, camera region): a droplet dwells there.
+    Detector,
+    /// A magnet zone: beads are held there while the supernatant is split off.
+    Magnet,
+    /// A heater zone for incubation.
+    Heater,
+    /// A storage area where droplets wait between operations.
+    Storage,
+}
+
+impl ModuleKind {
+    /// The kind as written in a profile.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModuleKind::Obstacle => "obstacle",
+            ModuleKind::Mixer => "mixer",
+            ModuleKind::Detector => "detector",
+            ModuleKind::Magnet => "magnet",
+            ModuleKind::Heater => "heater",
+            ModuleKind::Storage => "storage",
+        }
+    }
 }
 
 /// `[drive]`: the actuation source and cycle timing.
@@ -474,11 +526,21 @@ impl Profile {
             .collect()
     }
 
-    /// Electrodes that are never routable, row-major: missing ones and the fixed modules.
+    /// The modules of `kind` with their rectangles, in profile order.
+    pub fn modules_of(&self, kind: ModuleKind) -> Vec<(&ModuleSpec, Rect)> {
+        self.modules
+            .iter()
+            .zip(self.module_rects())
+            .filter(|(m, _)| m.kind == kind)
+            .collect()
+    }
+
+    /// Electrodes that are never routable, row-major: missing ones and the obstacle modules.
     pub fn fixed_blocked(&self) -> Vec<bool> {
         let grid = self.grid();
         let mut blocked = grid.missing_mask().to_vec();
-        for c in self.module_rects().iter().flat_map(|m| m.cells().collect::<Vec<_>>()) {
+        let obstacles = self.modules_of(ModuleKind::Obstacle);
+        for c in obstacles.iter().flat_map(|(_, m)| m.cells().collect::<Vec<_>>()) {
             if grid.in_bounds(c) {
                 blocked[grid.index(c)] = true;
             }
@@ -489,6 +551,11 @@ impl Profile {
     /// Port electrode of reservoir `i`.
     pub fn port(&self, i: usize) -> Option<Coord> {
         self.reservoirs.get(i).map(|r| Coord::new(r.port[0], r.port[1]))
+    }
+
+    /// Whether reservoir `i` can dispense (it exists and is not a sink).
+    pub fn dispenses(&self, i: usize) -> bool {
+        self.reservoirs.get(i).is_some_and(|r| r.kind == ReservoirKind::Source)
     }
 
     /// Index of the reservoir with identifier `id` (case-insensitive).

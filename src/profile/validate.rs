@@ -146,6 +146,15 @@ fn check_modules(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
             ));
         }
     }
+    for (i, m) in p.modules.iter().enumerate() {
+        if m.kind == super::ModuleKind::Mixer && m.size[0] * m.size[1] < 2 {
+            return Err(ck.fail(
+                format!("modules[{i}].size"),
+                show(m.size),
+                "a mixer needs at least two electrodes to shuttle a droplet between",
+            ));
+        }
+    }
     let rects = p.module_rects();
     for (i, m) in rects.iter().enumerate() {
         if let Some(j) = rects[..i].iter().position(|o| m.cells().any(|c| o.contains(c))) {

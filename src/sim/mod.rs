@@ -36,6 +36,12 @@ pub struct Transition {
     pub pulls: Vec<(DropletId, Coord, Coord, bool)>,
     /// A droplet dispensed this cycle.
     pub dispensed: Option<SimDroplet>,
+    /// Droplets split this cycle: (the droplet, the id of its new other half).
+    pub splits: Vec<(DropletId, DropletId)>,
+    /// Droplets drawn into a reservoir this cycle.
+    pub drained: Vec<DropletId>,
+    /// Droplets that touched and coalesced this cycle: (the one kept, the one absorbed).
+    pub merged: Vec<(DropletId, DropletId)>,
 }
 
 /// The simulated DMFB: ground truth for the board and the sensor in simulation.
@@ -50,6 +56,11 @@ pub struct Simulator {
     next_id: DropletId,
     ports: Vec<Coord>,
     rng: Pcg64Mcg,
+}
+
+/// Whether two droplets touch (share an edge or an electrode): then they coalesce.
+fn touching(a: Coord, b: Coord) -> bool {
+    a.manhattan(b) <= 1
 }
 
 /// Mixes a seed into a distinct stream (so wear, tasks and moves draw independently).
@@ -150,42 +161,103 @@ impl Simulator {
     }
 
     /// Energises `frame` for one cycle: droplets next to an energised electrode move onto it with
-    /// probability equal to the health of the governing electrode; energised electrodes wear.
-    /// The frame must have passed the interlock (at most one pull per droplet).
+    /// probability equal to the health of the governing electrode; a droplet between two
+    /// energised electrodes on opposite sides is split in two (when both pulls hold); a reservoir
+    /// relay energised with its port dispenses onto a free port, and without its port draws in
+    /// the droplet on it; droplets that end up touching coalesce; energised electrodes wear.
+    /// The frame must have passed the interlock.
     pub fn apply(&mut self, frame: &Frame) -> Transition {
         let mut out = Transition::default();
-        for d in self.droplets.iter_mut() {
-            let Some(&target) = frame.electrodes.iter().find(|e| e.manhattan(d.pos) == 1) else {
+        let mut halves = Vec::new();
+        for k in 0..self.droplets.len() {
+            let pos = self.droplets[k].pos;
+            let mut near = frame.electrodes.iter().copied().filter(|e| e.manhattan(pos) == 1);
+            let Some(target) = near.next() else {
                 continue;
             };
-            let governing = match self.move_model {
-                MoveModel::Source => d.pos,
-                MoveModel::Target => target,
-            };
-            let i = self.grid.index(governing);
-            let p = self.wear.d(i) * self.force[i];
-            let moved = p >= 1.0 || self.rng.random::<f64>() < p;
-            out.pulls.push((d.id, d.pos, target, moved));
-            if moved {
-                d.pos = target;
+            let opposite = near.find(|o| o.row + target.row == 2 * pos.row && o.col + target.col == 2 * pos.col);
+            let moved = self.pull_succeeds(pos, target);
+            let id = self.droplets[k].id;
+            out.pulls.push((id, pos, target, moved));
+            match opposite {
+                Some(other) if self.pull_succeeds(pos, other) => {
+                    if moved {
+                        self.droplets[k].pos = target;
+                        halves.push((id, other));
+                    } else {
+                        self.droplets[k].pos = other;
+                    }
+                }
+                _ if moved => self.droplets[k].pos = target,
+                _ => {}
             }
         }
-        for (r, port) in self.ports.iter().enumerate() {
-            if frame.reservoirs.contains(&r) && frame.contains(*port) && !self.droplets.iter().any(|d| d.pos == *port) {
-                let d = SimDroplet {
-                    id: self.next_id,
-                    pos: *port,
-                };
-                self.next_id += 1;
-                self.droplets.push(d);
-                out.dispensed = Some(d);
-            }
+        for (from, at) in halves {
+            let d = self.new_droplet(at);
+            out.splits.push((from, d.id));
         }
+        self.reservoir_actions(frame, &mut out);
+        self.coalesce(frame, &mut out);
         for &e in &frame.electrodes {
             if self.grid.is_electrode(e) {
                 self.wear.actuate(self.grid.index(e));
             }
         }
         out
+    }
+
+    /// Whether a pull of the droplet at `pos` onto `target` succeeds this cycle (draws from the
+    /// move stream only when the governing electrode is not fully healthy).
+    fn pull_succeeds(&mut self, pos: Coord, target: Coord) -> bool {
+        let governing = match self.move_model {
+            MoveModel::Source => pos,
+            MoveModel::Target => target,
+        };
+        let i = self.grid.index(governing);
+        let p = self.wear.d(i) * self.force[i];
+        p >= 1.0 || self.rng.random::<f64>() < p
+    }
+
+    fn new_droplet(&mut self, pos: Coord) -> SimDroplet {
+        let d = SimDroplet { id: self.next_id, pos };
+        self.next_id += 1;
+        self.droplets.push(d);
+        d
+    }
+
+    /// Reservoir relays: with the port energised, dispense onto a free port; without it, draw
+    /// the droplet on the port in.
+    fn reservoir_actions(&mut self, frame: &Frame, out: &mut Transition) {
+        for r in 0..self.ports.len() {
+            if !frame.reservoirs.contains(&r) {
+                continue;
+            }
+            let port = self.ports[r];
+            let on_port = self.droplets.iter().position(|d| d.pos == port);
+            match (frame.contains(port), on_port) {
+                (true, None) => out.dispensed = Some(self.new_droplet(port)),
+                (false, Some(k)) => out.drained.push(self.droplets.remove(k).id),
+                _ => {}
+            }
+        }
+    }
+
+    /// Droplets that touch become one: the one on an energised electrode (else the older) stays.
+    fn coalesce(&mut self, frame: &Frame, out: &mut Transition) {
+        while let Some((a, b)) = self.touching_pair() {
+            let (da, db) = (self.droplets[a], self.droplets[b]);
+            let keep_b = frame.contains(db.pos) && !frame.contains(da.pos);
+            let (kept, gone) = if keep_b { (b, a) } else { (a, b) };
+            let (kept_id, gone_id) = (self.droplets[kept].id, self.droplets[gone].id);
+            self.droplets.remove(gone);
+            out.merged.push((kept_id, gone_id));
+        }
+    }
+
+    fn touching_pair(&self) -> Option<(usize, usize)> {
+        let n = self.droplets.len();
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .find(|&(i, j)| touching(self.droplets[i].pos, self.droplets[j].pos))
     }
 }

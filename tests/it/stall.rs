@@ -8,7 +8,7 @@
 use dmfb::board::SimChip;
 use dmfb::chip::{Coord, DropletId};
 use dmfb::engine::{Engine, Event, backend};
-use dmfb::profile::{ModuleSpec, Profile};
+use dmfb::profile::{ModuleKind, ModuleSpec, Profile};
 use dmfb::route::RouterKind;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -100,6 +100,7 @@ fn corridor() -> Profile {
             name: name.into(),
             origin: [row, 0],
             size: [1, 12],
+            kind: ModuleKind::Obstacle,
         });
     }
     p
@@ -137,6 +138,7 @@ fn a_ring_of_three_arrives_or_is_reported() {
         name: "centre".into(),
         origin: [1, 1],
         size: [1, 1],
+        kind: ModuleKind::Obstacle,
     });
     let k = p.routing.stall_cycles;
     let cells = [Coord::new(0, 0), Coord::new(0, 2), Coord::new(2, 1)];
