@@ -2,6 +2,7 @@
 //! health estimate, interlock, boards and camera, learned policies, routers, the control-loop
 //! engine, and the console and commands on top. ARCHITECTURE.md gives the layers.
 
+pub mod assay;
 pub mod board;
 pub mod chip;
 pub mod cmd;

@@ -35,6 +35,12 @@ pub enum CmdError {
     /// The console stopped on an error or a signal.
     #[error(transparent)]
     Console(#[from] ConsoleError),
+    /// A protocol is bad or does not fit the chip.
+    #[error(transparent)]
+    Assay(#[from] crate::assay::AssayError),
+    /// An assay run stopped before every step was done.
+    #[error("assay did not complete: {0}")]
+    AssayIncomplete(String),
     /// The interlock refused the operator's frame.
     #[error("interlock refused the frame: {0}")]
     Refused(Refusal),

@@ -3,6 +3,7 @@
 
 pub mod actuate;
 pub mod args;
+pub mod assay;
 pub mod calibrate;
 pub mod detect;
 mod error;
@@ -46,6 +47,12 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Find (or set) the array's corners in a camera frame and write them into a profile.
     Calibrate(calibrate::CalibrateArgs),
+    /// Assays: check a protocol against a chip, run it, import MFSim graphs.
+    Assay {
+        /// What to do with a protocol.
+        #[command(subcommand)]
+        action: assay::AssayAction,
+    },
     /// Chip profile tools.
     Profile {
         /// What to do with a profile.
@@ -66,6 +73,7 @@ pub fn run(cli: Cli) -> Result<(), CmdError> {
         Some(Command::Detect(a)) => detect::run(a),
         Some(Command::Render(a)) => render::run(a),
         Some(Command::Calibrate(a)) => calibrate::run(a),
+        Some(Command::Assay { action }) => assay::run(action),
         Some(Command::Profile { action }) => profile::run(action),
     }
 }

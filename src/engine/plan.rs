@@ -92,6 +92,14 @@ impl Engine {
         Ok(report)
     }
 
+    /// Whether the plan's own part would pass the interlock now (the router's moves aside).
+    pub fn plan_check(&self, plan: &CyclePlan) -> Result<(), Refusal> {
+        let positions: Vec<Coord> = self.droplets.iter().map(|d| d.pos).collect();
+        self.interlock
+            .check_with(&plan.frame(), &positions, &self.blocked, &plan.allow)
+            .map(|_| ())
+    }
+
     /// The blocked electrodes with `avoid` on top.
     fn route_mask(&self, avoid: &[bool]) -> Vec<bool> {
         let mut mask = self.blocked.clone();
