@@ -103,6 +103,21 @@ pub struct DropletLeft {
     pub mix: String,
 }
 
+/// What happened on one watched electrode (e.g. the one driven at a lowered voltage).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Watch {
+    /// The electrode.
+    pub at: Coord,
+    /// Failed moves off it.
+    pub failures: u64,
+    /// The cycle of the first failure there.
+    pub first_failure_cycle: Option<u64>,
+    /// Times a droplet moved onto it.
+    pub visits: u64,
+    /// Times a droplet moved onto it after the first failure there.
+    pub visits_after_failure: u64,
+}
+
 /// The whole run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AssayReport {
@@ -134,6 +149,9 @@ pub struct AssayReport {
     pub readings: Vec<Reading>,
     /// The droplets on the chip at the end.
     pub droplets: Vec<DropletLeft>,
+    /// The watched electrode, if one was watched.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watch: Option<Watch>,
 }
 
 /// A droplet a stage works on.
@@ -165,7 +183,7 @@ enum Target {
 /// One stage of a step's program.
 #[derive(Debug, Clone, PartialEq)]
 enum Stage {
-    Goto { who: Who, target: Target, dest: Option<Coord>, backoff: u64 },
+    Goto { who: Who, target: Target, dest: Option<Coord>, backoff: u64, age: u64 },
     Dispense,
     Merge,
     Shuttle { left: u64, cursor: Option<usize> },
@@ -173,6 +191,28 @@ enum Stage {
     Dwell { left: u64 },
     Split,
     Drain { who: Who },
+}
+
+/// A routing stage's fields.
+#[derive(Debug, Clone, Copy)]
+struct Goto {
+    who: Who,
+    target: Target,
+    dest: Option<Coord>,
+    backoff: u64,
+    age: u64,
+}
+
+impl Goto {
+    fn stage(self, dest: Option<Coord>, backoff: u64, age: u64) -> Stage {
+        Stage::Goto {
+            who: self.who,
+            target: self.target,
+            dest,
+            backoff,
+            age,
+        }
+    }
 }
 
 /// A step's run state.
@@ -222,6 +262,12 @@ pub struct Executor<'p> {
     log: Vec<String>,
     refusals_at_start: u64,
     failure: Option<String>,
+    watch: Option<Watch>,
+    on_watch: Vec<DropletId>,
+    /// Idle droplets sent out of the way, with their parking spot.
+    evictions: Vec<(DropletId, Coord)>,
+    evicted_routes: u64,
+    pending_eviction: Option<usize>,
 }
 
 /// Seen droplets of the engine.
@@ -244,6 +290,7 @@ fn program(op: &Op) -> VecDeque<Stage> {
         target,
         dest: None,
         backoff: 0,
+        age: 0,
     };
     let park_in = go(Who::In(0), Target::Park);
     let stages = match op {
@@ -315,7 +362,36 @@ impl<'p> Executor<'p> {
             log: Vec::new(),
             refusals_at_start: engine.stats().refusals,
             failure: None,
+            watch: None,
+            on_watch: Vec::new(),
+            evictions: Vec::new(),
+            evicted_routes: 0,
+            pending_eviction: None,
         }
+    }
+
+    /// Watches electrode `at`: failures off it and the droplets that move onto it.
+    pub fn watching(mut self, at: Coord) -> Self {
+        self.watch = Some(Watch {
+            at,
+            failures: 0,
+            first_failure_cycle: None,
+            visits: 0,
+            visits_after_failure: 0,
+        });
+        self
+    }
+
+    /// Counts this cycle's arrivals on the watched electrode.
+    fn note_watch(&mut self, engine: &Engine) {
+        let Some(w) = self.watch.as_mut() else { return };
+        let now: Vec<DropletId> = engine.droplets().iter().filter(|d| d.pos == w.at).map(|d| d.id).collect();
+        let new = now.iter().filter(|id| !self.on_watch.contains(id)).count() as u64;
+        w.visits += new;
+        if w.first_failure_cycle.is_some() {
+            w.visits_after_failure += new;
+        }
+        self.on_watch = now;
     }
 
     /// Whether the run is over (every step done, or one failed).
@@ -388,6 +464,9 @@ impl Executor<'_> {
                 continue;
             }
             if let Some(part) = self.settle(s, engine) {
+                if part.reservoirs.iter().any(|r| plan.reservoirs.contains(r)) {
+                    continue;
+                }
                 let joined = join(&plan, &part);
                 if engine.plan_check(&joined).is_ok() {
                     plan = joined;
@@ -395,10 +474,12 @@ impl Executor<'_> {
                 }
             }
         }
+        self.evict(engine);
         plan.avoid = self.avoid(engine);
         let report = engine.step_planned(&plan)?;
         self.cycle += 1;
         self.absorb_events(engine);
+        self.note_watch(engine);
         for s in acting {
             self.after(s, &report, engine);
         }
@@ -548,6 +629,12 @@ impl Executor<'_> {
                 Event::MoveFailed { id, .. } | Event::Stalled { id, .. } | Event::Abandoned { id, .. } => Some(*id),
                 _ => None,
             };
+            if let (Event::MoveFailed { at, .. }, Some(w)) = (&e, self.watch.as_mut()) {
+                if *at == w.at {
+                    w.failures += 1;
+                    w.first_failure_cycle.get_or_insert(self.cycle);
+                }
+            }
             if let Some(s) = id.and_then(|id| self.owner(id)) {
                 let run = &mut self.runs[s];
                 match e {
@@ -589,6 +676,49 @@ impl Executor<'_> {
     }
 }
 
+impl Executor<'_> {
+    /// Clears finished evictions, and when a step has waited long for room, sends the idle
+    /// droplet no running step owns that lies nearest its site to a parking spot.
+    fn evict(&mut self, engine: &mut Engine) {
+        self.evictions
+            .retain(|&(id, spot)| engine.droplets().iter().any(|d| d.id == id && d.pos != spot && d.dest == Some(spot)));
+        let Some(s) = self.pending_eviction.take() else {
+            return;
+        };
+        let near = self.wanted_area(s, engine);
+        let seen = seen(engine);
+        let idle = engine
+            .droplets()
+            .iter()
+            .filter(|d| d.dest.is_none() && self.owner(d.id).is_none() && self.ids.contains(&Some(d.id)))
+            .min_by_key(|d| (near.iter().map(|c| c.chebyshev(d.pos)).min().unwrap_or(0), d.id));
+        let Some(d) = idle.cloned() else { return };
+        let held = self.held_by_others(usize::MAX);
+        let spot = self.sites.park(d.id, d.pos, &seen, &held).filter(|spot| near.iter().all(|c| c.chebyshev(*spot) > 1));
+        if let Some(spot) = spot.filter(|&p| p != d.pos) {
+            if engine.route(d.id, spot).is_ok() {
+                self.evicted_routes += 1;
+                self.evictions.push((d.id, spot));
+                let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
+                let step = self.plan.steps[s].number;
+                self.log.push(format!("cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}", self.cycle, d.pos));
+            }
+        }
+    }
+
+    /// The cells step `s` is waiting to use: its module, its reservoirs' ports, or its droplets.
+    fn wanted_area(&self, s: usize, engine: &Engine) -> Vec<Coord> {
+        if let Some(m) = self.runs[s].module {
+            return self.sites.modules()[m].cells().collect();
+        }
+        let ports: Vec<Coord> = self.plan.steps[s].reservoirs.iter().filter_map(|&r| engine.profile().port(r)).collect();
+        if !ports.is_empty() {
+            return ports;
+        }
+        [Who::In(0), Who::In(1)].into_iter().filter_map(|w| self.pos_of(s, w, engine)).collect()
+    }
+}
+
 /// Two plan parts as one.
 fn join(a: &CyclePlan, b: &CyclePlan) -> CyclePlan {
     let mut out = a.clone();
@@ -619,7 +749,8 @@ impl Executor<'_> {
                 target,
                 dest,
                 backoff,
-            } => self.goto(s, who, target, dest, backoff, engine),
+                age,
+            } => self.goto(s, Goto { who, target, dest, backoff, age }, engine),
             Stage::Dispense => self.want_dispense(s, engine),
             Stage::Merge => self.want_merge(s, engine),
             Stage::Shuttle { left, cursor } => self.want_shuttle(s, left, cursor, engine),
@@ -670,42 +801,48 @@ impl Executor<'_> {
             target,
             dest: None,
             backoff: 0,
+            age: 0,
         });
         Want::Again
     }
 
     /// A routing stage: picks a free site, routes there, waits for the arrival; a route the
-    /// engine gave up is backed off for a few cycles and tried again.
-    fn goto(&mut self, s: usize, who: Who, target: Target, dest: Option<Coord>, backoff: u64, engine: &mut Engine) -> Want {
-        let Some(id) = self.id_of(s, who) else {
-            return Want::Fail(self.lost(s, who));
+    /// engine gave up, or one that has not arrived in a generous time (a droplet going back and
+    /// forth), is cancelled, backed off for a few cycles and tried again.
+    fn goto(&mut self, s: usize, g: Goto, engine: &mut Engine) -> Want {
+        let Some(id) = self.id_of(s, g.who) else {
+            return Want::Fail(self.lost(s, g.who));
         };
         let Some(d) = engine.droplets().iter().find(|d| d.id == id).cloned() else {
-            return Want::Fail(self.lost(s, who));
+            return Want::Fail(self.lost(s, g.who));
         };
-        if let Some(g) = dest {
-            if d.pos == g {
+        if let Some(dest) = g.dest {
+            if d.pos == dest {
                 return Want::Next;
             }
-            if d.dest == Some(g) {
+            let budget = 6 * self.stall_cycles + 4 * self.sites.grid().rows().max(self.sites.grid().cols()) as u64;
+            if d.dest == Some(dest) && g.age < budget {
+                self.set_front(s, g.stage(Some(dest), 0, g.age + 1));
                 return Want::Nothing;
             }
+            engine.cancel(id);
             let run = &mut self.runs[s];
             run.retries += 1;
             if run.retries > MAX_RETRIES {
-                return Want::Fail(format!("could not reach {g} after {MAX_RETRIES} tries"));
+                return Want::Fail(format!("could not reach {dest} after {MAX_RETRIES} tries"));
             }
-            let wait = self.stall_cycles + (s as u64 % 3);
-            self.set_front(s, Stage::Goto { who, target, dest: None, backoff: wait });
+            let step = &self.plan.steps[s];
+            self.log.push(format!("cycle {}: step {} ({}): no way to {dest} yet, backing off", self.cycle, step.number, step.op.name()));
+            self.set_front(s, g.stage(None, self.stall_cycles + (s as u64 % 3), 0));
             return Want::Nothing;
         }
-        if backoff > 0 {
-            self.set_front(s, Stage::Goto { who, target, dest: None, backoff: backoff - 1 });
+        if g.backoff > 0 {
+            self.set_front(s, g.stage(None, g.backoff - 1, 0));
             return Want::Nothing;
         }
-        let (who, site) = self.choose(s, who, target, &d, engine);
+        let (who, site) = self.choose(s, g.who, g.target, &d, engine);
         let Some(site) = site else {
-            return self.no_site(s, target);
+            return self.no_site(s, g.target);
         };
         if site == d.pos && who_is(self, s, who, id) {
             return Want::Next;
@@ -714,10 +851,10 @@ impl Executor<'_> {
             return Want::Fail(self.lost(s, who));
         };
         if engine.route(mover, site).is_err() {
-            return self.no_site(s, target);
+            return self.no_site(s, g.target);
         }
         self.runs[s].routing_tasks += 1;
-        self.set_front(s, Stage::Goto { who, target, dest: Some(site), backoff: 0 });
+        self.set_front(s, Goto { who, ..g }.stage(Some(site), 0, 0));
         Want::Nothing
     }
 
@@ -726,6 +863,10 @@ impl Executor<'_> {
         let k = self.stall_cycles;
         let run = &mut self.runs[s];
         run.waited += 1;
+        if run.waited % (2 * k) == 0 {
+            self.pending_eviction = Some(s);
+        }
+        let run = &mut self.runs[s];
         if run.waited % (4 * k) == 0 {
             let step = &self.plan.steps[s];
             self.log.push(format!(
@@ -929,7 +1070,10 @@ impl Executor<'_> {
         let done = match stage {
             Stage::Dispense => {
                 let ports: Vec<Coord> = step.reservoirs.iter().filter_map(|&r| engine.profile().port(r)).collect();
-                let new = report.appeared.iter().find(|(_, at)| ports.contains(at));
+                let new = report
+                    .appeared
+                    .iter()
+                    .find(|(id, at)| ports.contains(at) && !self.ids.contains(&Some(*id)));
                 new.map(|&(id, _)| self.ids[step.outputs[0]] = Some(id)).is_some()
             }
             Stage::Merge => {
@@ -1027,7 +1171,7 @@ impl Executor<'_> {
             completed: self.runs.iter().all(|r| r.state == StepState::Done),
             failure: self.failure.clone(),
             total_cycles: self.cycle,
-            routing_tasks: steps.iter().map(|s| s.routing_tasks).sum(),
+            routing_tasks: steps.iter().map(|s| s.routing_tasks).sum::<u64>() + self.evicted_routes,
             failed_moves: steps.iter().map(|s| s.failed_moves).sum(),
             retries: steps.iter().map(|s| s.retries).sum(),
             stalls: steps.iter().map(|s| s.stalls).sum(),
@@ -1035,6 +1179,7 @@ impl Executor<'_> {
             steps,
             readings: self.readings.clone(),
             droplets,
+            watch: self.watch.clone(),
         }
     }
 }

@@ -62,6 +62,9 @@ pub struct RunArgs {
     /// detector) instead of reading them from the simulator.
     #[arg(long)]
     camera: bool,
+    /// Print the run's log (steps started and done, stalls, merges, refusals) on stderr.
+    #[arg(long)]
+    log: bool,
     /// Print the schedule a healthy simulated chip gives, actuating nothing.
     #[arg(long)]
     dry_run: bool,
@@ -126,13 +129,32 @@ fn run_assay(a: RunArgs) -> Result<(), CmdError> {
         chip.lock().clear_droplets();
         engine.resync()?;
         let mut ex = Executor::new(&plan, &engine, Some(a.seed));
-        reports.push(ex.run(&mut engine)?);
+        if let Some(l) = a.lower {
+            ex = ex.watching(l.at);
+        }
+        reports.push(run_one(&mut ex, &mut engine, a.log)?);
     }
     print_reports(&reports, &a)?;
     match reports.iter().find(|r| !r.completed) {
         Some(r) => Err(CmdError::AssayIncomplete(r.failure.clone().unwrap_or_else(|| "stopped".into()))),
         None => Ok(()),
     }
+}
+
+/// Runs one executor to its end, printing its log on stderr when asked; all-off at the end.
+fn run_one(ex: &mut Executor, engine: &mut Engine, log: bool) -> Result<AssayReport, CmdError> {
+    while !ex.finished() {
+        if let Err(e) = ex.step(engine) {
+            let _ = engine.all_off();
+            return Err(e.into());
+        }
+        let lines = ex.take_log();
+        if log {
+            lines.iter().for_each(|l| eprintln!("{l}"));
+        }
+    }
+    engine.all_off()?;
+    Ok(ex.report(engine))
 }
 
 /// The simulated engine for a run (healthy for a dry run), with the lowered electrode set.
@@ -219,6 +241,16 @@ pub fn render_report(r: &AssayReport) -> String {
         r.refusals,
         if r.completed { "completed".to_string() } else { format!("NOT completed ({})", r.failure.clone().unwrap_or_default()) }
     );
+    if let Some(w) = &r.watch {
+        out += &format!(
+            "  electrode {}: {} failed moves off it (first at cycle {}), {} visits, {} after the first failure\n",
+            w.at,
+            w.failures,
+            w.first_failure_cycle.map_or("-".into(), |c| c.to_string()),
+            w.visits,
+            w.visits_after_failure
+        );
+    }
     for x in &r.readings {
         let signal = x.signal.map_or(String::new(), |s| format!(", signal {s:.3}"));
         let shares: Vec<String> = x.shares.iter().map(|(k, v)| format!("{k} {:.0}%", v * 100.0)).collect();
