@@ -221,7 +221,10 @@ impl Interlock {
         for &r in reservoirs {
             let port = *self.ports.get(r).ok_or(Refusal::NoReservoir(r))?;
             if electrodes.contains(&port) {
-                let clear = droplets.iter().chain(next.iter().flatten()).all(|d| rules::static_ok(*d, port));
+                let clear = droplets
+                    .iter()
+                    .chain(next.iter().flatten())
+                    .all(|d| rules::static_ok(*d, port));
                 if !clear {
                     return Err(Refusal::PortBusy(port));
                 }
@@ -259,7 +262,13 @@ fn pulls_of(
                 pulls.push(Some(*a));
                 next.push(vec![*a, *b]);
             }
-            [a, b, ..] => return Err(Refusal::TwoPulls { droplet: d, a: *a, b: *b }),
+            [a, b, ..] => {
+                return Err(Refusal::TwoPulls {
+                    droplet: d,
+                    a: *a,
+                    b: *b,
+                });
+            }
         }
     }
     Ok((pulls, next))
@@ -278,7 +287,13 @@ fn check_shared(electrodes: &[Coord], droplets: &[Coord], allow: &Allowance) -> 
         match near.as_slice() {
             [] | [_] => {}
             [a, b] if allow.merge_pair(*a, *b) && a.manhattan(e) == 1 && b.manhattan(e) == 1 => {}
-            [a, b, ..] => return Err(Refusal::SharedPull { electrode: e, a: *a, b: *b }),
+            [a, b, ..] => {
+                return Err(Refusal::SharedPull {
+                    electrode: e,
+                    a: *a,
+                    b: *b,
+                });
+            }
         }
     }
     Ok(())

@@ -22,7 +22,11 @@ fn exit_code(e: &CmdError) -> i32 {
         | CmdError::Read { .. } => 2,
         CmdError::Run(r) => run_code(r),
         CmdError::Console(c) => console_code(c),
-        CmdError::Engine(_) | CmdError::AssayIncomplete(_) | CmdError::Train(_) | CmdError::Write { .. } | CmdError::Json(_) => 1,
+        CmdError::Engine(_)
+        | CmdError::AssayIncomplete(_)
+        | CmdError::Train(_)
+        | CmdError::Write { .. }
+        | CmdError::Json(_) => 1,
     }
 }
 

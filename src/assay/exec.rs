@@ -6,9 +6,9 @@
 
 use super::plan::{DropletSpec, Plan, PlannedStep};
 use super::protocol::Op;
-use super::sites::{Seen, Sites, mixer_loop};
+use super::sites::{Rank, Seen, Sites, mixer_loop};
 use crate::chip::{Coord, DropletId, Rect};
-use crate::engine::{CycleReport, CyclePlan, Engine, EngineError, Event};
+use crate::engine::{CyclePlan, CycleReport, Engine, EngineError, Event};
 use crate::interlock::Allowance;
 use crate::profile::ModuleKind;
 use crate::sim::stream_seed;
@@ -183,14 +183,30 @@ enum Target {
 /// One stage of a step's program.
 #[derive(Debug, Clone, PartialEq)]
 enum Stage {
-    Goto { who: Who, target: Target, dest: Option<Coord>, backoff: u64, age: u64 },
+    Goto {
+        who: Who,
+        target: Target,
+        dest: Option<Coord>,
+        backoff: u64,
+        age: u64,
+    },
     Dispense,
     Merge,
-    Shuttle { left: u64, cursor: Option<usize> },
-    Hold { left: u64, energised: bool },
-    Dwell { left: u64 },
+    Shuttle {
+        left: u64,
+        cursor: Option<usize>,
+    },
+    Hold {
+        left: u64,
+        energised: bool,
+    },
+    Dwell {
+        left: u64,
+    },
     Split,
-    Drain { who: Who },
+    Drain {
+        who: Who,
+    },
 }
 
 /// A routing stage's fields.
@@ -228,6 +244,7 @@ struct Run {
     stalls: u64,
     waited: u64,
     module: Option<usize>,
+    reservoir: Option<usize>,
     supernatant: Option<DropletId>,
     failure: Option<String>,
 }
@@ -254,6 +271,7 @@ pub struct Executor<'p> {
     runs: Vec<Run>,
     ids: Vec<Option<DropletId>>,
     held: Vec<Option<usize>>,
+    held_reservoirs: Vec<Option<usize>>,
     cycle: u64,
     stall_cycles: u64,
     max_cycles: u64,
@@ -268,6 +286,9 @@ pub struct Executor<'p> {
     evictions: Vec<(DropletId, Coord)>,
     evicted_routes: u64,
     pending_eviction: Option<usize>,
+    /// A step stuck for long runs alone until its stage moves on (the others wait idle and
+    /// any of their droplets may be moved out of its way).
+    priority: Option<usize>,
 }
 
 /// Seen droplets of the engine.
@@ -305,7 +326,11 @@ fn program(op: &Op) -> VecDeque<Stage> {
             park_in,
         ],
         Op::Split { .. } => vec![Stage::Split],
-        Op::Wash { .. } => vec![Stage::Split, Stage::Drain { who: Who::Supernatant }, go(Who::Out(0), Target::Park)],
+        Op::Wash { .. } => vec![
+            Stage::Split,
+            go(Who::Out(0), Target::Park),
+            Stage::Drain { who: Who::Supernatant },
+        ],
         Op::Incubate {
             cycles,
             heater,
@@ -316,7 +341,11 @@ fn program(op: &Op) -> VecDeque<Stage> {
                 left: *cycles,
                 energised: *energised,
             };
-            if *heater { vec![go(Who::In(0), Target::Module), hold, park_in] } else { vec![hold] }
+            if *heater {
+                vec![go(Who::In(0), Target::Module), hold, park_in]
+            } else {
+                vec![hold]
+            }
         }
         Op::Detect { cycles, .. } => vec![go(Who::In(0), Target::Module), Stage::Dwell { left: *cycles }, park_in],
         Op::Output { .. } | Op::Waste { .. } => vec![Stage::Drain { who: Who::In(0) }],
@@ -343,6 +372,7 @@ impl<'p> Executor<'p> {
                 stalls: 0,
                 waited: 0,
                 module: None,
+                reservoir: None,
                 supernatant: None,
                 failure: None,
             })
@@ -354,6 +384,7 @@ impl<'p> Executor<'p> {
             runs,
             ids: vec![None; plan.droplets.len()],
             held: vec![None; profile.modules.len()],
+            held_reservoirs: vec![None; profile.reservoirs.len()],
             cycle: 0,
             stall_cycles: profile.routing.stall_cycles.max(1),
             max_cycles: 20_000 + 1_000 * plan.steps.len() as u64,
@@ -367,6 +398,7 @@ impl<'p> Executor<'p> {
             evictions: Vec::new(),
             evicted_routes: 0,
             pending_eviction: None,
+            priority: None,
         }
     }
 
@@ -385,7 +417,12 @@ impl<'p> Executor<'p> {
     /// Counts this cycle's arrivals on the watched electrode.
     fn note_watch(&mut self, engine: &Engine) {
         let Some(w) = self.watch.as_mut() else { return };
-        let now: Vec<DropletId> = engine.droplets().iter().filter(|d| d.pos == w.at).map(|d| d.id).collect();
+        let now: Vec<DropletId> = engine
+            .droplets()
+            .iter()
+            .filter(|d| d.pos == w.at)
+            .map(|d| d.id)
+            .collect();
         let new = now.iter().filter(|id| !self.on_watch.contains(id)).count() as u64;
         w.visits += new;
         if w.first_failure_cycle.is_some() {
@@ -460,7 +497,7 @@ impl Executor<'_> {
         let mut plan = CyclePlan::default();
         let mut acting = Vec::new();
         for s in 0..self.runs.len() {
-            if self.runs[s].state != StepState::Running {
+            if self.runs[s].state != StepState::Running || self.priority.is_some_and(|p| p != s) {
                 continue;
             }
             if let Some(part) = self.settle(s, engine) {
@@ -471,9 +508,12 @@ impl Executor<'_> {
                 if engine.plan_check(&joined).is_ok() {
                     plan = joined;
                     acting.push(s);
+                } else {
+                    self.held_back(s);
                 }
             }
         }
+        self.hold_others(engine);
         self.evict(engine);
         plan.avoid = self.avoid(engine);
         let report = engine.step_planned(&plan)?;
@@ -502,21 +542,38 @@ impl Executor<'_> {
                 continue;
             }
             let module = match step.module {
-                Some(kind) => match (0..self.held.len()).find(|&m| self.module_kinds[m] == kind && self.held[m].is_none()) {
-                    Some(m) => Some(m),
-                    None => continue,
-                },
+                Some(kind) => {
+                    match (0..self.held.len()).find(|&m| self.module_kinds[m] == kind && self.held[m].is_none()) {
+                        Some(m) => Some(m),
+                        None => continue,
+                    }
+                }
                 None => None,
             };
+            let reservoir = step
+                .reservoirs
+                .iter()
+                .copied()
+                .find(|&r| self.held_reservoirs[r].is_none());
+            if reservoir.is_none() && !step.reservoirs.is_empty() {
+                continue;
+            }
             if let Some(m) = module {
                 self.held[m] = Some(s);
             }
+            if let Some(r) = reservoir {
+                self.held_reservoirs[r] = Some(s);
+            }
             let run = &mut self.runs[s];
             run.module = module;
+            run.reservoir = reservoir;
             run.stages = program(&step.op);
             run.state = StepState::Running;
             run.start = Some(self.cycle);
-            self.log.push(format!("cycle {}: step {} ({}) started", self.cycle, step.number, step.label));
+            self.log.push(format!(
+                "cycle {}: step {} ({}) started",
+                self.cycle, step.number, step.label
+            ));
         }
     }
 
@@ -528,7 +585,7 @@ impl Executor<'_> {
         if !matches!(step.op, Op::Dispense { .. }) {
             return true;
         }
-        let Some(consumer) = step.outputs.first().and_then(|&d| self.plan.droplets[d].ended_by.or_else(|| self.next_user(d))) else {
+        let Some(consumer) = step.outputs.first().and_then(|&d| self.next_user(d)) else {
             return true;
         };
         self.plan.steps[consumer].deps.iter().all(|&d| {
@@ -555,6 +612,9 @@ impl Executor<'_> {
                 Want::Next => {
                     self.runs[s].stages.pop_front();
                     self.runs[s].waited = 0;
+                    if self.priority == Some(s) {
+                        self.priority = None;
+                    }
                 }
                 Want::Again => {}
                 Want::Fail(why) => {
@@ -564,6 +624,73 @@ impl Executor<'_> {
             }
         }
         None
+    }
+
+    /// A step stuck for eight stall periods takes priority (when none has it).
+    fn escalate(&mut self, s: usize) {
+        if self.priority.is_none() && self.runs[s].waited == 8 * self.stall_cycles {
+            let step = &self.plan.steps[s];
+            self.log.push(format!(
+                "cycle {}: step {} ({}) stuck: it goes first, the others wait",
+                self.cycle,
+                step.number,
+                step.op.name()
+            ));
+            self.priority = Some(s);
+        }
+    }
+
+    /// Under a priority step, the other steps' routes are called off (their droplets wait idle
+    /// where they are, and may be moved out of the way).
+    fn hold_others(&mut self, engine: &mut Engine) {
+        let Some(p) = self.priority else { return };
+        let others: Vec<usize> = (0..self.runs.len())
+            .filter(|&t| t != p && self.runs[t].state == StepState::Running)
+            .collect();
+        for t in others {
+            if let Some(Stage::Goto { who, dest: Some(_), .. }) = self.runs[t].stages.front().cloned() {
+                if let Some(id) = self.id_of(t, who) {
+                    engine.cancel(id);
+                }
+                if let Some(Stage::Goto { dest, backoff, .. }) = self.runs[t].stages.front_mut() {
+                    *dest = None;
+                    *backoff = 0;
+                }
+            }
+        }
+    }
+
+    /// Step `s`'s actuation was held back this cycle (another droplet too close): after a while
+    /// droplets in its way are moved; after long the step fails.
+    fn held_back(&mut self, s: usize) {
+        let k = self.stall_cycles;
+        let run = &mut self.runs[s];
+        run.waited += 1;
+        if run.waited % (2 * k) == 0 {
+            self.pending_eviction = Some(s);
+        }
+        self.escalate(s);
+        // A droplet working in place (mixing, holding, dwelling) that is held back steps aside
+        // to a parking spot for a while and comes back: it may be what blocks the blocker.
+        let in_place = matches!(
+            self.runs[s].stages.front(),
+            Some(Stage::Shuttle { .. } | Stage::Hold { .. } | Stage::Dwell { .. })
+        );
+        if in_place && self.runs[s].waited % (3 * k) == 0 {
+            let step = &self.plan.steps[s];
+            self.log.push(format!(
+                "cycle {}: step {} ({}) steps aside to let others pass",
+                self.cycle,
+                step.number,
+                step.op.name()
+            ));
+            self.detour(s, Who::In(0), Target::Park);
+        }
+        let run = &mut self.runs[s];
+        if run.waited > 60 * k {
+            let why = format!("held back by other droplets for {} cycles", run.waited);
+            self.fail(s, why);
+        }
     }
 
     fn fail(&mut self, s: usize, why: String) {
@@ -597,6 +724,11 @@ impl Executor<'_> {
     /// Electrodes routing avoids: every droplet not being routed, with its neighbourhood, and
     /// the modules whose step is working in them.
     fn avoid(&self, engine: &Engine) -> Vec<bool> {
+        self.avoid_except(engine, None)
+    }
+
+    /// [`Executor::avoid`] without droplet `except`'s own neighbourhood (to plan its route).
+    fn avoid_except(&self, engine: &Engine, except: Option<DropletId>) -> Vec<bool> {
         let grid = self.sites.grid();
         let mut mask = vec![false; grid.len()];
         let mut mark = |c: Coord| {
@@ -604,14 +736,12 @@ impl Executor<'_> {
                 mask[grid.index(c)] = true;
             }
         };
-        for d in engine.droplets().iter().filter(|d| d.dest.is_none()) {
-            for dr in 0..3 {
-                for dc in 0..3 {
-                    if let (Some(r), Some(c)) = ((d.pos.row + dr).checked_sub(1), (d.pos.col + dc).checked_sub(1)) {
-                        mark(Coord::new(r, c));
-                    }
-                }
-            }
+        for d in engine
+            .droplets()
+            .iter()
+            .filter(|d| d.dest.is_none() && Some(d.id) != except)
+        {
+            around(d.pos).for_each(&mut mark);
         }
         for (m, h) in self.held.iter().enumerate() {
             let working = h.is_some_and(|s| !matches!(self.runs[s].stages.front(), Some(Stage::Goto { .. }) | None));
@@ -643,8 +773,12 @@ impl Executor<'_> {
                     _ => {}
                 }
             }
-            if !matches!(e, Event::MoveFailed { .. } | Event::Arrived { .. } | Event::Appeared { .. }) {
-                self.log.push(format!("cycle {}: {}", self.cycle, crate::engine::worker::describe(&e)));
+            if !matches!(
+                e,
+                Event::MoveFailed { .. } | Event::Arrived { .. } | Event::Appeared { .. }
+            ) {
+                self.log
+                    .push(format!("cycle {}: {}", self.cycle, crate::engine::worker::describe(&e)));
             }
         }
     }
@@ -669,8 +803,14 @@ impl Executor<'_> {
                 if let Some(m) = run.module {
                     self.held[m] = None;
                 }
+                if let Some(r) = run.reservoir {
+                    self.held_reservoirs[r] = None;
+                }
                 let step = &self.plan.steps[s];
-                self.log.push(format!("cycle {}: step {} ({}) done", self.cycle, step.number, step.label));
+                self.log.push(format!(
+                    "cycle {}: step {} ({}) done",
+                    self.cycle, step.number, step.label
+                ));
             }
         }
     }
@@ -680,43 +820,133 @@ impl Executor<'_> {
     /// Clears finished evictions, and when a step has waited long for room, sends the idle
     /// droplet no running step owns that lies nearest its site to a parking spot.
     fn evict(&mut self, engine: &mut Engine) {
-        self.evictions
-            .retain(|&(id, spot)| engine.droplets().iter().any(|d| d.id == id && d.pos != spot && d.dest == Some(spot)));
+        self.evictions.retain(|&(id, spot)| {
+            engine
+                .droplets()
+                .iter()
+                .any(|d| d.id == id && d.pos != spot && d.dest == Some(spot))
+        });
         let Some(s) = self.pending_eviction.take() else {
             return;
         };
         let near = self.wanted_area(s, engine);
         let seen = seen(engine);
-        let idle = engine
+        let path = self.way_through(s, engine);
+        // Idle droplets no step is working with, and those of later steps that are waiting for
+        // a way themselves (priority goes to the earlier step).
+        let idle: Vec<&crate::engine::TrackedDroplet> = engine
             .droplets()
             .iter()
-            .filter(|d| d.dest.is_none() && self.owner(d.id).is_none() && self.ids.contains(&Some(d.id)))
-            .min_by_key(|d| (near.iter().map(|c| c.chebyshev(d.pos)).min().unwrap_or(0), d.id));
-        let Some(d) = idle.cloned() else { return };
+            .filter(|d| d.dest.is_none() && self.ids.contains(&Some(d.id)) && self.yields_to(d.id, s))
+            .collect();
+        // The idle droplet in the way of the waiting droplet's way there, else the nearest.
+        let on_path = |d: &crate::engine::TrackedDroplet| path.iter().position(|c| c.chebyshev(d.pos) <= 1);
+        let blocker = idle
+            .iter()
+            .filter_map(|d| on_path(d).map(|k| (k, d.id, *d)))
+            .min_by_key(|(k, id, _)| (*k, *id));
+        let nearest = || {
+            idle.iter()
+                .min_by_key(|d| (near.iter().map(|c| c.chebyshev(d.pos)).min().unwrap_or(0), d.id))
+                .copied()
+        };
+        let Some(d) = blocker.map(|b| b.2).or_else(nearest).cloned() else {
+            return;
+        };
         let held = self.held_by_others(usize::MAX);
-        let spot = self.sites.park(d.id, d.pos, &seen, &held).filter(|spot| near.iter().all(|c| c.chebyshev(*spot) > 1));
+        let reach = self.sites.reach(d.pos, &self.avoid_except(engine, Some(d.id)));
+        let grid = self.sites.grid();
+        let rank = |c: Coord| Some(reach[grid.index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE);
+        let mut clear: Vec<Coord> = near.iter().chain(&path).flat_map(|&c| around(c)).collect();
+        clear.push(d.pos);
+        let spot = self.sites.park_away(d.id, &rank, &seen, &held, &clear).or_else(|| {
+            let mut off_path = path.clone();
+            off_path.push(d.pos);
+            self.sites.park_away(d.id, &rank, &seen, &held, &off_path)
+        });
         if let Some(spot) = spot.filter(|&p| p != d.pos) {
             if engine.route(d.id, spot).is_ok() {
+                if let Some(t) = self.owner(d.id) {
+                    if let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut() {
+                        *backoff = 4 * self.stall_cycles;
+                    }
+                }
                 self.evicted_routes += 1;
                 self.evictions.push((d.id, spot));
                 let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
                 let step = self.plan.steps[s].number;
-                self.log.push(format!("cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}", self.cycle, d.pos));
+                self.log.push(format!(
+                    "cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}",
+                    self.cycle, d.pos
+                ));
             }
         }
     }
 
-    /// The cells step `s` is waiting to use: its module, its reservoirs' ports, or its droplets.
-    fn wanted_area(&self, s: usize, engine: &Engine) -> Vec<Coord> {
-        if let Some(m) = self.runs[s].module {
-            return self.sites.modules()[m].cells().collect();
+    /// Whether droplet `id` may be moved out of step `s`'s way: no step works with it, or a later
+    /// step owns it and is itself waiting for a route.
+    fn yields_to(&self, id: DropletId, s: usize) -> bool {
+        match self.owner(id) {
+            None => true,
+            Some(t) if self.priority == Some(s) => t != s,
+            Some(t) => t > s && matches!(self.runs[t].stages.front(), Some(Stage::Goto { dest: None, .. })),
         }
-        let ports: Vec<Coord> = self.plan.steps[s].reservoirs.iter().filter_map(|&r| engine.profile().port(r)).collect();
-        if !ports.is_empty() {
-            return ports;
-        }
-        [Who::In(0), Who::In(1)].into_iter().filter_map(|w| self.pos_of(s, w, engine)).collect()
     }
+
+    /// The shortest way, around the fixed obstacles only, from step `s`'s moving droplet to
+    /// where it wants to go (a port or its module), if it has one.
+    fn way_through(&self, s: usize, engine: &Engine) -> Vec<Coord> {
+        let Some(Stage::Goto { who, target, .. }) = self.runs[s].stages.front() else {
+            return Vec::new();
+        };
+        let Some(from) = self.pos_of(s, *who, engine) else {
+            return Vec::new();
+        };
+        let goal = match target {
+            Target::Port => self.runs[s].reservoir.and_then(|r| engine.profile().port(r)),
+            Target::Module => self.runs[s].module.map(|m| self.sites.modules()[m].origin),
+            Target::Approach => [Who::In(0), Who::In(1)]
+                .into_iter()
+                .filter(|w| w != who)
+                .find_map(|w| self.pos_of(s, w, engine)),
+            _ => None,
+        };
+        let no_avoid = vec![false; self.sites.grid().len()];
+        let reach = self.sites.reach(from, &no_avoid);
+        let Some(goal) = goal.filter(|g| reach[self.sites.grid().index(*g)] != crate::chip::paths::UNREACHABLE) else {
+            return Vec::new();
+        };
+        let mask: Vec<bool> = (0..self.sites.grid().len())
+            .map(|i| !self.sites.usable(self.sites.grid().coord(i)))
+            .collect();
+        crate::chip::paths::shortest_path(self.sites.grid(), &mask, from, goal).unwrap_or_default()
+    }
+
+    /// The cells step `s` is waiting to use or get out of: where its moving droplet is, its
+    /// module, or its reservoirs' ports.
+    fn wanted_area(&self, s: usize, engine: &Engine) -> Vec<Coord> {
+        let mut area: Vec<Coord> = match self.runs[s].stages.front() {
+            Some(Stage::Goto { who, .. }) => self.pos_of(s, *who, engine).into_iter().collect(),
+            _ => {
+                let port = self.runs[s].reservoir.and_then(|r| engine.profile().port(r));
+                let own = [Who::In(0), Who::In(1), Who::Supernatant]
+                    .into_iter()
+                    .filter_map(|w| self.pos_of(s, w, engine));
+                port.into_iter().chain(own).collect()
+            }
+        };
+        if let Some(m) = self.runs[s].module {
+            area.extend(self.sites.modules()[m].cells());
+        }
+        area
+    }
+}
+
+/// `c` and its eight neighbours (those on the array's near side of zero are left out).
+fn around(c: Coord) -> impl Iterator<Item = Coord> {
+    (0..3).flat_map(move |dr| {
+        (0..3).filter_map(move |dc| Some(Coord::new((c.row + dr).checked_sub(1)?, (c.col + dc).checked_sub(1)?)))
+    })
 }
 
 /// Two plan parts as one.
@@ -750,7 +980,17 @@ impl Executor<'_> {
                 dest,
                 backoff,
                 age,
-            } => self.goto(s, Goto { who, target, dest, backoff, age }, engine),
+            } => self.goto(
+                s,
+                Goto {
+                    who,
+                    target,
+                    dest,
+                    backoff,
+                    age,
+                },
+                engine,
+            ),
             Stage::Dispense => self.want_dispense(s, engine),
             Stage::Merge => self.want_merge(s, engine),
             Stage::Shuttle { left, cursor } => self.want_shuttle(s, left, cursor, engine),
@@ -761,7 +1001,13 @@ impl Executor<'_> {
                 if left == 0 {
                     return Want::Next;
                 }
-                self.set_front(s, Stage::Hold { left: left - 1, energised });
+                self.set_front(
+                    s,
+                    Stage::Hold {
+                        left: left - 1,
+                        energised,
+                    },
+                );
                 match energised {
                     true => Want::Actuate(part(vec![pos], Vec::new(), Allowance::default())),
                     false => Want::Nothing,
@@ -832,7 +1078,20 @@ impl Executor<'_> {
                 return Want::Fail(format!("could not reach {dest} after {MAX_RETRIES} tries"));
             }
             let step = &self.plan.steps[s];
-            self.log.push(format!("cycle {}: step {} ({}): no way to {dest} yet, backing off", self.cycle, step.number, step.op.name()));
+            self.log.push(format!(
+                "cycle {}: step {} ({}): no way to {dest} yet, backing off",
+                self.cycle,
+                step.number,
+                step.op.name()
+            ));
+            self.pending_eviction = Some(s);
+            if self.runs[s].retries >= 3 && self.priority.is_none() {
+                self.log.push(format!(
+                    "cycle {}: step {} stuck: it goes first, the others wait",
+                    self.cycle, self.plan.steps[s].number
+                ));
+                self.priority = Some(s);
+            }
             self.set_front(s, g.stage(None, self.stall_cycles + (s as u64 % 3), 0));
             return Want::Nothing;
         }
@@ -861,6 +1120,7 @@ impl Executor<'_> {
     /// No site this cycle: wait, say so every few stall periods, and give up after long.
     fn no_site(&mut self, s: usize, target: Target) -> Want {
         let k = self.stall_cycles;
+        self.escalate(s);
         let run = &mut self.runs[s];
         run.waited += 1;
         if run.waited % (2 * k) == 0 {
@@ -871,7 +1131,10 @@ impl Executor<'_> {
             let step = &self.plan.steps[s];
             self.log.push(format!(
                 "cycle {}: step {} ({}) waiting {} cycles for room ({target:?})",
-                self.cycle, step.number, step.op.name(), run.waited
+                self.cycle,
+                step.number,
+                step.op.name(),
+                run.waited
             ));
         }
         if run.waited > 60 * k {
@@ -882,46 +1145,83 @@ impl Executor<'_> {
 
     /// The site for `target`, and which droplet goes there (a merge may send the other input
     /// when the first has no way in).
-    fn choose(&self, s: usize, who: Who, target: Target, d: &crate::engine::TrackedDroplet, engine: &Engine) -> (Who, Option<Coord>) {
+    fn choose(
+        &self,
+        s: usize,
+        who: Who,
+        target: Target,
+        d: &crate::engine::TrackedDroplet,
+        engine: &Engine,
+    ) -> (Who, Option<Coord>) {
         let seen = seen(engine);
         let held = self.held_by_others(s);
-        let me = Seen { id: d.id, pos: d.pos, dest: None };
+        let me = Seen {
+            id: d.id,
+            pos: d.pos,
+            dest: None,
+        };
+        let reach = self.sites.reach(d.pos, &self.avoid_except(engine, Some(d.id)));
+        let grid = self.sites.grid();
+        let health = engine.health();
+        // Sites on electrodes the estimate doubts come last (a droplet leaves its site later).
+        let doubt = |c: Coord| if health.mean(grid.index(c)) < 0.9 { 1000 } else { 0 };
+        let rank = |c: Coord| {
+            Some(reach[grid.index(c)])
+                .filter(|r| *r != crate::chip::paths::UNREACHABLE)
+                .map(|r| r + doubt(c))
+        };
         let site = match target {
-            Target::Park => self.sites.park(d.id, d.pos, &seen, &held),
-            Target::Module => self.module_site(s, me, &seen, &held),
+            Target::Park => self.sites.park(d.id, &rank, &seen, &held),
+            Target::Module => self.module_site(s, me, &rank, &seen, &held),
             Target::Port => {
-                let port = engine.profile().port(self.plan.steps[s].reservoirs[0]);
-                port.filter(|&p| self.sites.free_for(p, &[d.id], &seen, &held))
+                let port = self.runs[s].reservoir.and_then(|r| engine.profile().port(r));
+                port.filter(|&p| self.sites.free_for(p, &[d.id], &seen, &held) && rank(p).is_some())
             }
-            Target::SplitSite => self.split_site(s, me, &seen, &held),
+            Target::SplitSite => self.split_site(s, me, &rank, &seen, &held),
             Target::Approach => {
                 let other = if who == Who::In(0) { Who::In(1) } else { Who::In(0) };
-                let anchor = self.id_of(s, other).and_then(|id| seen.iter().find(|x| x.id == id).copied());
+                let anchor = self
+                    .id_of(s, other)
+                    .and_then(|id| seen.iter().find(|x| x.id == id).copied());
                 let Some(anchor) = anchor else { return (who, None) };
-                if let Some((wait, _)) = self.sites.approach(me, anchor, &seen, &held) {
+                if let Some((wait, _)) = self.sites.approach(me, anchor, &rank, &doubt, &seen, &held) {
                     return (who, Some(wait));
                 }
-                let swapped = self.sites.approach(anchor, me, &seen, &held).map(|(w, _)| w);
+                let back = self
+                    .sites
+                    .reach(anchor.pos, &self.avoid_except(engine, Some(anchor.id)));
+                let rank_back = |c: Coord| Some(back[grid.index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE);
+                let swapped = self
+                    .sites
+                    .approach(anchor, me, &rank_back, &doubt, &seen, &held)
+                    .map(|(w, _)| w);
                 return (other, swapped);
             }
         };
         (who, site)
     }
 
-    fn module_site(&self, s: usize, me: Seen, seen: &[Seen], held: &[Rect]) -> Option<Coord> {
+    fn module_site(&self, s: usize, me: Seen, rank: Rank, seen: &[Seen], held: &[Rect]) -> Option<Coord> {
         let m = self.runs[s].module?;
         let rect = self.sites.modules()[m];
-        let lp = if self.module_kinds[m] == ModuleKind::Mixer { mixer_loop(rect) } else { rect.cells().collect() };
-        self.sites.in_module(rect, me.id, me.pos, seen, held, |c| lp.contains(&c))
+        let lp = if self.module_kinds[m] == ModuleKind::Mixer {
+            mixer_loop(rect)
+        } else {
+            rect.cells().collect()
+        };
+        self.sites.in_module(rect, me.id, rank, seen, held, |c| lp.contains(&c))
     }
 
-    fn split_site(&self, s: usize, me: Seen, seen: &[Seen], held: &[Rect]) -> Option<Coord> {
+    fn split_site(&self, s: usize, me: Seen, rank: Rank, seen: &[Seen], held: &[Rect]) -> Option<Coord> {
         match self.runs[s].module {
             Some(m) => {
                 let rect = self.sites.modules()[m];
-                self.sites.split_site(me.id, me.pos, rect.cells(), seen, held)
+                self.sites.split_site(me.id, rank, rect.cells(), seen, held)
             }
-            None => self.sites.split_site(me.id, me.pos, self.sites.all_cells().filter(|&c| self.sites.off_modules(c)), seen, held),
+            None => {
+                let cells = self.sites.all_cells().filter(|&c| self.sites.off_modules(c));
+                self.sites.split_site(me.id, rank, cells, seen, held)
+            }
         }
     }
 }
@@ -936,8 +1236,10 @@ impl Executor<'_> {
         let seen = seen(engine);
         let held = self.held_by_others(s);
         let profile = engine.profile();
-        let free = self.plan.steps[s].reservoirs.iter().copied().find(|&r| {
-            profile.port(r).is_some_and(|p| self.sites.free_for(p, &[], &seen, &held))
+        let free = self.runs[s].reservoir.filter(|&r| {
+            profile
+                .port(r)
+                .is_some_and(|p| self.sites.free_for(p, &[], &seen, &held))
         });
         match free.and_then(|r| profile.port(r).map(|p| (r, p))) {
             Some((r, port)) => Want::Actuate(part(vec![port], vec![r], Allowance::default())),
@@ -981,7 +1283,13 @@ impl Executor<'_> {
                 None => return self.detour(s, Who::In(0), Target::Module),
             },
         };
-        self.set_front(s, Stage::Shuttle { left, cursor: Some(cur) });
+        self.set_front(
+            s,
+            Stage::Shuttle {
+                left,
+                cursor: Some(cur),
+            },
+        );
         Want::Actuate(part(vec![lp[(cur + 1) % n]], Vec::new(), Allowance::default()))
     }
 
@@ -989,6 +1297,12 @@ impl Executor<'_> {
         let Some(pos) = self.pos_of(s, Who::In(0), engine) else {
             return Want::Fail(self.lost(s, Who::In(0)));
         };
+        let on_module = self.runs[s]
+            .module
+            .is_none_or(|m| self.sites.modules()[m].contains(pos));
+        if !on_module {
+            return self.detour(s, Who::In(0), Target::Module);
+        }
         if left > 0 {
             self.set_front(s, Stage::Dwell { left: left - 1 });
             return Want::Nothing;
@@ -1009,11 +1323,21 @@ impl Executor<'_> {
         };
         let signal = self.noise.as_mut().map(|rng| {
             let share = measure.as_ref().map_or(1.0, |m| {
-                shares.iter().filter(|(k, _)| k.eq_ignore_ascii_case(m)).map(|(_, v)| *v).sum()
+                shares
+                    .iter()
+                    .filter(|(k, _)| k.eq_ignore_ascii_case(m))
+                    .map(|(_, v)| *v)
+                    .sum()
             });
             (share + (rng.random::<f64>() - 0.5) * 0.02).clamp(0.0, 1.0)
         });
-        self.log.push(format!("cycle {}: step {} read {}: {}", self.cycle, step.number, spec.name, spec.mix_label()));
+        self.log.push(format!(
+            "cycle {}: step {} read {}: {}",
+            self.cycle,
+            step.number,
+            spec.name,
+            spec.mix_label()
+        ));
         self.readings.push(Reading {
             step: step.number,
             droplet: spec.name.clone(),
@@ -1030,7 +1354,9 @@ impl Executor<'_> {
         let Some(pos) = self.pos_of(s, Who::In(0), engine) else {
             return Want::Fail(self.lost(s, Who::In(0)));
         };
-        let in_magnet = self.runs[s].module.is_none_or(|m| self.sites.modules()[m].contains(pos));
+        let in_magnet = self.runs[s]
+            .module
+            .is_none_or(|m| self.sites.modules()[m].contains(pos));
         let axis = self.sites.split_axis(id, pos, &seen(engine), &self.held_by_others(s));
         match axis.filter(|_| in_magnet) {
             Some((x, y)) => {
@@ -1048,7 +1374,9 @@ impl Executor<'_> {
         let Some(pos) = self.pos_of(s, who, engine) else {
             return Want::Fail(self.lost(s, who));
         };
-        let r = self.plan.steps[s].reservoirs[0];
+        let Some(r) = self.runs[s].reservoir else {
+            return Want::Fail("no reservoir held".into());
+        };
         if engine.profile().port(r) != Some(pos) {
             return self.detour(s, who, Target::Port);
         }
@@ -1069,7 +1397,11 @@ impl Executor<'_> {
         let step = &self.plan.steps[s];
         let done = match stage {
             Stage::Dispense => {
-                let ports: Vec<Coord> = step.reservoirs.iter().filter_map(|&r| engine.profile().port(r)).collect();
+                let ports: Vec<Coord> = self.runs[s]
+                    .reservoir
+                    .and_then(|r| engine.profile().port(r))
+                    .into_iter()
+                    .collect();
                 let new = report
                     .appeared
                     .iter()
@@ -1078,9 +1410,10 @@ impl Executor<'_> {
             }
             Stage::Merge => {
                 let (a, b) = (self.id_of(s, Who::In(0)), self.id_of(s, Who::In(1)));
-                let hit = report.merged.iter().find(|(k, g)| {
-                    (Some(*k), Some(*g)) == (a, b) || (Some(*k), Some(*g)) == (b, a)
-                });
+                let hit = report
+                    .merged
+                    .iter()
+                    .find(|(k, g)| (Some(*k), Some(*g)) == (a, b) || (Some(*k), Some(*g)) == (b, a));
                 if let Some(&(kept, _)) = hit {
                     self.ids[step.inputs[0]] = None;
                     self.ids[step.inputs[1]] = None;
@@ -1112,6 +1445,9 @@ impl Executor<'_> {
         if done {
             self.runs[s].stages.pop_front();
             self.runs[s].waited = 0;
+            if self.priority == Some(s) {
+                self.priority = None;
+            }
         }
     }
 
@@ -1147,7 +1483,13 @@ impl Executor<'_> {
 
     /// The report of the run so far.
     pub fn report(&self, engine: &Engine) -> AssayReport {
-        let steps: Vec<StepReport> = self.plan.steps.iter().zip(&self.runs).map(|(p, r)| step_report(p, r, self.cycle)).collect();
+        let steps: Vec<StepReport> = self
+            .plan
+            .steps
+            .iter()
+            .zip(&self.runs)
+            .map(|(p, r)| step_report(p, r, self.cycle))
+            .collect();
         let droplets = self
             .ids
             .iter()

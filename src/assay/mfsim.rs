@@ -40,7 +40,10 @@ pub fn import(text: &str, file: &str, profile: &Profile) -> Result<String, Assay
         made: BTreeMap::new(),
         used: BTreeMap::new(),
     };
-    let _ = writeln!(w.out, "# Imported from {file} (MFSim assay graph) by dmfb assay import.");
+    let _ = writeln!(
+        w.out,
+        "# Imported from {file} (MFSim assay graph) by dmfb assay import."
+    );
     let _ = writeln!(w.out, "name = {}", quote(&dag.name));
     for id in order {
         w.node(&dag, &dag.nodes[&id])?;
@@ -63,8 +66,12 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
         if l.is_empty() {
             continue;
         }
-        let (head, rest) = l.split_once('(').ok_or_else(|| err(file, line, format!("'{l}' is not NODE (…) or EDGE (…)")))?;
-        let body = rest.strip_suffix(')').ok_or_else(|| err(file, line, "missing ')' at the end"))?;
+        let (head, rest) = l
+            .split_once('(')
+            .ok_or_else(|| err(file, line, format!("'{l}' is not NODE (…) or EDGE (…)")))?;
+        let body = rest
+            .strip_suffix(')')
+            .ok_or_else(|| err(file, line, "missing ')' at the end"))?;
         let args: Vec<String> = body.split(',').map(|a| a.trim().to_string()).collect();
         match head.trim().to_ascii_uppercase().as_str() {
             "DAGNAME" => dag.name = args.join(", "),
@@ -89,14 +96,18 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
     }
     for &(a, b) in &dag.edges {
         if !dag.nodes.contains_key(&a) || !dag.nodes.contains_key(&b) {
-            return Err(AssayError::file(file, format!("EDGE ({a}, {b}) names a node that is not declared")));
+            return Err(AssayError::file(
+                file,
+                format!("EDGE ({a}, {b}) names a node that is not declared"),
+            ));
         }
     }
     Ok(dag)
 }
 
 fn number(a: &str, line: usize, file: &str) -> Result<u64, AssayError> {
-    a.parse().map_err(|_| err(file, line, format!("'{a}' is not a node id")))
+    a.parse()
+        .map_err(|_| err(file, line, format!("'{a}' is not a node id")))
 }
 
 fn node(args: &[String], line: usize, file: &str) -> Result<Node, AssayError> {
@@ -131,7 +142,10 @@ fn topological(dag: &Dag, file: &str) -> Result<Vec<u64>, AssayError> {
     }
     if !indegree.is_empty() {
         let ids: Vec<String> = indegree.keys().map(u64::to_string).collect();
-        return Err(AssayError::file(file, format!("the graph has a cycle through nodes {}", ids.join(", "))));
+        return Err(AssayError::file(
+            file,
+            format!("the graph has a cycle through nodes {}", ids.join(", ")),
+        ));
     }
     Ok(order)
 }
@@ -162,7 +176,13 @@ impl Writer<'_> {
             let k = self.used.entry(a).or_default();
             let name = self.made.get(&a).and_then(|m| m.get(*k)).cloned();
             *k += 1;
-            names.push(name.ok_or_else(|| err(self.file, n.line, format!("node {a} has no droplet left for node {}", n.id)))?);
+            names.push(name.ok_or_else(|| {
+                err(
+                    self.file,
+                    n.line,
+                    format!("node {a} has no droplet left for node {}", n.id),
+                )
+            })?);
         }
         Ok(names)
     }
@@ -173,7 +193,11 @@ impl Writer<'_> {
             .parse()
             .map_err(|_| err(self.file, n.line, format!("{}: the time is not a number", n.kind)))?;
         if !secs.is_finite() || secs < 0.0 {
-            return Err(err(self.file, n.line, "the time must be a non-negative number of seconds"));
+            return Err(err(
+                self.file,
+                n.line,
+                "the time must be a non-negative number of seconds",
+            ));
         }
         let cycle_s = self.profile.drive.cycle_ms.max(1) as f64 / 1000.0;
         Ok(((secs / cycle_s).ceil() as u64).max(1))
@@ -188,7 +212,13 @@ impl Writer<'_> {
             "SPLIT" => self.split(n, inputs, &me)?,
             "HEAT" | "DETECT" | "STORAGE" | "STORE" => self.in_place(n, inputs)?,
             "OUTPUT" | "WASTE" => self.output(n, inputs)?,
-            other => return Err(err(self.file, n.line, format!("node type '{other}' is not one dmfb can run"))),
+            other => {
+                return Err(err(
+                    self.file,
+                    n.line,
+                    format!("node type '{other}' is not one dmfb can run"),
+                ));
+            }
         };
         self.made.insert(n.id, made);
         Ok(())
@@ -197,17 +227,38 @@ impl Writer<'_> {
     fn one(&self, n: &Node, inputs: Vec<String>) -> Result<String, AssayError> {
         match <[String; 1]>::try_from(inputs) {
             Ok([d]) => Ok(d),
-            Err(v) => Err(err(self.file, n.line, format!("{} node {} takes one droplet, it gets {}", n.kind, n.id, v.len()))),
+            Err(v) => Err(err(
+                self.file,
+                n.line,
+                format!("{} node {} takes one droplet, it gets {}", n.kind, n.id, v.len()),
+            )),
         }
     }
 
     fn dispense(&mut self, n: &Node, me: &str) -> Result<Vec<String>, AssayError> {
-        let fluid = n.args.first().ok_or_else(|| err(self.file, n.line, "DISPENSE needs its fluid"))?;
+        let fluid = n
+            .args
+            .first()
+            .ok_or_else(|| err(self.file, n.line, "DISPENSE needs its fluid"))?;
         let p = self.profile;
-        let known = (0..p.reservoirs.len()).any(|r| p.dispenses(r) && p.reservoirs[r].reagent.eq_ignore_ascii_case(fluid));
+        let known =
+            (0..p.reservoirs.len()).any(|r| p.dispenses(r) && p.reservoirs[r].reagent.eq_ignore_ascii_case(fluid));
         if !known {
-            let held: Vec<&str> = p.reservoirs.iter().filter(|r| r.kind == ReservoirKind::Source).map(|r| r.reagent.as_str()).collect();
-            return Err(err(self.file, n.line, format!("fluid '{fluid}' is in no reservoir of {} (it holds: {})", p.name, held.join(", "))));
+            let held: Vec<&str> = p
+                .reservoirs
+                .iter()
+                .filter(|r| r.kind == ReservoirKind::Source)
+                .map(|r| r.reagent.as_str())
+                .collect();
+            return Err(err(
+                self.file,
+                n.line,
+                format!(
+                    "fluid '{fluid}' is in no reservoir of {} (it holds: {})",
+                    p.name,
+                    held.join(", ")
+                ),
+            ));
         }
         self.step(&[("op", quote("dispense")), ("reagent", quote(fluid)), ("as", quote(me))]);
         Ok(vec![me.to_string()])
@@ -216,15 +267,25 @@ impl Writer<'_> {
     fn mix(&mut self, n: &Node, inputs: Vec<String>, me: &str) -> Result<Vec<String>, AssayError> {
         let cycles = self.cycles(n, n.args.get(1))?;
         let mut it = inputs.into_iter();
-        let mut acc = it.next().ok_or_else(|| err(self.file, n.line, "MIX has no droplet coming in"))?;
+        let mut acc = it
+            .next()
+            .ok_or_else(|| err(self.file, n.line, "MIX has no droplet coming in"))?;
         let rest: Vec<String> = it.collect();
         for (k, d) in rest.iter().enumerate() {
-            let name = if k + 1 == rest.len() { me.to_string() } else { format!("{me}_{}", k + 1) };
+            let name = if k + 1 == rest.len() {
+                me.to_string()
+            } else {
+                format!("{me}_{}", k + 1)
+            };
             let list = format!("[{}, {}]", quote(&acc), quote(d));
             self.step(&[("op", quote("merge")), ("droplets", list), ("as", quote(&name))]);
             acc = name;
         }
-        self.step(&[("op", quote("mix")), ("droplet", quote(&acc)), ("cycles", cycles.to_string())]);
+        self.step(&[
+            ("op", quote("mix")),
+            ("droplet", quote(&acc)),
+            ("cycles", cycles.to_string()),
+        ]);
         Ok(vec![acc])
     }
 
@@ -244,13 +305,26 @@ impl Writer<'_> {
         match n.kind.as_str() {
             "HEAT" => {
                 let cycles = self.cycles(n, n.args.first())?;
-                self.step(&[("op", quote("incubate")), ("droplet", quote(&d)), ("cycles", cycles.to_string()), ("heater", "true".into())]);
+                self.step(&[
+                    ("op", quote("incubate")),
+                    ("droplet", quote(&d)),
+                    ("cycles", cycles.to_string()),
+                    ("heater", "true".into()),
+                ]);
             }
             "DETECT" => {
                 let cycles = self.cycles(n, n.args.get(1))?;
-                self.step(&[("op", quote("detect")), ("droplet", quote(&d)), ("cycles", cycles.to_string())]);
+                self.step(&[
+                    ("op", quote("detect")),
+                    ("droplet", quote(&d)),
+                    ("cycles", cycles.to_string()),
+                ]);
             }
-            _ => self.step(&[("op", quote("incubate")), ("droplet", quote(&d)), ("cycles", "1".into())]),
+            _ => self.step(&[
+                ("op", quote("incubate")),
+                ("droplet", quote(&d)),
+                ("cycles", "1".into()),
+            ]),
         }
         Ok(vec![d])
     }
@@ -265,9 +339,19 @@ impl Writer<'_> {
             (true, None) => self.step(&[("op", quote("waste")), ("droplet", quote(&d))]),
             (_, Some(r)) => {
                 let id = &p.reservoirs[r].id;
-                self.step(&[("op", quote("output")), ("droplet", quote(&d)), ("reservoir", quote(id))]);
+                self.step(&[
+                    ("op", quote("output")),
+                    ("droplet", quote(&d)),
+                    ("reservoir", quote(id)),
+                ]);
             }
-            (false, None) => return Err(err(self.file, n.line, format!("output '{sink}': chip {} has no sink reservoir", p.name))),
+            (false, None) => {
+                return Err(err(
+                    self.file,
+                    n.line,
+                    format!("output '{sink}': chip {} has no sink reservoir", p.name),
+                ));
+            }
         }
         Ok(Vec::new())
     }

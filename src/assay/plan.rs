@@ -3,8 +3,8 @@
 //! the dependencies (a DAG in file order) fixed; whatever cannot work is an error here, before
 //! anything moves.
 
-use super::protocol::{MAX_STEP_CYCLES, Op, Protocol};
 use super::AssayError;
+use super::protocol::{MAX_STEP_CYCLES, Op, Protocol};
 use crate::profile::{ModuleKind, Profile, ReservoirKind};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -145,7 +145,11 @@ impl Checker<'_> {
     fn step(&mut self, i: usize) -> Result<PlannedStep, AssayError> {
         let step = &self.protocol.steps[i];
         let op = step.op.clone();
-        let key = if matches!(op, Op::Merge { .. }) { "droplets" } else { "droplet" };
+        let key = if matches!(op, Op::Merge { .. }) {
+            "droplets"
+        } else {
+            "droplet"
+        };
         let mut inputs = Vec::new();
         for name in op.inputs() {
             let d = self.live(i, key, name)?;
@@ -218,7 +222,11 @@ impl Checker<'_> {
             }
             Op::Incubate { cycles, heater, .. } => {
                 self.cycles(i, *cycles)?;
-                let module = if *heater { need(ModuleKind::Heater, "a heater module")? } else { None };
+                let module = if *heater {
+                    need(ModuleKind::Heater, "a heater module")?
+                } else {
+                    None
+                };
                 Ok((Vec::new(), module))
             }
             Op::Detect { cycles, measure, .. } => {
@@ -238,12 +246,14 @@ impl Checker<'_> {
                 Ok((vec![self.drain(i, "waste", waste.as_deref(), deps)?], module))
             }
             Op::Output { reservoir, .. } => Ok((vec![self.drain(i, "reservoir", Some(reservoir), deps)?], None)),
-            Op::Waste { reservoir, .. } => {
-                Ok((vec![self.drain(i, "reservoir", reservoir.as_deref(), deps)?], None))
-            }
+            Op::Waste { reservoir, .. } => Ok((vec![self.drain(i, "reservoir", reservoir.as_deref(), deps)?], None)),
             Op::Merge { droplets, .. } => {
                 if droplets.len() != 2 {
-                    return Err(self.fail(i, "droplets", format!("a merge takes two droplets, not {}", droplets.len())));
+                    return Err(self.fail(
+                        i,
+                        "droplets",
+                        format!("a merge takes two droplets, not {}", droplets.len()),
+                    ));
                 }
                 Ok((Vec::new(), None))
             }
@@ -252,7 +262,11 @@ impl Checker<'_> {
 
     fn cycles(&self, i: usize, cycles: u64) -> Result<(), AssayError> {
         if !(1..=MAX_STEP_CYCLES).contains(&cycles) {
-            return Err(self.fail(i, "cycles", format!("{cycles}: must be between 1 and {MAX_STEP_CYCLES}")));
+            return Err(self.fail(
+                i,
+                "cycles",
+                format!("{cycles}: must be between 1 and {MAX_STEP_CYCLES}"),
+            ));
         }
         Ok(())
     }
@@ -272,14 +286,29 @@ impl Checker<'_> {
 
     /// The source reservoirs a dispense may use: the one named, or every source holding the
     /// reagent, less those that have already taken waste.
-    fn sources(&mut self, i: usize, reagent: &Option<String>, reservoir: &Option<String>) -> Result<Vec<usize>, AssayError> {
+    fn sources(
+        &mut self,
+        i: usize,
+        reagent: &Option<String>,
+        reservoir: &Option<String>,
+    ) -> Result<Vec<usize>, AssayError> {
         let p = self.profile;
         let found: Vec<usize> = match (reagent, reservoir) {
             (Some(_), Some(_)) | (None, None) => {
-                return Err(self.fail(i, "reagent", "give either reagent = \"…\" or reservoir = \"…\", not both or neither"));
+                return Err(self.fail(
+                    i,
+                    "reagent",
+                    "give either reagent = \"…\" or reservoir = \"…\", not both or neither",
+                ));
             }
             (None, Some(id)) => {
-                let r = p.reservoir_index(id).ok_or_else(|| self.fail(i, "reservoir", format!("'{id}': no such reservoir (this chip has: {})", reservoir_ids(p))))?;
+                let r = p.reservoir_index(id).ok_or_else(|| {
+                    self.fail(
+                        i,
+                        "reservoir",
+                        format!("'{id}': no such reservoir (this chip has: {})", reservoir_ids(p)),
+                    )
+                })?;
                 if p.reservoirs[r].kind == ReservoirKind::Sink {
                     return Err(self.fail(i, "reservoir", format!("'{id}' is a sink: it has nothing to dispense")));
                 }
@@ -290,17 +319,29 @@ impl Checker<'_> {
                     .filter(|&r| p.dispenses(r) && p.reservoirs[r].reagent.eq_ignore_ascii_case(want))
                     .collect();
                 if all.is_empty() {
-                    return Err(self.fail(i, "reagent", format!("'{want}': no reservoir holds it (this chip holds: {})", reagents(p))));
+                    return Err(self.fail(
+                        i,
+                        "reagent",
+                        format!("'{want}': no reservoir holds it (this chip holds: {})", reagents(p)),
+                    ));
                 }
                 all
             }
         };
-        let usable: Vec<usize> = found.iter().copied().filter(|r| !self.drained_at.contains_key(r)).collect();
+        let usable: Vec<usize> = found
+            .iter()
+            .copied()
+            .filter(|r| !self.drained_at.contains_key(r))
+            .collect();
         if usable.is_empty() {
             let r = found[0];
             let at = self.drained_at[&r] + 1;
             let id = &p.reservoirs[r].id;
-            return Err(self.fail(i, "reservoir", format!("reservoir {id} took droplets in at step {at}; dispensing from it afterwards would carry them")));
+            return Err(self.fail(
+                i,
+                "reservoir",
+                format!("reservoir {id} took droplets in at step {at}; dispensing from it afterwards would carry them"),
+            ));
         }
         for &r in &usable {
             self.dispensed_by.entry(r).or_default().push(i);
@@ -314,10 +355,21 @@ impl Checker<'_> {
         let p = self.profile;
         let id = named.map(str::to_string).or_else(|| self.protocol.waste.clone());
         let r = match id {
-            Some(id) => p.reservoir_index(&id).ok_or_else(|| self.fail(i, key, format!("'{id}': no such reservoir (this chip has: {})", reservoir_ids(p))))?,
+            Some(id) => p.reservoir_index(&id).ok_or_else(|| {
+                self.fail(
+                    i,
+                    key,
+                    format!("'{id}': no such reservoir (this chip has: {})", reservoir_ids(p)),
+                )
+            })?,
             None => (0..p.reservoirs.len())
                 .find(|&r| p.reservoirs[r].kind == ReservoirKind::Sink)
-                .ok_or_else(|| self.missing(i, "a reservoir to take waste (set waste = \"ID\" at the top or add a sink reservoir)"))?,
+                .ok_or_else(|| {
+                    self.missing(
+                        i,
+                        "a reservoir to take waste (set waste = \"ID\" at the top or add a sink reservoir)",
+                    )
+                })?,
         };
         deps.extend(self.dispensed_by.get(&r).into_iter().flatten());
         self.drained_at.entry(r).or_insert(i);
@@ -325,7 +377,13 @@ impl Checker<'_> {
     }
 
     /// Makes the droplets step `i` creates, with their volumes and reagents.
-    fn make_outputs(&mut self, i: usize, op: &Op, inputs: &[usize], reservoirs: &[usize]) -> Result<Vec<usize>, AssayError> {
+    fn make_outputs(
+        &mut self,
+        i: usize,
+        op: &Op,
+        inputs: &[usize],
+        reservoirs: &[usize],
+    ) -> Result<Vec<usize>, AssayError> {
         let names = op.outputs();
         let key = if matches!(op, Op::Split { .. }) { "as" } else { "as" };
         if let Op::Split { names, .. } = op {
@@ -336,7 +394,11 @@ impl Checker<'_> {
         let (volume, reagents) = match op {
             Op::Dispense { .. } => {
                 let r = &self.profile.reservoirs[reservoirs[0]];
-                let reagent = if r.reagent.is_empty() { r.id.clone() } else { r.reagent.clone() };
+                let reagent = if r.reagent.is_empty() {
+                    r.id.clone()
+                } else {
+                    r.reagent.clone()
+                };
                 (1, BTreeMap::from([(reagent, 1.0)]))
             }
             Op::Merge { .. } => {
@@ -349,12 +411,19 @@ impl Checker<'_> {
             }
             Op::Split { .. } | Op::Wash { .. } => {
                 let d = &self.droplets[inputs[0]];
-                (d.volume / 2, d.reagents.iter().map(|(k, v)| (k.clone(), v / 2.0)).collect())
+                (
+                    d.volume / 2,
+                    d.reagents.iter().map(|(k, v)| (k.clone(), v / 2.0)).collect(),
+                )
             }
             _ => return Ok(Vec::new()),
         };
         if volume > MAX_VOLUME {
-            return Err(self.fail(i, key, format!("the droplet would hold {volume} units, at most {MAX_VOLUME}")));
+            return Err(self.fail(
+                i,
+                key,
+                format!("the droplet would hold {volume} units, at most {MAX_VOLUME}"),
+            ));
         }
         let mut made = Vec::new();
         for name in names {
@@ -374,10 +443,18 @@ impl Checker<'_> {
 
     fn check_name(&self, i: usize, key: &str, name: &str) -> Result<(), AssayError> {
         if name.trim().is_empty() || name.chars().any(char::is_control) || name.chars().count() > 40 {
-            return Err(self.fail(i, key, format!("{name:?}: a droplet name is 1 to 40 printable characters")));
+            return Err(self.fail(
+                i,
+                key,
+                format!("{name:?}: a droplet name is 1 to 40 printable characters"),
+            ));
         }
         if let Some(d) = self.droplets.iter().find(|d| d.name == name) {
-            return Err(self.fail(i, key, format!("droplet name '{name}' is already used by step {}", d.made_by + 1)));
+            return Err(self.fail(
+                i,
+                key,
+                format!("droplet name '{name}' is already used by step {}", d.made_by + 1),
+            ));
         }
         Ok(())
     }
@@ -386,8 +463,15 @@ impl Checker<'_> {
 /// "dispense sample", "merge a + b", "mix c".
 fn default_label(op: &Op) -> String {
     match op {
-        Op::Dispense { reagent, reservoir, name } => {
-            format!("dispense {} as {name}", reagent.clone().or(reservoir.clone()).unwrap_or_default())
+        Op::Dispense {
+            reagent,
+            reservoir,
+            name,
+        } => {
+            format!(
+                "dispense {} as {name}",
+                reagent.clone().or(reservoir.clone()).unwrap_or_default()
+            )
         }
         Op::Merge { droplets, name } => format!("merge {} into {name}", droplets.join(" + ")),
         other => format!("{} {}", other.name(), other.inputs().join(", ")),

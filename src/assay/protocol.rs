@@ -203,7 +203,10 @@ impl Protocol {
                 reason: e.to_string(),
             })?;
         if bytes.len() as u64 > MAX_PROTOCOL_BYTES {
-            return Err(AssayError::file(&file, format!("larger than {MAX_PROTOCOL_BYTES} bytes: not a protocol")));
+            return Err(AssayError::file(
+                &file,
+                format!("larger than {MAX_PROTOCOL_BYTES} bytes: not a protocol"),
+            ));
         }
         let text = String::from_utf8(bytes).map_err(|e| AssayError::file(&file, format!("not UTF-8 text: {e}")))?;
         Self::from_toml(&text, &file)
@@ -213,10 +216,16 @@ impl Protocol {
     pub fn from_toml(text: &str, file: &str) -> Result<Protocol, AssayError> {
         let top: File = toml::from_str(text).map_err(|e| AssayError::file(file, short(&e.to_string())))?;
         if top.steps.is_empty() {
-            return Err(AssayError::file(file, "no [[steps]]: a protocol needs at least one step"));
+            return Err(AssayError::file(
+                file,
+                "no [[steps]]: a protocol needs at least one step",
+            ));
         }
         if top.steps.len() > MAX_STEPS {
-            return Err(AssayError::file(file, format!("{} steps, at most {MAX_STEPS}", top.steps.len())));
+            return Err(AssayError::file(
+                file,
+                format!("{} steps, at most {MAX_STEPS}", top.steps.len()),
+            ));
         }
         let steps = top
             .steps
@@ -250,17 +259,28 @@ fn parse_step(mut t: toml::Table, file: &str, n: usize) -> Result<Step, AssayErr
         Some(v) => return Err(fail("label", format!("must be text, not {}", v.type_str()))),
     };
     if !t.contains_key("op") {
-        return Err(fail("op", "missing: say what the step does (dispense, merge, mix, split, wash, incubate, detect, output, waste)".into()));
+        return Err(fail(
+            "op",
+            "missing: say what the step does (dispense, merge, mix, split, wash, incubate, detect, output, waste)"
+                .into(),
+        ));
     }
     for (key, value) in &t {
         let want = expected_type(&op_name, key);
         if value.type_str() != want && !(want == "any") {
-            return Err(fail(key, format!("must be {}, not {}", article(want), value.type_str())));
+            return Err(fail(
+                key,
+                format!("must be {}, not {}", article(want), value.type_str()),
+            ));
         }
     }
     let op = Op::deserialize(toml::Value::Table(t)).map_err(|e| {
         let msg = short(&e.to_string());
-        let key = if msg.contains("unknown variant") { "op".to_string() } else { key_of(&msg).unwrap_or("op").to_string() };
+        let key = if msg.contains("unknown variant") {
+            "op".to_string()
+        } else {
+            key_of(&msg).unwrap_or("op").to_string()
+        };
         fail(&key, msg)
     })?;
     Ok(Step { label, op })

@@ -3,6 +3,9 @@
 //! spots, a merge's approach, a split's axis and a mixer's loop.
 
 use crate::chip::{Coord, Dir, DropletId, Grid, Rect, rules};
+
+/// How far a candidate site is for the droplet going there (None: it cannot get there now).
+pub type Rank<'a> = &'a dyn Fn(Coord) -> Option<u32>;
 use crate::profile::{ModuleKind, Profile};
 
 /// A droplet as the site finder sees it.
@@ -45,8 +48,18 @@ impl Sites {
             .filter(|&c| ports.iter().all(|p| p.chebyshev(c) > 1))
             .filter(|&c| storage.iter().any(|s| s.contains(c)) || modules.iter().all(|m| !m.contains(c)))
             .collect();
-        let edge = |c: Coord| c.row.min(c.col).min(grid.rows() - 1 - c.row).min(grid.cols() - 1 - c.col);
-        parks.sort_by_key(|&c| (!storage.iter().any(|s| s.contains(c)), edge(c), c));
+        let edge = |c: Coord| {
+            c.row
+                .min(c.col)
+                .min(grid.rows() - 1 - c.row)
+                .min(grid.cols() - 1 - c.col)
+        };
+        let by_module = |c: Coord| {
+            modules
+                .iter()
+                .any(|m| !storage.contains(m) && m.cells().any(|x| x.chebyshev(c) <= 1))
+        };
+        parks.sort_by_key(|&c| (!storage.iter().any(|s| s.contains(c)), by_module(c), edge(c), c));
         Self {
             grid,
             fixed,
@@ -71,20 +84,42 @@ impl Sites {
     /// usable, clear of every other droplet and destination, outside `held` modules.
     pub fn free_for(&self, c: Coord, me: &[DropletId], droplets: &[Seen], held: &[Rect]) -> bool {
         self.usable(c)
-            && droplets.iter().filter(|d| !me.contains(&d.id)).all(|d| {
-                rules::static_ok(c, d.pos) && d.dest.is_none_or(|g| rules::static_ok(c, g))
-            })
+            && droplets
+                .iter()
+                .filter(|d| !me.contains(&d.id))
+                .all(|d| rules::static_ok(c, d.pos) && d.dest.is_none_or(|g| rules::static_ok(c, g)))
             && held.iter().all(|m| !m.contains(c))
     }
 
     /// The nearest free parking spot for droplet `me` at `from` (not next to a port, off every
     /// module but storage), if any.
-    pub fn park(&self, me: DropletId, from: Coord, droplets: &[Seen], held: &[Rect]) -> Option<Coord> {
+    pub fn park(&self, me: DropletId, rank: Rank, droplets: &[Seen], held: &[Rect]) -> Option<Coord> {
+        self.park_away(me, rank, droplets, held, &[])
+    }
+
+    /// [`Sites::park`] away from `clear` (a spot more than one electrode from each), spots off
+    /// the modules' borders first, then the nearest.
+    pub fn park_away(
+        &self,
+        me: DropletId,
+        rank: Rank,
+        droplets: &[Seen],
+        held: &[Rect],
+        clear: &[Coord],
+    ) -> Option<Coord> {
+        let by_module = |c: Coord| {
+            self.modules
+                .iter()
+                .zip(&self.kinds)
+                .any(|(m, k)| *k != ModuleKind::Storage && m.cells().any(|x| x.chebyshev(c) <= 1))
+        };
         self.parks
             .iter()
             .copied()
-            .filter(|&c| self.free_for(c, &[me], droplets, held))
-            .min_by_key(|&c| (c.manhattan(from), c))
+            .filter(|&c| self.free_for(c, &[me], droplets, held) && clear.iter().all(|x| x.chebyshev(c) > 1))
+            .filter_map(|c| rank(c).map(|r| (by_module(c), self.ports.iter().any(|p| p.chebyshev(c) <= 2), r, c)))
+            .min()
+            .map(|(_, _, _, c)| c)
     }
 
     /// The nearest free cell of `module` for droplet `me` at `from` that `ok` accepts.
@@ -92,7 +127,7 @@ impl Sites {
         &self,
         module: Rect,
         me: DropletId,
-        from: Coord,
+        rank: Rank,
         droplets: &[Seen],
         held: &[Rect],
         ok: impl Fn(Coord) -> bool,
@@ -100,12 +135,17 @@ impl Sites {
         module
             .cells()
             .filter(|&c| self.free_for(c, &[me], droplets, held) && ok(c))
-            .min_by_key(|&c| (c.manhattan(from), c))
+            .filter_map(|c| rank(c).map(|r| (r, c)))
+            .min()
+            .map(|(_, c)| c)
     }
 
     /// Whether `c` lies outside every module but storage (where a droplet may be left idle).
     pub fn off_modules(&self, c: Coord) -> bool {
-        self.modules.iter().zip(&self.kinds).all(|(m, k)| *k == ModuleKind::Storage || !m.contains(c))
+        self.modules
+            .iter()
+            .zip(&self.kinds)
+            .all(|(m, k)| *k == ModuleKind::Storage || !m.contains(c))
     }
 
     /// Whether `c` is a reservoir port or next to one.
@@ -115,8 +155,16 @@ impl Sites {
 
     /// For a merge of `mover` into `anchor`: the cell two electrodes from the anchor in a
     /// straight line where the mover waits, and the electrode between them where they meet;
-    /// the one nearest the mover. Both must be usable and clear of every other droplet.
-    pub fn approach(&self, mover: Seen, anchor: Seen, droplets: &[Seen], held: &[Rect]) -> Option<(Coord, Coord)> {
+    /// the one nearest the mover, a meeting electrode in `doubt` counting against it. Both must be usable and clear of every other droplet.
+    pub fn approach(
+        &self,
+        mover: Seen,
+        anchor: Seen,
+        rank: Rank,
+        doubt: &dyn Fn(Coord) -> u32,
+        droplets: &[Seen],
+        held: &[Rect],
+    ) -> Option<(Coord, Coord)> {
         let pair = [mover.id, anchor.id];
         Dir::ALL
             .into_iter()
@@ -131,7 +179,9 @@ impl Sites {
                     && self.off_modules(mid)
                     && !self.ports.contains(&mid)
             })
-            .min_by_key(|&(wait, _)| (wait.manhattan(mover.pos), self.near_port(wait), wait))
+            .filter_map(|(wait, mid)| rank(wait).map(|r| (r + doubt(mid), self.near_port(wait), wait, mid)))
+            .min()
+            .map(|(_, _, wait, mid)| (wait, mid))
     }
 
     /// The two opposite neighbours of `c` to pull a droplet there apart onto, both usable and
@@ -148,14 +198,22 @@ impl Sites {
     pub fn split_site(
         &self,
         me: DropletId,
-        from: Coord,
+        rank: Rank,
         cells: impl Iterator<Item = Coord>,
         droplets: &[Seen],
         held: &[Rect],
     ) -> Option<Coord> {
         cells
             .filter(|&c| self.free_for(c, &[me], droplets, held) && self.split_axis(me, c, droplets, held).is_some())
-            .min_by_key(|&c| (c.manhattan(from), self.near_port(c), c))
+            .filter_map(|c| rank(c).map(|r| (r, self.near_port(c), c)))
+            .min()
+            .map(|(_, _, c)| c)
+    }
+
+    /// Steps from `from` to every cell around the fixed obstacles and `avoid`, as a rank.
+    pub fn reach(&self, from: Coord, avoid: &[bool]) -> Vec<u32> {
+        let mask: Vec<bool> = self.fixed.iter().zip(avoid).map(|(f, a)| *f || *a).collect();
+        crate::chip::paths::bfs_distances(&self.grid, &mask, from)
     }
 
     /// Every usable electrode, row-major.

@@ -100,10 +100,20 @@ fn check(a: CheckArgs) -> Result<(), CmdError> {
         println!("{}", to_json(&plan)?);
         return Ok(());
     }
-    println!("{}: {} steps, {} droplets, fits chip {}", plan.file, plan.steps.len(), plan.droplets.len(), plan.chip);
+    println!(
+        "{}: {} steps, {} droplets, fits chip {}",
+        plan.file,
+        plan.steps.len(),
+        plan.droplets.len(),
+        plan.chip
+    );
     for s in &plan.steps {
         let after: Vec<String> = s.deps.iter().map(|d| (d + 1).to_string()).collect();
-        let after = if after.is_empty() { String::new() } else { format!("  (after {})", after.join(", ")) };
+        let after = if after.is_empty() {
+            String::new()
+        } else {
+            format!("  (after {})", after.join(", "))
+        };
         println!("  {:>3}  {:<9} {}{after}", s.number, s.op.name(), s.label);
     }
     Ok(())
@@ -136,7 +146,9 @@ fn run_assay(a: RunArgs) -> Result<(), CmdError> {
     }
     print_reports(&reports, &a)?;
     match reports.iter().find(|r| !r.completed) {
-        Some(r) => Err(CmdError::AssayIncomplete(r.failure.clone().unwrap_or_else(|| "stopped".into()))),
+        Some(r) => Err(CmdError::AssayIncomplete(
+            r.failure.clone().unwrap_or_else(|| "stopped".into()),
+        )),
         None => Ok(()),
     }
 }
@@ -176,11 +188,12 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
     let (rows, cols) = (profile.grid.rows, profile.grid.cols);
     let router = a.router.build(a.models.for_router(a.router), rows, cols, true)?;
     let (mut engine, chip) = if a.camera {
-        backend::simulated_camera(profile.clone(), &spec, a.seed, router, Conditions::default())
-            .map_err(|e| CmdError::InFile {
+        backend::simulated_camera(profile.clone(), &spec, a.seed, router, Conditions::default()).map_err(|e| {
+            CmdError::InFile {
                 path: profile.source.clone(),
                 reason: e.to_string(),
-            })?
+            }
+        })?
     } else {
         backend::simulated(profile.clone(), &spec, a.seed, router)?
     };
@@ -196,7 +209,11 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
 
 fn print_reports(reports: &[AssayReport], a: &RunArgs) -> Result<(), CmdError> {
     if a.json.json {
-        let v = if reports.len() == 1 { serde_json::to_value(&reports[0])? } else { serde_json::to_value(reports)? };
+        let v = if reports.len() == 1 {
+            serde_json::to_value(&reports[0])?
+        } else {
+            serde_json::to_value(reports)?
+        };
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
@@ -239,7 +256,11 @@ pub fn render_report(r: &AssayReport) -> String {
         r.retries,
         r.stalls,
         r.refusals,
-        if r.completed { "completed".to_string() } else { format!("NOT completed ({})", r.failure.clone().unwrap_or_default()) }
+        if r.completed {
+            "completed".to_string()
+        } else {
+            format!("NOT completed ({})", r.failure.clone().unwrap_or_default())
+        }
     );
     if let Some(w) = &r.watch {
         out += &format!(
@@ -254,7 +275,13 @@ pub fn render_report(r: &AssayReport) -> String {
     for x in &r.readings {
         let signal = x.signal.map_or(String::new(), |s| format!(", signal {s:.3}"));
         let shares: Vec<String> = x.shares.iter().map(|(k, v)| format!("{k} {:.0}%", v * 100.0)).collect();
-        out += &format!("  reading (step {}): {} at {}: {}{signal}\n", x.step, x.droplet, x.at, shares.join(", "));
+        out += &format!(
+            "  reading (step {}): {} at {}: {}{signal}\n",
+            x.step,
+            x.droplet,
+            x.at,
+            shares.join(", ")
+        );
     }
     out
 }

@@ -614,7 +614,10 @@ impl Engine {
                 d.task_cycles += 1;
             }
             let from = before.iter().find(|(id, _)| *id == d.id).map(|b| b.1);
-            let pull = before.iter().position(|(id, _)| *id == d.id).and_then(|j| pulls.get(j).copied().flatten());
+            let pull = before
+                .iter()
+                .position(|(id, _)| *id == d.id)
+                .and_then(|j| pulls.get(j).copied().flatten());
             if let (Some(success), Some(toward), Some(from)) = (*outcome, pull, from) {
                 let i = match self.move_model {
                     MoveModel::Source => self.grid.index(from),

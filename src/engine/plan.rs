@@ -166,14 +166,18 @@ impl Engine {
         report: &mut CycleReport,
     ) {
         let at_before = |pos: Coord| before.iter().find(|(_, p)| *p == pos).map(|b| b.0);
-        let alive = |id: DropletId, droplets: &[super::TrackedDroplet]| droplets.iter().find(|d| d.id == id).map(|d| d.pos);
+        let alive =
+            |id: DropletId, droplets: &[super::TrackedDroplet]| droplets.iter().find(|d| d.id == id).map(|d| d.pos);
         let mut events = Vec::new();
         for &(id, at) in &m.lost {
-            let partner = allow.merges.iter().find_map(|&(a, b)| match (at_before(a), at_before(b)) {
-                (Some(x), Some(y)) if x == id => Some(y),
-                (Some(x), Some(y)) if y == id => Some(x),
-                _ => None,
-            });
+            let partner = allow
+                .merges
+                .iter()
+                .find_map(|&(a, b)| match (at_before(a), at_before(b)) {
+                    (Some(x), Some(y)) if x == id => Some(y),
+                    (Some(x), Some(y)) if y == id => Some(x),
+                    _ => None,
+                });
             let drained = allow.drains.iter().any(|&r| self.profile.port(r) == Some(at));
             match partner.and_then(|p| alive(p, &self.droplets).map(|pos| (p, pos))) {
                 Some((kept, pos)) => {

@@ -152,3 +152,98 @@ fn the_interlock_refuses_each_kind_of_bad_frame() {
     assert!(e.is_err());
     assert!(il.check(&Frame::of([Coord::new(1, 0)]), &drops, &blocked).is_ok());
 }
+
+/// A 7x7 chip with a reservoir on the left edge at (3,0).
+fn planned_chip() -> Profile {
+    let mut p = Profile::minimal(7, 7);
+    p.reservoirs.push(dmfb::profile::Reservoir {
+        id: "R".into(),
+        reagent: "sample".into(),
+        port: [3, 0],
+        relays: 1,
+        kind: Default::default(),
+    });
+    p
+}
+
+#[test]
+fn only_the_planned_merge_split_and_drain_pass() {
+    use dmfb::interlock::{Allowance, Refusal};
+    let p = planned_chip();
+    let lock = Interlock::new(&p);
+    let blocked = vec![false; 49];
+    let (a, b, c) = (Coord::new(1, 1), Coord::new(1, 3), Coord::new(5, 5));
+    let mid = Frame::of([Coord::new(1, 2)]);
+    // Unplanned, the shared pull onto (1,2) is refused; planned for (a, b) it passes.
+    assert!(matches!(
+        lock.check(&mid, &[a, b, c], &blocked),
+        Err(Refusal::SharedPull { .. })
+    ));
+    let merge = Allowance {
+        merges: vec![(b, a)],
+        ..Allowance::default()
+    };
+    assert!(lock.check_with(&mid, &[a, b, c], &blocked, &merge).is_ok());
+    // The allowance is for that pair only: a third droplet brought next to them is refused.
+    let near = [a, b, Coord::new(3, 2)];
+    assert!(lock.check_with(&mid, &near, &blocked, &merge).is_err());
+    // A split: two opposite pulls on c pass only when planned, and not as an L.
+    let apart = Frame::of([Coord::new(5, 4), Coord::new(5, 6)]);
+    assert!(matches!(
+        lock.check(&apart, &[c], &blocked),
+        Err(Refusal::TwoPulls { .. })
+    ));
+    let split = Allowance {
+        splits: vec![c],
+        ..Allowance::default()
+    };
+    assert!(lock.check_with(&apart, &[c], &blocked, &split).is_ok());
+    let l_shape = Frame::of([Coord::new(5, 4), Coord::new(4, 5)]);
+    assert!(lock.check_with(&l_shape, &[c], &blocked, &split).is_err());
+    // The split halves still keep the rules with another droplet.
+    assert!(
+        lock.check_with(&apart, &[c, Coord::new(3, 6)], &blocked, &split)
+            .is_err()
+    );
+    // A relay energised without its port while a droplet sits there would draw it in.
+    let port = Coord::new(3, 0);
+    let drain = Frame {
+        electrodes: Vec::new(),
+        reservoirs: vec![0],
+    };
+    assert!(matches!(
+        lock.check(&drain, &[port], &blocked),
+        Err(Refusal::UnplannedDrain { .. })
+    ));
+    let planned = Allowance {
+        drains: vec![0],
+        ..Allowance::default()
+    };
+    assert!(lock.check_with(&drain, &[port], &blocked, &planned).is_ok());
+}
+
+#[test]
+fn the_simulator_splits_merges_and_drains_as_planned() {
+    let p = planned_chip();
+    let mut sim = Simulator::new(&p, 1);
+    let (a, b) = (Coord::new(1, 1), Coord::new(1, 3));
+    sim.place(a).expect("a");
+    sim.place(b).expect("b");
+    let t = sim.apply(&Frame::of([Coord::new(1, 2)]));
+    assert_eq!(t.merged.len(), 1, "{t:?}");
+    assert_eq!(sim.droplets().len(), 1);
+    assert_eq!(sim.droplets()[0].pos, Coord::new(1, 2));
+    let t = sim.apply(&Frame::of([Coord::new(1, 1), Coord::new(1, 3)]));
+    assert_eq!(t.splits.len(), 1, "{t:?}");
+    let mut at: Vec<Coord> = sim.droplets().iter().map(|d| d.pos).collect();
+    at.sort();
+    assert_eq!(at, vec![Coord::new(1, 1), Coord::new(1, 3)]);
+    sim.clear_droplets();
+    sim.place(Coord::new(3, 0)).expect("on the port");
+    let t = sim.apply(&Frame {
+        electrodes: Vec::new(),
+        reservoirs: vec![0],
+    });
+    assert_eq!(t.drained.len(), 1);
+    assert!(sim.droplets().is_empty());
+}

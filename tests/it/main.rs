@@ -1,6 +1,7 @@
 //! The one integration-test binary (it links burn, tract and ratatui once): one module per area.
 
 mod architecture;
+mod assay;
 mod bench;
 mod common;
 mod golden;
