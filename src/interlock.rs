@@ -308,11 +308,10 @@ fn check_rules(droplets: &[Coord], next: &[Vec<Coord>], allow: &Allowance) -> Re
                 continue;
             }
             for &a in &next[i] {
-                if j > i {
-                    if let Some(&b) = next[j].iter().find(|b| !rules::static_ok(a, **b)) {
+                if j > i
+                    && let Some(&b) = next[j].iter().find(|b| !rules::static_ok(a, **b)) {
                         return Err(Refusal::Static { a, b });
                     }
-                }
                 if !rules::dynamic_ok(a, droplets[j]) {
                     return Err(Refusal::Dynamic {
                         next: a,

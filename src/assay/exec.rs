@@ -264,8 +264,8 @@ enum Want {
 }
 
 /// Runs a plan on an engine, one cycle at a time.
-pub struct Executor<'p> {
-    plan: &'p Plan,
+pub struct Executor {
+    plan: Plan,
     sites: Sites,
     module_kinds: Vec<ModuleKind>,
     runs: Vec<Run>,
@@ -289,6 +289,8 @@ pub struct Executor<'p> {
     /// A step stuck for long runs alone until its stage moves on (the others wait idle and
     /// any of their droplets may be moved out of its way).
     priority: Option<usize>,
+    /// Whether the end of the run has been told (once) in the log.
+    announced: bool,
 }
 
 /// Seen droplets of the engine.
@@ -353,10 +355,10 @@ fn program(op: &Op) -> VecDeque<Stage> {
     stages.into()
 }
 
-impl<'p> Executor<'p> {
+impl Executor {
     /// An executor for `plan` on `engine`'s chip; `sim_seed` gives simulated detector readings
     /// a seeded noise (None on a bench: readings carry the reagent shares only).
-    pub fn new(plan: &'p Plan, engine: &Engine, sim_seed: Option<u64>) -> Self {
+    pub fn new(plan: &Plan, engine: &Engine, sim_seed: Option<u64>) -> Self {
         let profile = engine.profile();
         let runs = plan
             .steps
@@ -378,7 +380,7 @@ impl<'p> Executor<'p> {
             })
             .collect();
         Self {
-            plan,
+            plan: plan.clone(),
             sites: Sites::new(profile),
             module_kinds: profile.modules.iter().map(|m| m.kind).collect(),
             runs,
@@ -399,6 +401,7 @@ impl<'p> Executor<'p> {
             evicted_routes: 0,
             pending_eviction: None,
             priority: None,
+            announced: false,
         }
     }
 
@@ -443,7 +446,7 @@ impl<'p> Executor<'p> {
 
     /// The plan being run.
     pub fn plan(&self) -> &Plan {
-        self.plan
+        &self.plan
     }
 
     /// Cycles run so far.
@@ -486,7 +489,7 @@ impl<'p> Executor<'p> {
     }
 }
 
-impl Executor<'_> {
+impl Executor {
     /// One cycle: starts the steps that are ready, collects what each running step's stage
     /// wants, runs the cycle on the engine, and moves the stages on.
     pub fn step(&mut self, engine: &mut Engine) -> Result<(), EngineError> {
@@ -603,9 +606,7 @@ impl Executor<'_> {
     /// stage wants energised this cycle, if anything.
     fn settle(&mut self, s: usize, engine: &mut Engine) -> Option<CyclePlan> {
         for _ in 0..8 {
-            let Some(stage) = self.runs[s].stages.front().cloned() else {
-                return None;
-            };
+            let stage = self.runs[s].stages.front().cloned()?;
             match self.want(s, stage, engine) {
                 Want::Nothing => return None,
                 Want::Actuate(p) => return Some(p),
@@ -666,7 +667,7 @@ impl Executor<'_> {
         let k = self.stall_cycles;
         let run = &mut self.runs[s];
         run.waited += 1;
-        if run.waited % (2 * k) == 0 {
+        if run.waited.is_multiple_of(2 * k) {
             self.pending_eviction = Some(s);
         }
         self.escalate(s);
@@ -676,7 +677,7 @@ impl Executor<'_> {
             self.runs[s].stages.front(),
             Some(Stage::Shuttle { .. } | Stage::Hold { .. } | Stage::Dwell { .. })
         );
-        if in_place && self.runs[s].waited % (3 * k) == 0 {
+        if in_place && self.runs[s].waited.is_multiple_of(3 * k) {
             let step = &self.plan.steps[s];
             self.log.push(format!(
                 "cycle {}: step {} ({}) steps aside to let others pass",
@@ -759,12 +760,11 @@ impl Executor<'_> {
                 Event::MoveFailed { id, .. } | Event::Stalled { id, .. } | Event::Abandoned { id, .. } => Some(*id),
                 _ => None,
             };
-            if let (Event::MoveFailed { at, .. }, Some(w)) = (&e, self.watch.as_mut()) {
-                if *at == w.at {
+            if let (Event::MoveFailed { at, .. }, Some(w)) = (&e, self.watch.as_mut())
+                && *at == w.at {
                     w.failures += 1;
                     w.first_failure_cycle.get_or_insert(self.cycle);
                 }
-            }
             if let Some(s) = id.and_then(|id| self.owner(id)) {
                 let run = &mut self.runs[s];
                 match e {
@@ -816,7 +816,7 @@ impl Executor<'_> {
     }
 }
 
-impl Executor<'_> {
+impl Executor {
     /// Clears finished evictions, and when a step has waited long for room, sends the idle
     /// droplet no running step owns that lies nearest its site to a parking spot.
     fn evict(&mut self, engine: &mut Engine) {
@@ -864,13 +864,12 @@ impl Executor<'_> {
             off_path.push(d.pos);
             self.sites.park_away(d.id, &rank, &seen, &held, &off_path)
         });
-        if let Some(spot) = spot.filter(|&p| p != d.pos) {
-            if engine.route(d.id, spot).is_ok() {
-                if let Some(t) = self.owner(d.id) {
-                    if let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut() {
+        if let Some(spot) = spot.filter(|&p| p != d.pos)
+            && engine.route(d.id, spot).is_ok() {
+                if let Some(t) = self.owner(d.id)
+                    && let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut() {
                         *backoff = 4 * self.stall_cycles;
                     }
-                }
                 self.evicted_routes += 1;
                 self.evictions.push((d.id, spot));
                 let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
@@ -880,7 +879,6 @@ impl Executor<'_> {
                     self.cycle, d.pos
                 ));
             }
-        }
     }
 
     /// Whether droplet `id` may be moved out of step `s`'s way: no step works with it, or a later
@@ -970,7 +968,7 @@ fn part(electrodes: Vec<Coord>, reservoirs: Vec<usize>, allow: Allowance) -> Cyc
     }
 }
 
-impl Executor<'_> {
+impl Executor {
     /// What stage `stage` of step `s` wants this cycle.
     fn want(&mut self, s: usize, stage: Stage, engine: &mut Engine) -> Want {
         match stage {
@@ -1123,11 +1121,11 @@ impl Executor<'_> {
         self.escalate(s);
         let run = &mut self.runs[s];
         run.waited += 1;
-        if run.waited % (2 * k) == 0 {
+        if run.waited.is_multiple_of(2 * k) {
             self.pending_eviction = Some(s);
         }
         let run = &mut self.runs[s];
-        if run.waited % (4 * k) == 0 {
+        if run.waited.is_multiple_of(4 * k) {
             let step = &self.plan.steps[s];
             self.log.push(format!(
                 "cycle {}: step {} ({}) waiting {} cycles for room ({target:?})",
@@ -1231,7 +1229,7 @@ fn who_is(ex: &Executor, s: usize, who: Who, id: DropletId) -> bool {
     ex.id_of(s, who) == Some(id)
 }
 
-impl Executor<'_> {
+impl Executor {
     fn want_dispense(&mut self, s: usize, engine: &Engine) -> Want {
         let seen = seen(engine);
         let held = self.held_by_others(s);
@@ -1388,7 +1386,7 @@ impl Executor<'_> {
     }
 }
 
-impl Executor<'_> {
+impl Executor {
     /// After the cycle: whether step `s`'s actuation did what it was for.
     fn after(&mut self, s: usize, report: &CycleReport, engine: &Engine) {
         let Some(stage) = self.runs[s].stages.front().cloned() else {
@@ -1422,7 +1420,11 @@ impl Executor<'_> {
                 hit.is_some()
             }
             Stage::Shuttle { left, cursor } => {
-                let sent = report.frame.electrodes.len() > 0;
+                let target = self.runs[s].module.zip(cursor).map(|(m, c)| {
+                    let lp = mixer_loop(self.sites.modules()[m]);
+                    lp[(c + 1) % lp.len()]
+                });
+                let sent = target.is_some_and(|t| report.frame.electrodes.contains(&t));
                 if sent {
                     self.set_front(s, Stage::Shuttle { left: left - 1, cursor });
                 }
@@ -1546,4 +1548,70 @@ fn step_report(p: &PlannedStep, r: &Run, now: u64) -> StepReport {
         stalls: r.stalls,
         failure: r.failure.clone(),
     }
+}
+
+impl crate::engine::worker::Driver for Executor {
+    fn step(&mut self, engine: &mut Engine) -> Result<(), EngineError> {
+        Executor::step(self, engine)
+    }
+
+    fn finished(&self) -> bool {
+        Executor::finished(self)
+    }
+
+    fn take_log(&mut self) -> Vec<String> {
+        let mut lines = Executor::take_log(self);
+        if self.finished() && !self.announced {
+            self.announced = true;
+            lines.push(match &self.failure {
+                None => format!("assay {} complete in {} cycles: board all-off", self.plan.name, self.cycle),
+                Some(why) => format!("assay {} stopped: {why}; board all-off", self.plan.name),
+            });
+        }
+        lines
+    }
+
+    fn abort(&mut self, engine: &mut Engine) -> Vec<String> {
+        let report = Executor::abort(self, engine, "aborted by the operator");
+        self.announced = true;
+        let mut lines = vec![format!("assay aborted at cycle {}: board all-off", self.cycle)];
+        lines.extend(report.droplets.iter().map(|d| format!("  {} ({}) left at {}", d.name, d.mix, d.at)));
+        lines
+    }
+
+    fn status(&self, engine: &Engine) -> crate::engine::worker::DriverStatus {
+        let done = self.runs.iter().filter(|r| r.state == StepState::Done).count();
+        let mut summary = format!("{done}/{} steps done, cycle {}", self.runs.len(), self.cycle);
+        for r in &self.readings {
+            summary += &format!("; reading {}: {:.3}", r.droplet, r.signal.unwrap_or(f64::NAN));
+        }
+        let labels = self
+            .ids
+            .iter()
+            .enumerate()
+            .filter_map(|(k, id)| {
+                let d = engine.droplets().iter().find(|d| Some(d.id) == *id)?;
+                Some((d.pos, short_mix(&self.plan.droplets[k])))
+            })
+            .collect();
+        crate::engine::worker::DriverStatus {
+            title: format!("{} ({})", self.plan.name, self.plan.file),
+            lines: self
+                .plan
+                .steps
+                .iter()
+                .zip(&self.runs)
+                .map(|(p, r)| (r.state.name().to_string(), format!("{:>2} {} {}", p.number, p.op.name(), p.label)))
+                .collect(),
+            summary,
+            labels,
+        }
+    }
+}
+
+/// A droplet's reagents as initials, largest share first (e.g. "SW" for sample + wash buffer).
+fn short_mix(d: &DropletSpec) -> String {
+    let mut parts: Vec<(&String, f64)> = d.reagents.iter().map(|(k, v)| (k, *v)).collect();
+    parts.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(b.0)));
+    parts.iter().filter_map(|(k, _)| k.chars().next()).map(|c| c.to_ascii_uppercase()).take(3).collect()
 }

@@ -133,11 +133,10 @@ fn topological(dag: &Dag, file: &str) -> Result<Vec<u64>, AssayError> {
         indegree.remove(&next);
         order.push(next);
         for &(a, b) in &dag.edges {
-            if a == next {
-                if let Some(d) = indegree.get_mut(&b) {
+            if a == next
+                && let Some(d) = indegree.get_mut(&b) {
                     *d -= 1;
                 }
-            }
         }
     }
     if !indegree.is_empty() {

@@ -385,12 +385,11 @@ impl Checker<'_> {
         reservoirs: &[usize],
     ) -> Result<Vec<usize>, AssayError> {
         let names = op.outputs();
-        let key = if matches!(op, Op::Split { .. }) { "as" } else { "as" };
-        if let Op::Split { names, .. } = op {
-            if names.len() != 2 || names[0] == names[1] {
+        let key = "as";
+        if let Op::Split { names, .. } = op
+            && (names.len() != 2 || names[0] == names[1]) {
                 return Err(self.fail(i, key, "a split makes two droplets with different names"));
             }
-        }
         let (volume, reagents) = match op {
             Op::Dispense { .. } => {
                 let r = &self.profile.reservoirs[reservoirs[0]];

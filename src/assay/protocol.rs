@@ -267,7 +267,7 @@ fn parse_step(mut t: toml::Table, file: &str, n: usize) -> Result<Step, AssayErr
     }
     for (key, value) in &t {
         let want = expected_type(&op_name, key);
-        if value.type_str() != want && !(want == "any") {
+        if value.type_str() != want && (want != "any") {
             return Err(fail(
                 key,
                 format!("must be {}, not {}", article(want), value.type_str()),

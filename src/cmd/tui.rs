@@ -2,6 +2,7 @@
 
 use super::CmdError;
 use super::args::ProfileArg;
+use crate::assay::{Plan, Protocol};
 use crate::engine::backend::BackendKind;
 use crate::route::RouterKind;
 use crate::tui::{ConsoleOptions, run_console};
@@ -25,6 +26,9 @@ pub struct TuiArgs {
     /// Cycle period in ms (default: the profile's, at most 250 ms on the simulator).
     #[arg(long)]
     period_ms: Option<u64>,
+    /// A protocol to load (checked against the profile first); `A` runs it, `X` aborts it.
+    #[arg(long)]
+    protocol: Option<PathBuf>,
 }
 
 impl Default for TuiArgs {
@@ -36,6 +40,7 @@ impl Default for TuiArgs {
             router: RouterKind::Adaptive,
             model: None,
             period_ms: None,
+            protocol: None,
         }
     }
 }
@@ -48,11 +53,16 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
             routers: args.router.to_string(),
         });
     }
+    let plan = match &args.protocol {
+        Some(p) => Some(Plan::new(&Protocol::load(p)?, &args.profile.load()?)?),
+        None => None,
+    };
     Ok(run_console(ConsoleOptions {
         profile: args.profile.profile.as_deref(),
         backend: args.backend,
         router: args.router,
         model: args.model.as_deref(),
         period_ms: args.period_ms,
+        plan,
     })?)
 }

@@ -42,10 +42,42 @@ pub enum Command {
     SetLearning(bool),
     /// Set the cycle period, milliseconds.
     SetPeriod(u64),
+    /// Start (or resume) the loaded driver (an assay run).
+    DriveStart,
+    /// Abort the loaded driver: all-off, every droplet reported where it is.
+    DriveAbort,
     /// Panic key: stop everything, cancel tasks and repeats, de-energise the board.
     AllOff,
     /// Stop the worker (the board is left all-off).
     Quit,
+}
+
+/// Something that drives the engine's cycles itself (an assay run): once started, the worker's
+/// cycles are its steps instead of plain routing steps.
+pub trait Driver: Send {
+    /// One cycle.
+    fn step(&mut self, engine: &mut Engine) -> Result<(), super::EngineError>;
+    /// Whether it has finished (every step done, or one failed).
+    fn finished(&self) -> bool;
+    /// Log lines written since the last call.
+    fn take_log(&mut self) -> Vec<String>;
+    /// Stops it now: the board all-off, its running work marked failed; returns what to log.
+    fn abort(&mut self, engine: &mut Engine) -> Vec<String>;
+    /// What the console shows of it.
+    fn status(&self, engine: &Engine) -> DriverStatus;
+}
+
+/// What the console shows of a driver: a title, one (state, label) line per step, a summary.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriverStatus {
+    /// E.g. "NuIP (protocols/nuip.toml)".
+    pub title: String,
+    /// Per step: its state and its label.
+    pub lines: Vec<(String, String)>,
+    /// One line: steps done, cycles, readings.
+    pub summary: String,
+    /// Droplet labels to show on the grid: (position, short reagent mix).
+    pub labels: Vec<(Coord, String)>,
 }
 
 /// A droplet as the console sees it.
@@ -104,6 +136,8 @@ pub struct Snapshot {
     pub repeats_left: u32,
     /// Online learning, when the router learns (`rl-online`).
     pub learning: Option<LearningStats>,
+    /// The loaded driver (an assay), if any.
+    pub driver: Option<DriverStatus>,
 }
 
 /// What the worker reports.
@@ -199,6 +233,11 @@ impl Drop for WorkerHandle {
 
 /// Starts the engine on a worker thread with the given cycle period.
 pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
+    spawn_with(engine, period_ms, None)
+}
+
+/// [`spawn`] with a driver loaded (started by [`Command::DriveStart`]).
+pub fn spawn_with(engine: Engine, period_ms: u64, driver: Option<Box<dyn Driver>>) -> WorkerHandle {
     let (ctx, crx) = unbounded_channel();
     let (ttx, trx) = unbounded_channel();
     let stopped = Arc::new(AtomicBool::new(false));
@@ -206,7 +245,8 @@ pub fn spawn(engine: Engine, period_ms: u64) -> WorkerHandle {
     let join = std::thread::Builder::new()
         .name("dmfb-engine".into())
         .spawn(move || {
-            let worker = Worker::new(engine, period_ms, ttx);
+            let mut worker = Worker::new(engine, period_ms, ttx);
+            worker.driver = driver;
             match tokio::runtime::Builder::new_current_thread().enable_time().build() {
                 Ok(rt) => rt.block_on(worker.run(crx)),
                 Err(e) => worker.stop(Some(format!("cannot start the engine's timer: {e}"))),
@@ -229,6 +269,8 @@ struct Worker {
     running: bool,
     manual: Option<(Frame, u32)>,
     rng: Pcg64Mcg,
+    driver: Option<Box<dyn Driver>>,
+    driving: bool,
 }
 
 /// A cycle timer of `period` whose first tick is one period from now.
@@ -248,6 +290,8 @@ impl Worker {
             running: true,
             manual: None,
             rng: Pcg64Mcg::seed_from_u64(seed),
+            driver: None,
+            driving: false,
         }
     }
 
@@ -289,7 +333,7 @@ impl Worker {
     }
 
     fn cycle_due(&self) -> bool {
-        self.manual.is_some() || self.engine.busy()
+        self.manual.is_some() || self.engine.busy() || self.driving
     }
 
     fn log(&self, line: String) {
@@ -303,6 +347,15 @@ impl Worker {
                 self.manual = Some((frame.clone(), left - 1));
             }
             self.engine.actuate(frame)
+        } else if let Some(d) = self.driver.as_mut().filter(|_| self.driving) {
+            let r = d.step(&mut self.engine).map(|_| Default::default());
+            let lines = d.take_log();
+            if d.finished() {
+                self.driving = false;
+                let _ = self.engine.all_off();
+            }
+            let _ = self.out.send(Telemetry::Log(lines));
+            r
         } else {
             self.engine.step()
         };
@@ -367,7 +420,10 @@ impl Worker {
                 Err(e) => self.log(format!("online learning refused: {e}")),
             },
             Command::SetPeriod(ms) => self.period = Duration::from_millis(ms.clamp(10, 60_000)),
+            Command::DriveStart => self.drive_start(),
+            Command::DriveAbort => self.drive_abort(),
             Command::AllOff => {
+                self.drive_abort();
                 self.running = false;
                 self.manual = None;
                 let ids: Vec<DropletId> = self.engine.droplets().iter().map(|d| d.id).collect();
@@ -381,6 +437,27 @@ impl Worker {
             }
             Command::Quit => {}
         }
+    }
+
+    fn drive_start(&mut self) {
+        match &self.driver {
+            None => self.log("no assay loaded (start the console with --protocol P)".into()),
+            Some(d) if d.finished() => self.log("the assay has finished".into()),
+            Some(_) => {
+                self.driving = true;
+                self.running = true;
+                self.log("assay running".into());
+            }
+        }
+    }
+
+    fn drive_abort(&mut self) {
+        let Some(d) = self.driver.as_mut().filter(|d| !d.finished()) else {
+            return;
+        };
+        self.driving = false;
+        let lines = d.abort(&mut self.engine);
+        let _ = self.out.send(Telemetry::Log(lines));
     }
 
     fn random_task(&mut self) {
@@ -425,12 +502,13 @@ impl Worker {
         if !events.is_empty() {
             let _ = self.out.send(Telemetry::Log(events));
         }
-        let snap = snapshot(
+        let mut snap = snapshot(
             &mut self.engine,
             self.running,
             self.period,
             self.manual.as_ref().map_or(0, |m| m.1),
         );
+        snap.driver = self.driver.as_ref().map(|d| d.status(&self.engine));
         let _ = self.out.send(Telemetry::Snapshot(Box::new(snap)));
     }
 }
@@ -477,5 +555,6 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         period_ms: period.as_millis() as u64,
         repeats_left,
         learning: engine.learning(),
+        driver: None,
     }
 }

@@ -257,6 +257,8 @@ impl App {
                 vec![Command::Quit]
             }
             Action::RandomTask => vec![Command::RandomTask],
+            Action::AssayRun => vec![Command::DriveStart],
+            Action::AssayAbort => vec![Command::DriveAbort],
             Action::FireOnce => vec![Command::Fire(Frame::of(self.manual.iter().copied()), 1)],
             Action::ResetVoltage => vec![Command::SetVoltage(self.cursor, nominal)],
             Action::RunPause => vec![if running { Command::Pause } else { Command::Run }],
@@ -383,6 +385,10 @@ pub enum Action {
     Slower,
     /// De-energise everything, cancel tasks, pause.
     AllOff,
+    /// Start or resume the loaded assay.
+    AssayRun,
+    /// Abort the loaded assay (all-off, droplets reported where they are).
+    AssayAbort,
 }
 
 /// One row of the key table: how the help overlay names the keys, what it says they do, and
@@ -459,6 +465,11 @@ pub const KEYS: &[KeyRow] = &[
         "x or !",
         "ALL OFF: de-energise, cancel tasks, pause",
         &[('x', Action::AllOff), ('!', Action::AllOff)],
+    ),
+    row(
+        "A / X",
+        "run the loaded assay (--protocol) / abort it (all-off)",
+        &[('A', Action::AssayRun), ('X', Action::AssayAbort)],
     ),
     row("q / Ctrl-C", "quit (board left all-off)", &[('q', Action::Quit)]),
     row("?", "this help", &[('?', Action::Help)]),

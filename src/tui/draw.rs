@@ -342,8 +342,43 @@ impl Widget for GridView<'_> {
     }
 }
 
+/// The loaded assay: its steps with their states (a window round the first unfinished one),
+/// the summary and each droplet's reagent mix.
+fn draw_assay(f: &mut TermFrame, d: &crate::engine::worker::DriverStatus, area: Rect) {
+    let rows = area.height.saturating_sub(4).max(1) as usize;
+    let first = d.lines.iter().position(|(st, _)| st != "done").unwrap_or(d.lines.len());
+    let start = first.saturating_sub(rows / 3).min(d.lines.len().saturating_sub(rows));
+    let mut lines: Vec<Line> = d.lines[start..]
+        .iter()
+        .take(rows)
+        .map(|(state, label)| {
+            let color = match state.as_str() {
+                "done" => Color::Green,
+                "running" => Color::Yellow,
+                "failed" => Color::Red,
+                _ => Color::Gray,
+            };
+            Line::from(vec![Span::styled(format!("{state:<8}"), Style::default().fg(color)), Span::raw(label.clone())])
+        })
+        .collect();
+    lines.push(Line::from(Span::styled(d.summary.clone(), Style::default().fg(Color::Cyan))));
+    let mixes: Vec<String> = d.labels.iter().map(|(c, m)| format!("{c} {m}")).collect();
+    lines.push(Line::from(format!("droplets: {}", mixes.join("  "))));
+    let title = format!(" assay {} — A run, X abort ", d.title);
+    f.render_widget(
+        Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::default().borders(Borders::ALL).title(title)),
+        area,
+    );
+}
+
 fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
     let [drops, stats] = Layout::vertical([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(area);
+    if let Some(d) = &s.driver {
+        let [assay, stats] = Layout::vertical([Constraint::Percentage(70), Constraint::Percentage(30)]).areas(area);
+        draw_assay(f, d, assay);
+        draw_stats(f, app, s, stats);
+        return;
+    }
     let mut lines: Vec<Line> = s
         .droplets
         .iter()
@@ -372,6 +407,12 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
             .block(Block::default().borders(Borders::ALL).title(" droplets ")),
         drops,
     );
+    draw_stats(f, app, s, stats);
+}
+
+/// Moves, failures, refusals, stalls, tasks, the manual frame and learning, with a sparkline of
+/// recent task cycles.
+fn draw_stats(f: &mut TermFrame, app: &App, s: &Snapshot, stats: Rect) {
     let st = &s.stats;
     let recent = &st.task_cycles[st.task_cycles.len().saturating_sub(10)..];
     let mean = if recent.is_empty() {
@@ -390,8 +431,8 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
     };
     let info = vec![
         Line::from(format!(
-            "moves {}  failed {}  refusals {}",
-            st.moves, st.failed_moves, st.refusals
+            "moves {}  failed {}  refusals {}  stalls {}  given up {}",
+            st.moves, st.failed_moves, st.refusals, st.stalls, st.abandoned
         )),
         Line::from(format!(
             "tasks {}  cycles/task (last 10) {:.1}",

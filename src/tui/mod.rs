@@ -36,6 +36,8 @@ pub struct ConsoleOptions<'a> {
     pub model: Option<&'a Path>,
     /// Cycle period override, ms.
     pub period_ms: Option<u64>,
+    /// A protocol checked against the profile, loaded for `A` to run.
+    pub plan: Option<crate::assay::Plan>,
 }
 
 /// Why the console stopped other than by the operator quitting.
@@ -99,8 +101,13 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
     let router = opts
         .router
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;
+    let seed = profile.simulator.seed;
     let engine = backend::open(profile, opts.backend, router)?;
-    let handle = worker::spawn(engine, period);
+    let driver = opts.plan.map(|plan| {
+        let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
+        Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn worker::Driver>
+    });
+    let handle = worker::spawn_with(engine, period, driver);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("dmfb-console")

@@ -165,10 +165,10 @@ fn random_chip(rng: &mut Pcg64Mcg) -> Profile {
                 rng.random_range(1..n - 1 - size[1]),
             ];
             let far = |a: [usize; 2], sa: [usize; 2], b: [usize; 2], sb: [usize; 2]| {
-                a[0] + sa[0] + 1 <= b[0]
-                    || b[0] + sb[0] + 1 <= a[0]
-                    || a[1] + sa[1] + 1 <= b[1]
-                    || b[1] + sb[1] + 1 <= a[1]
+                a[0] + sa[0] < b[0]
+                    || b[0] + sb[0] < a[0]
+                    || a[1] + sa[1] < b[1]
+                    || b[1] + sb[1] < a[1]
             };
             if modules.iter().all(|(q, s, _)| far(o, size, *q, *s)) {
                 modules.push((o, size, kind));
