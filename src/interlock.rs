@@ -309,9 +309,10 @@ fn check_rules(droplets: &[Coord], next: &[Vec<Coord>], allow: &Allowance) -> Re
             }
             for &a in &next[i] {
                 if j > i
-                    && let Some(&b) = next[j].iter().find(|b| !rules::static_ok(a, **b)) {
-                        return Err(Refusal::Static { a, b });
-                    }
+                    && let Some(&b) = next[j].iter().find(|b| !rules::static_ok(a, **b))
+                {
+                    return Err(Refusal::Static { a, b });
+                }
                 if !rules::dynamic_ok(a, droplets[j]) {
                     return Err(Refusal::Dynamic {
                         next: a,

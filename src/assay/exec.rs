@@ -761,10 +761,11 @@ impl Executor {
                 _ => None,
             };
             if let (Event::MoveFailed { at, .. }, Some(w)) = (&e, self.watch.as_mut())
-                && *at == w.at {
-                    w.failures += 1;
-                    w.first_failure_cycle.get_or_insert(self.cycle);
-                }
+                && *at == w.at
+            {
+                w.failures += 1;
+                w.first_failure_cycle.get_or_insert(self.cycle);
+            }
             if let Some(s) = id.and_then(|id| self.owner(id)) {
                 let run = &mut self.runs[s];
                 match e {
@@ -865,20 +866,22 @@ impl Executor {
             self.sites.park_away(d.id, &rank, &seen, &held, &off_path)
         });
         if let Some(spot) = spot.filter(|&p| p != d.pos)
-            && engine.route(d.id, spot).is_ok() {
-                if let Some(t) = self.owner(d.id)
-                    && let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut() {
-                        *backoff = 4 * self.stall_cycles;
-                    }
-                self.evicted_routes += 1;
-                self.evictions.push((d.id, spot));
-                let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
-                let step = self.plan.steps[s].number;
-                self.log.push(format!(
-                    "cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}",
-                    self.cycle, d.pos
-                ));
+            && engine.route(d.id, spot).is_ok()
+        {
+            if let Some(t) = self.owner(d.id)
+                && let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut()
+            {
+                *backoff = 4 * self.stall_cycles;
             }
+            self.evicted_routes += 1;
+            self.evictions.push((d.id, spot));
+            let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
+            let step = self.plan.steps[s].number;
+            self.log.push(format!(
+                "cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}",
+                self.cycle, d.pos
+            ));
+        }
     }
 
     /// Whether droplet `id` may be moved out of step `s`'s way: no step works with it, or a later
@@ -1564,7 +1567,10 @@ impl crate::engine::worker::Driver for Executor {
         if self.finished() && !self.announced {
             self.announced = true;
             lines.push(match &self.failure {
-                None => format!("assay {} complete in {} cycles: board all-off", self.plan.name, self.cycle),
+                None => format!(
+                    "assay {} complete in {} cycles: board all-off",
+                    self.plan.name, self.cycle
+                ),
                 Some(why) => format!("assay {} stopped: {why}; board all-off", self.plan.name),
             });
         }
@@ -1575,7 +1581,12 @@ impl crate::engine::worker::Driver for Executor {
         let report = Executor::abort(self, engine, "aborted by the operator");
         self.announced = true;
         let mut lines = vec![format!("assay aborted at cycle {}: board all-off", self.cycle)];
-        lines.extend(report.droplets.iter().map(|d| format!("  {} ({}) left at {}", d.name, d.mix, d.at)));
+        lines.extend(
+            report
+                .droplets
+                .iter()
+                .map(|d| format!("  {} ({}) left at {}", d.name, d.mix, d.at)),
+        );
         lines
     }
 
@@ -1601,7 +1612,12 @@ impl crate::engine::worker::Driver for Executor {
                 .steps
                 .iter()
                 .zip(&self.runs)
-                .map(|(p, r)| (r.state.name().to_string(), format!("{:>2} {} {}", p.number, p.op.name(), p.label)))
+                .map(|(p, r)| {
+                    (
+                        r.state.name().to_string(),
+                        format!("{:>2} {} {}", p.number, p.op.name(), p.label),
+                    )
+                })
                 .collect(),
             summary,
             labels,
@@ -1613,5 +1629,10 @@ impl crate::engine::worker::Driver for Executor {
 fn short_mix(d: &DropletSpec) -> String {
     let mut parts: Vec<(&String, f64)> = d.reagents.iter().map(|(k, v)| (k, *v)).collect();
     parts.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(b.0)));
-    parts.iter().filter_map(|(k, _)| k.chars().next()).map(|c| c.to_ascii_uppercase()).take(3).collect()
+    parts
+        .iter()
+        .filter_map(|(k, _)| k.chars().next())
+        .map(|c| c.to_ascii_uppercase())
+        .take(3)
+        .collect()
 }

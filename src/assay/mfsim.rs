@@ -134,9 +134,10 @@ fn topological(dag: &Dag, file: &str) -> Result<Vec<u64>, AssayError> {
         order.push(next);
         for &(a, b) in &dag.edges {
             if a == next
-                && let Some(d) = indegree.get_mut(&b) {
-                    *d -= 1;
-                }
+                && let Some(d) = indegree.get_mut(&b)
+            {
+                *d -= 1;
+            }
         }
     }
     if !indegree.is_empty() {

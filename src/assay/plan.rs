@@ -387,9 +387,10 @@ impl Checker<'_> {
         let names = op.outputs();
         let key = "as";
         if let Op::Split { names, .. } = op
-            && (names.len() != 2 || names[0] == names[1]) {
-                return Err(self.fail(i, key, "a split makes two droplets with different names"));
-            }
+            && (names.len() != 2 || names[0] == names[1])
+        {
+            return Err(self.fail(i, key, "a split makes two droplets with different names"));
+        }
         let (volume, reagents) = match op {
             Op::Dispense { .. } => {
                 let r = &self.profile.reservoirs[reservoirs[0]];

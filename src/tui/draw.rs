@@ -358,15 +358,23 @@ fn draw_assay(f: &mut TermFrame, d: &crate::engine::worker::DriverStatus, area: 
                 "failed" => Color::Red,
                 _ => Color::Gray,
             };
-            Line::from(vec![Span::styled(format!("{state:<8}"), Style::default().fg(color)), Span::raw(label.clone())])
+            Line::from(vec![
+                Span::styled(format!("{state:<8}"), Style::default().fg(color)),
+                Span::raw(label.clone()),
+            ])
         })
         .collect();
-    lines.push(Line::from(Span::styled(d.summary.clone(), Style::default().fg(Color::Cyan))));
+    lines.push(Line::from(Span::styled(
+        d.summary.clone(),
+        Style::default().fg(Color::Cyan),
+    )));
     let mixes: Vec<String> = d.labels.iter().map(|(c, m)| format!("{c} {m}")).collect();
     lines.push(Line::from(format!("droplets: {}", mixes.join("  "))));
     let title = format!(" assay {} — A run, X abort ", d.title);
     f.render_widget(
-        Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::default().borders(Borders::ALL).title(title)),
+        Paragraph::new(lines)
+            .wrap(Wrap { trim: true })
+            .block(Block::default().borders(Borders::ALL).title(title)),
         area,
     );
 }

@@ -165,10 +165,7 @@ fn random_chip(rng: &mut Pcg64Mcg) -> Profile {
                 rng.random_range(1..n - 1 - size[1]),
             ];
             let far = |a: [usize; 2], sa: [usize; 2], b: [usize; 2], sb: [usize; 2]| {
-                a[0] + sa[0] < b[0]
-                    || b[0] + sb[0] < a[0]
-                    || a[1] + sa[1] < b[1]
-                    || b[1] + sb[1] < a[1]
+                a[0] + sa[0] < b[0] || b[0] + sb[0] < a[0] || a[1] + sa[1] < b[1] || b[1] + sb[1] < a[1]
             };
             if modules.iter().all(|(q, s, _)| far(o, size, *q, *s)) {
                 modules.push((o, size, kind));
@@ -375,4 +372,126 @@ fn an_mfsim_graph_imports_and_runs() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("cycle through nodes"), "{err}");
     assert!(Path::new(&out).exists());
+}
+
+/// The bench path without a bench: the 74HC595 driver shifts each frame into a virtual chain,
+/// and while the relays hold, the simulated chip is given what the latched relays energise
+/// (decoded from the chain's outputs, not from the frame), so the chip sees only the bits.
+mod bench_path {
+    use dmfb::board::chain::ChainMap;
+    use dmfb::board::shift_register::{ChainConfig, ShiftRegisterBoard};
+    use dmfb::board::virtual_chain::{Role, VirtualChain, VirtualPin, VirtualSpi};
+    use dmfb::board::{Board, BoardError, SimChip};
+    use dmfb::chip::Coord;
+    use dmfb::interlock::CheckedFrame;
+    use dmfb::profile::Profile;
+    use embedded_hal::delay::DelayNs;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// The driver's delay: at the first wait of a cycle (the hold), the chip gets the relays.
+    struct ChipUnderRelays {
+        chain: VirtualChain,
+        map: ChainMap,
+        chip: SimChip,
+        armed: Arc<AtomicBool>,
+    }
+
+    impl DelayNs for ChipUnderRelays {
+        fn delay_ns(&mut self, _ns: u32) {
+            if self.armed.swap(false, Ordering::SeqCst) {
+                let frame = self.map.decode(&self.chain.relays());
+                self.chip.lock().apply(&frame);
+            }
+        }
+    }
+
+    /// The shift-register board over a virtual chain, with the simulated chip under its relays.
+    pub struct VirtualBench {
+        driver: ShiftRegisterBoard<VirtualSpi, VirtualPin, VirtualPin, ChipUnderRelays>,
+        chip: SimChip,
+        armed: Arc<AtomicBool>,
+    }
+
+    impl VirtualBench {
+        pub fn new(p: &Profile, chip: SimChip) -> Self {
+            let chain = VirtualChain::new(p.wiring_or_default().registers);
+            let armed = Arc::new(AtomicBool::new(false));
+            let delay = ChipUnderRelays {
+                chain: chain.clone(),
+                map: ChainMap::from_profile(p),
+                chip: chip.clone(),
+                armed: Arc::clone(&armed),
+            };
+            let cfg = ChainConfig::from_profile(p);
+            let driver = ShiftRegisterBoard::new(
+                chain.spi(),
+                chain.pin(Role::Latch),
+                chain.pin(Role::OutputEnable),
+                delay,
+                cfg,
+                "virtual 74HC595 chain".into(),
+            )
+            .expect("driver");
+            Self { driver, chip, armed }
+        }
+    }
+
+    impl Board for VirtualBench {
+        fn apply(&mut self, frame: &CheckedFrame) -> Result<(), BoardError> {
+            self.armed.store(true, Ordering::SeqCst);
+            self.driver.apply(frame)
+        }
+
+        fn all_off(&mut self) -> Result<(), BoardError> {
+            self.driver.all_off()
+        }
+
+        fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) -> Result<(), BoardError> {
+            self.driver.set_voltage_ratio(c, ratio)?;
+            self.chip.lock().set_voltage_ratio(c, ratio);
+            Ok(())
+        }
+
+        fn describe(&self) -> String {
+            self.driver.describe()
+        }
+    }
+}
+
+#[test]
+fn nuip_through_the_shift_register_chain_and_the_camera_takes_the_truth_runs_cycles() {
+    use dmfb::sim::Simulator;
+    use dmfb::vision::detect::Detector;
+    use dmfb::vision::register::Registration;
+    use dmfb::vision::sensor::CameraSensor;
+    use dmfb::vision::source::SimFrames;
+    let (p, plan) = load("profiles/fabricated-6x6.toml", "protocols/nuip.toml");
+    let mut spec = p.simulator.clone();
+    spec.degrade_frac = 0.0;
+    let lowered = dmfb::chip::Coord::new(3, 4);
+    for router in [RouterKind::Static, RouterKind::Adaptive, RouterKind::RlHealth] {
+        let (mut truth, _) = engine(&p, router, 0.0, 3);
+        truth.set_voltage(lowered, 150.0).expect("rail");
+        let want = Executor::new(&plan, &truth, Some(3))
+            .run(&mut truth)
+            .expect("truth run");
+        let chip = SimChip::new(Simulator::with_spec(&p, &spec, 3));
+        let cam = dmfb::vision::camera_or_default(&p);
+        let reg = Registration::from_corners(cam.corners, p.grid.rows, p.grid.cols).expect("corners");
+        let frames = SimFrames::new(chip.clone(), reg, cam.resolution, Default::default());
+        let sensor = CameraSensor::new(frames.clone(), Detector::with_reference(reg, &frames.reference()));
+        let r = router.build(None, p.grid.rows, p.grid.cols, true).expect("router");
+        let board = bench_path::VirtualBench::new(&p, chip.clone());
+        let mut bench = Engine::new(p.clone(), Box::new(board), Box::new(sensor), r).expect("bench engine");
+        bench.set_voltage(lowered, 150.0).expect("rail relay");
+        let got = Executor::new(&plan, &bench, Some(3))
+            .run(&mut bench)
+            .expect("bench run");
+        assert!(got.completed, "{router}: {:?}", got.failure);
+        assert_eq!(got.total_cycles, want.total_cycles, "{router}");
+        assert_eq!(got.steps, want.steps, "{router}");
+        assert_eq!(got.failed_moves, want.failed_moves, "{router}");
+        assert_eq!(got.readings, want.readings, "{router}");
+    }
 }

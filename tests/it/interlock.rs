@@ -187,7 +187,10 @@ fn only_the_planned_merge_split_and_drain_pass() {
     // The allowance is for that pair only: b merging with another droplet is still refused.
     let row = [a, b, Coord::new(1, 5)];
     let other = Frame::of([Coord::new(1, 4)]);
-    assert!(matches!(lock.check_with(&other, &row, &blocked, &merge), Err(Refusal::SharedPull { .. })));
+    assert!(matches!(
+        lock.check_with(&other, &row, &blocked, &merge),
+        Err(Refusal::SharedPull { .. })
+    ));
     // A split: two opposite pulls on c pass only when planned, and not as an L.
     let apart = Frame::of([Coord::new(5, 4), Coord::new(5, 6)]);
     assert!(matches!(
@@ -202,8 +205,14 @@ fn only_the_planned_merge_split_and_drain_pass() {
     let l_shape = Frame::of([Coord::new(5, 4), Coord::new(4, 5)]);
     assert!(lock.check_with(&l_shape, &[c], &blocked, &split).is_err());
     // The split halves still keep the rules with another droplet.
-    assert!(lock.check_with(&apart, &[c, Coord::new(3, 6)], &blocked, &split).is_ok());
-    assert!(lock.check_with(&apart, &[c, Coord::new(4, 3)], &blocked, &split).is_err());
+    assert!(
+        lock.check_with(&apart, &[c, Coord::new(3, 6)], &blocked, &split)
+            .is_ok()
+    );
+    assert!(
+        lock.check_with(&apart, &[c, Coord::new(4, 3)], &blocked, &split)
+            .is_err()
+    );
     // A relay energised without its port while a droplet sits there would draw it in.
     let port = Coord::new(3, 0);
     let drain = Frame {

@@ -98,10 +98,15 @@ impl Session {
 
     /// Runs the console in the shell; afterwards the shell records the exit code and the tty modes.
     fn run_console(&self) {
+        self.run_console_with("--period-ms 30");
+    }
+
+    /// [`Session::run_console`] with these `dmfb tui` arguments.
+    fn run_console_with(&self, args: &str) {
         let bin = env!("CARGO_BIN_EXE_dmfb");
         let d = self.dir.display();
         self.type_line(&format!(
-            "{bin} tui --period-ms 30 2>{d}/stderr; echo $? >{d}/rc; stty -a >{d}/stty; echo DONE"
+            "{bin} tui {args} 2>{d}/stderr; echo $? >{d}/rc; stty -a >{d}/stty; echo DONE"
         ));
     }
 
@@ -256,4 +261,54 @@ fn eval_on_a_terminal_shows_progress_on_stderr_and_keeps_stdout_json() {
     let out = std::fs::read_to_string(s.dir.join("out.json")).expect("out.json");
     let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is only the JSON");
     assert_eq!(v["tasks"], 5000);
+}
+
+/// The console with the NuIP protocol loaded on the fabricated chip.
+fn nuip_console(tag: &str) -> Session {
+    let s = Session::start(tag);
+    let root = env!("CARGO_MANIFEST_DIR");
+    s.run_console_with(&format!(
+        "--profile {root}/profiles/fabricated-6x6.toml --protocol {root}/protocols/nuip.toml --period-ms 10"
+    ));
+    s.wait_for("console ready");
+    s
+}
+
+#[test]
+fn nuip_runs_to_the_end_in_the_console() {
+    if !have_tmux() {
+        return;
+    }
+    let s = nuip_console("nuip");
+    s.wait_for("assay NuIP");
+    s.keys(&["A"]);
+    let screen = s.wait_for("complete in");
+    assert!(screen.contains("18/18 steps done"), "every step done:\n{screen}");
+    assert!(
+        screen.contains("reading resuspended"),
+        "the detector reading:\n{screen}"
+    );
+    assert!(!screen.contains("failed  "), "no step failed:\n{screen}");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}
+
+#[test]
+fn aborting_an_assay_leaves_the_board_all_off() {
+    if !have_tmux() {
+        return;
+    }
+    let s = nuip_console("abort");
+    s.keys(&["A"]);
+    s.wait_for("step 4 (mix) started");
+    s.keys(&["X"]);
+    let screen = s.wait_for("board all-off");
+    assert!(screen.contains("assay aborted at cycle"), "{screen}");
+    assert!(!screen.contains("18/18 steps done"), "stopped mid-run:\n{screen}");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+    let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
+    assert!(stderr.contains("board all-off"), "stderr: {stderr}");
 }
