@@ -293,7 +293,11 @@ fn random_protocols_on_random_chips_keep_the_rules_and_finish() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(10_000);
-    let mut rng = Pcg64Mcg::seed_from_u64(10);
+    let seed: u64 = std::env::var("DMFB_ASSAY_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let mut unfinished = Vec::new();
     for case in 0..cases {
         let chip = random_chip(&mut rng);
@@ -316,9 +320,14 @@ fn random_protocols_on_random_chips_keep_the_rules_and_finish() {
         "{} of {cases} random protocols did not finish (each stopped with its reason)",
         unfinished.len()
     );
-    // Safety and supervision hold in every case (above); completion is measured: at most 1 in 200
-    // may stop with a named reason (a jam the executor's back-off and priority could not clear).
-    if let Some((case, why, text, chip)) = unfinished.first().filter(|_| unfinished.len() as u64 * 200 > cases) {
+    for (case, why, text, chip) in &unfinished {
+        eprintln!("  case {case}: {why}");
+        if let Ok(dir) = std::env::var("DMFB_ASSAY_DUMP") {
+            let _ = std::fs::write(Path::new(&dir).join(format!("case-{case}.toml")), text);
+            let _ = std::fs::write(Path::new(&dir).join(format!("chip-{case}.toml")), chip);
+        }
+    }
+    if let Some((case, why, text, chip)) = unfinished.first() {
         panic!(
             "{} unfinished; first, case {case}: {why}\n{text}\n--- chip:\n{chip}",
             unfinished.len()

@@ -26,48 +26,65 @@ impl Executor {
             .iter()
             .filter(|d| d.dest.is_none() && self.ids.contains(&Some(d.id)) && self.yields_to(d.id, s))
             .collect();
-        // The idle droplet in the way of the waiting droplet's way there, else the nearest.
+        // Those in the way of the waiting droplet's way there first, then the nearest: the
+        // first that has somewhere to go goes (one that is walled in itself waits for the next).
         let on_path = |d: &crate::engine::TrackedDroplet| path.iter().position(|c| c.chebyshev(d.pos) <= 1);
-        let blocker = idle
-            .iter()
-            .filter_map(|d| on_path(d).map(|k| (k, d.id, *d)))
-            .min_by_key(|(k, id, _)| (*k, *id));
-        let nearest = || {
-            idle.iter()
-                .min_by_key(|d| (near.iter().map(|c| c.chebyshev(d.pos)).min().unwrap_or(0), d.id))
-                .copied()
-        };
-        let Some(d) = blocker.map(|b| b.2).or_else(nearest).cloned() else {
-            return;
-        };
+        let distance = |d: &crate::engine::TrackedDroplet| near.iter().map(|c| c.chebyshev(d.pos)).min().unwrap_or(0);
+        let mut order: Vec<&crate::engine::TrackedDroplet> = idle;
+        order.sort_by_key(|d| (on_path(d).unwrap_or(usize::MAX), distance(d), d.id));
+        let mut clear: Vec<Coord> = near.iter().chain(&path).flat_map(|&c| around(c)).collect();
+        for d in order {
+            if let Some(spot) = self.spot_for(d, &clear, &path, &seen, engine) {
+                let d = d.clone();
+                self.send_away(s, &d, spot, engine);
+                return;
+            }
+            clear.push(d.pos);
+        }
+    }
+
+    /// A parking spot for idle droplet `d` clear of `clear` (else at least off `path`), other
+    /// than where it is.
+    fn spot_for(
+        &self,
+        d: &crate::engine::TrackedDroplet,
+        clear: &[Coord],
+        path: &[Coord],
+        seen: &[Seen],
+        engine: &Engine,
+    ) -> Option<Coord> {
         let held = self.held_by_others(usize::MAX);
         let reach = self.sites.reach(d.pos, &self.avoid_except(engine, Some(d.id)));
         let grid = self.sites.grid();
         let rank = |c: Coord| Some(reach[grid.index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE);
-        let mut clear: Vec<Coord> = near.iter().chain(&path).flat_map(|&c| around(c)).collect();
-        clear.push(d.pos);
-        let spot = self.sites.park_away(d.id, &rank, &seen, &held, &clear).or_else(|| {
-            let mut off_path = path.clone();
-            off_path.push(d.pos);
-            self.sites.park_away(d.id, &rank, &seen, &held, &off_path)
-        });
-        if let Some(spot) = spot.filter(|&p| p != d.pos)
-            && engine.route(d.id, spot).is_ok()
-        {
-            if let Some(t) = self.owner(d.id)
-                && let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut()
-            {
-                *backoff = 4 * self.stall_cycles;
-            }
-            self.evicted_routes += 1;
-            self.evictions.push((d.id, spot));
-            let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
-            let step = self.plan.steps[s].number;
-            self.log.push(format!(
-                "cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}",
-                self.cycle, d.pos
-            ));
+        let mut strict = clear.to_vec();
+        strict.push(d.pos);
+        let mut loose = path.to_vec();
+        loose.push(d.pos);
+        self.sites
+            .park_away(d.id, &rank, seen, &held, &strict)
+            .or_else(|| self.sites.park_away(d.id, &rank, seen, &held, &loose))
+            .filter(|&p| p != d.pos)
+    }
+
+    /// Routes idle droplet `d` to `spot` for step `s`, holding its own step back meanwhile.
+    fn send_away(&mut self, s: usize, d: &crate::engine::TrackedDroplet, spot: Coord, engine: &mut Engine) {
+        if engine.route(d.id, spot).is_err() {
+            return;
         }
+        if let Some(t) = self.owner(d.id)
+            && let Some(Stage::Goto { backoff, .. }) = self.runs[t].stages.front_mut()
+        {
+            *backoff = 4 * self.stall_cycles;
+        }
+        self.evicted_routes += 1;
+        self.evictions.push((d.id, spot));
+        let name = self.droplet_of(d.id).map(|x| x.name.clone()).unwrap_or_default();
+        let step = self.plan.steps[s].number;
+        self.log.push(format!(
+            "cycle {}: moving idle droplet {name} from {} to {spot} to make room for step {step}",
+            self.cycle, d.pos
+        ));
     }
 
     /// Whether droplet `id` may be moved out of step `s`'s way: no step works with it, or a later
