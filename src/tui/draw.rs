@@ -278,8 +278,14 @@ impl GridView<'_> {
         if let Some(d) = s.droplets.iter().find(|d| d.pos == c) {
             bg = p.droplet;
             fg = Color::White;
-            let id = format!("{:>2}", d.id % 100);
-            let mut ch = id.chars();
+            // With an assay loaded, a droplet shows its reagents' initials instead of its id.
+            let mix = s
+                .driver
+                .as_ref()
+                .and_then(|a| a.labels.iter().find(|(at, _)| *at == c))
+                .map(|(_, m)| m.clone());
+            let text = mix.unwrap_or_else(|| format!("{:>2}", d.id % 100));
+            let mut ch = text.chars();
             label = [ch.next().unwrap_or(' '), ch.next().unwrap_or(' ')];
         }
         let cursor = self.app.cursor == c;
