@@ -202,3 +202,34 @@ fn a_reference_of_another_size_than_the_frame_is_refused() {
     refused(&args, "the reference is 10x10, the frame is 640x480");
     assert!(Path::new(&s).exists());
 }
+
+#[test]
+fn a_model_whose_logits_are_not_finite_is_refused() {
+    // tests/models/nan-logits.onnx (scripts/make_nan_model.py): the routers' input and outputs,
+    // NaN weights. tract runs it; the router refuses it before anything moves.
+    let model = "tests/models/nan-logits.onnx";
+    let sim = [
+        "sim",
+        "--profile",
+        "profiles/sim-5x5.toml",
+        "--router",
+        "rl",
+        "--model",
+        model,
+        "--tasks",
+        "3",
+    ];
+    refused(&sim, "its action logits are not finite");
+    let assay = [
+        "assay",
+        "run",
+        "protocols/nuip.toml",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--router",
+        "rl-health",
+        "--health-model",
+        model,
+    ];
+    refused(&assay, "nan-logits.onnx");
+}
