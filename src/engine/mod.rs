@@ -508,6 +508,23 @@ impl Engine {
     /// One routing cycle: the router proposes moves, the interlock checks them, the board
     /// applies them, the sensor verifies, and the health estimate learns.
     pub fn step(&mut self) -> Result<CycleReport, EngineError> {
+        let (views, moves) = self.decide(None)?;
+        let waiting: Vec<DropletId> = views
+            .iter()
+            .zip(&moves)
+            .filter(|(v, m)| m.is_none() && v.dest.is_some_and(|g| g != v.pos))
+            .map(|(v, _)| v.id)
+            .collect();
+        let frame = Frame::of(moves.into_iter().flatten());
+        let report = self.actuate(frame)?;
+        self.supervise(&waiting);
+        self.tell_outcome(&views, None);
+        Ok(report)
+    }
+
+    /// The droplets as the router sees them, and the router's moves for them, routing around
+    /// `mask` (default: the blocked electrodes).
+    fn decide(&mut self, mask: Option<&[bool]>) -> Result<(Vec<DropletView>, Vec<Option<Coord>>), EngineError> {
         let views: Vec<DropletView> = self
             .droplets
             .iter()
@@ -520,43 +537,37 @@ impl Engine {
         let truth_ok = self.router.needs_truth() && self.read_truth();
         let view = RouteView {
             grid: &self.grid,
-            blocked: &self.blocked,
+            blocked: mask.unwrap_or(&self.blocked),
             droplets: &views,
             health: &self.health,
             truth: truth_ok.then_some(self.truth.as_slice()),
             move_model: self.move_model,
         };
         let moves = self.router.decide(&view)?;
-        let waiting: Vec<DropletId> = views
-            .iter()
-            .zip(&moves)
-            .filter(|(v, m)| m.is_none() && v.dest.is_some_and(|g| g != v.pos))
-            .map(|(v, _)| v.id)
-            .collect();
-        let frame = Frame::of(moves.into_iter().flatten());
-        let report = self.actuate(frame)?;
-        self.supervise(&waiting);
-        // Tell the router where its droplets went (a learning router turns this into rewards),
-        // with the destinations it was routing them to, before arrivals cleared them.
+        Ok((views, moves))
+    }
+
+    /// Tells the router where its droplets went (a learning router turns this into rewards),
+    /// with the destinations it was routing them to in `before`, before arrivals cleared them.
+    fn tell_outcome(&mut self, before: &[DropletView], mask: Option<&[bool]>) {
         let after: Vec<DropletView> = self
             .droplets
             .iter()
             .map(|d| DropletView {
                 id: d.id,
                 pos: d.pos,
-                dest: views.iter().find(|v| v.id == d.id).and_then(|v| v.dest).or(d.dest),
+                dest: before.iter().find(|v| v.id == d.id).and_then(|v| v.dest).or(d.dest),
             })
             .collect();
         let view = RouteView {
             grid: &self.grid,
-            blocked: &self.blocked,
+            blocked: mask.unwrap_or(&self.blocked),
             droplets: &after,
             health: &self.health,
             truth: None,
             move_model: self.move_model,
         };
         self.router.outcome(&view);
-        Ok(report)
     }
 
     /// Applies an operator frame (manual actuation, dispensing) through the interlock.

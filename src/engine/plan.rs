@@ -6,7 +6,6 @@
 use super::{CycleReport, Engine, EngineError, Event, Matched};
 use crate::chip::{Coord, DropletId, Frame};
 use crate::interlock::{Allowance, CheckedFrame, Refusal};
-use crate::route::{DropletView, RouteView};
 
 /// What a plan asks of one cycle beside the router's moves.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -38,26 +37,8 @@ impl Engine {
     /// first and each router move joins only if the frame still passes (the others wait a
     /// cycle); when the plan's part itself is refused, it is logged and only the router moves.
     pub fn step_planned(&mut self, plan: &CyclePlan) -> Result<CycleReport, EngineError> {
-        let views: Vec<DropletView> = self
-            .droplets
-            .iter()
-            .map(|d| DropletView {
-                id: d.id,
-                pos: d.pos,
-                dest: d.dest,
-            })
-            .collect();
         let mask = self.route_mask(&plan.avoid);
-        let truth_ok = self.router.needs_truth() && self.read_truth();
-        let view = RouteView {
-            grid: &self.grid,
-            blocked: &mask,
-            droplets: &views,
-            health: &self.health,
-            truth: truth_ok.then_some(self.truth.as_slice()),
-            move_model: self.move_model,
-        };
-        let moves = self.router.decide(&view)?;
+        let (views, moves) = self.decide(Some(&mask))?;
         let (checked, kept) = self.join(plan, &moves);
         let waiting: Vec<DropletId> = views
             .iter()
@@ -71,24 +52,7 @@ impl Engine {
             Err(r) => self.refuse(r),
         };
         self.supervise(&waiting);
-        let after: Vec<DropletView> = self
-            .droplets
-            .iter()
-            .map(|d| DropletView {
-                id: d.id,
-                pos: d.pos,
-                dest: views.iter().find(|v| v.id == d.id).and_then(|v| v.dest).or(d.dest),
-            })
-            .collect();
-        let view = RouteView {
-            grid: &self.grid,
-            blocked: &mask,
-            droplets: &after,
-            health: &self.health,
-            truth: None,
-            move_model: self.move_model,
-        };
-        self.router.outcome(&view);
+        self.tell_outcome(&views, Some(&mask));
         Ok(report)
     }
 

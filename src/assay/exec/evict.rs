@@ -54,9 +54,8 @@ impl Executor {
         engine: &Engine,
     ) -> Option<Coord> {
         let held = self.held_by_others(usize::MAX);
-        let reach = self.sites.reach(d.pos, &self.avoid_except(engine, Some(d.id)));
-        let grid = self.sites.grid();
-        let rank = |c: Coord| Some(reach[grid.index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE);
+        let reach = self.steps_from(d.id, d.pos, engine);
+        let rank = |c: Coord| self.steps_to(&reach, c);
         let mut strict = clear.to_vec();
         strict.push(d.pos);
         let mut loose = path.to_vec();
@@ -115,15 +114,12 @@ impl Executor {
                 .find_map(|w| self.pos_of(s, w, engine)),
             _ => None,
         };
-        let no_avoid = vec![false; self.sites.grid().len()];
-        let reach = self.sites.reach(from, &no_avoid);
-        let Some(goal) = goal.filter(|g| reach[self.sites.grid().index(*g)] != crate::chip::paths::UNREACHABLE) else {
+        let Some(goal) = goal else {
             return Vec::new();
         };
-        let mask: Vec<bool> = (0..self.sites.grid().len())
-            .map(|i| !self.sites.usable(self.sites.grid().coord(i)))
-            .collect();
-        crate::chip::paths::shortest_path(self.sites.grid(), &mask, from, goal).unwrap_or_default()
+        let grid = self.sites.grid();
+        let mask: Vec<bool> = grid.coords().map(|c| !self.sites.usable(c)).collect();
+        crate::chip::paths::shortest_path(grid, &mask, from, goal).unwrap_or_default()
     }
 
     /// The cells step `s` is waiting to use or get out of: where its moving droplet is, its

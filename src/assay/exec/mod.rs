@@ -625,6 +625,17 @@ impl Executor {
         mask
     }
 
+    /// Steps from droplet `id` at `from` to every cell, around the other idle droplets and the
+    /// modules at work (a site's rank for [`Executor::steps_to`]).
+    fn steps_from(&self, id: DropletId, from: Coord, engine: &Engine) -> Vec<u32> {
+        self.sites.reach(from, &self.avoid_except(engine, Some(id)))
+    }
+
+    /// The steps to `c` in `reach`, or None when it cannot be reached.
+    fn steps_to(&self, reach: &[u32], c: Coord) -> Option<u32> {
+        Some(reach[self.sites.grid().index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE)
+    }
+
     /// Counts the engine's events against the steps whose droplets they concern, and logs them.
     fn absorb_events(&mut self, engine: &mut Engine) {
         for e in engine.take_events() {

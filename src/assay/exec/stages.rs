@@ -193,16 +193,12 @@ impl Executor {
             pos: d.pos,
             dest: None,
         };
-        let reach = self.sites.reach(d.pos, &self.avoid_except(engine, Some(d.id)));
+        let reach = self.steps_from(d.id, d.pos, engine);
         let grid = self.sites.grid();
         let health = engine.health();
         // Sites on electrodes the estimate doubts come last (a droplet leaves its site later).
         let doubt = |c: Coord| if health.mean(grid.index(c)) < 0.9 { 1000 } else { 0 };
-        let rank = |c: Coord| {
-            Some(reach[grid.index(c)])
-                .filter(|r| *r != crate::chip::paths::UNREACHABLE)
-                .map(|r| r + doubt(c))
-        };
+        let rank = |c: Coord| self.steps_to(&reach, c).map(|r| r + doubt(c));
         let site = match target {
             Target::Park => self.sites.park(d.id, &rank, &seen, &held),
             Target::Module => self.module_site(s, me, &rank, &seen, &held),
@@ -220,10 +216,8 @@ impl Executor {
                 if let Some((wait, _)) = self.sites.approach(me, anchor, &rank, &doubt, &seen, &held) {
                     return (who, Some(wait));
                 }
-                let back = self
-                    .sites
-                    .reach(anchor.pos, &self.avoid_except(engine, Some(anchor.id)));
-                let rank_back = |c: Coord| Some(back[grid.index(c)]).filter(|r| *r != crate::chip::paths::UNREACHABLE);
+                let back = self.steps_from(anchor.id, anchor.pos, engine);
+                let rank_back = |c: Coord| self.steps_to(&back, c);
                 let swapped = self
                     .sites
                     .approach(anchor, me, &rank_back, &doubt, &seen, &held)
