@@ -13,5 +13,6 @@ pub mod profile;
 pub mod rl;
 pub mod route;
 pub mod sim;
+pub mod store;
 pub mod tui;
 pub mod vision;

@@ -15,6 +15,7 @@ fn exit_code(e: &CmdError) -> i32 {
         | CmdError::Vision(_)
         | CmdError::Refused(_)
         | CmdError::Assay(_)
+        | CmdError::Store(_)
         | CmdError::BadArg { .. }
         | CmdError::NotAnElectrode { .. }
         | CmdError::UnusedFlag { .. }
@@ -40,13 +41,14 @@ fn run_code(e: &RunError) -> i32 {
         | RunError::Count { .. }
         | RunError::DuplicateRouter(_)
         | RunError::NoTask(_) => 2,
+        RunError::Store(_) => 2,
         RunError::Engine(_) | RunError::Sim(_) | RunError::NotSeen(_) | RunError::Panicked(_) => 1,
     }
 }
 
 fn console_code(e: &ConsoleError) -> i32 {
     match e {
-        ConsoleError::Profile(_) | ConsoleError::Route(_) | ConsoleError::NoTerminal => 2,
+        ConsoleError::Profile(_) | ConsoleError::Route(_) | ConsoleError::Store(_) | ConsoleError::NoTerminal => 2,
         ConsoleError::Backend(BackendError::Profile(_) | BackendError::NotBuilt) => 2,
         ConsoleError::Backend(_) | ConsoleError::Terminal(_) => 1,
         ConsoleError::Signal(sig) => 128 + sig,

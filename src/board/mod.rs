@@ -44,6 +44,9 @@ pub trait Board: Send {
     fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) -> Result<(), BoardError>;
     /// A short description for the console ("simulator", "pi: spi0.0, 6 registers").
     fn describe(&self) -> String;
+    /// Tells the board the actuation counts its chip had when last used (from the store). A
+    /// real chip keeps its wear itself; the simulator takes the counts as its own.
+    fn restore_counts(&mut self, _counts: &[u64]) {}
 }
 
 /// Something that reports where droplets are: the simulator or the camera pipeline.
@@ -76,9 +79,34 @@ impl SimChip {
     }
 }
 
+/// The file named by `DMFB_SIM_TRACE`, if any: the simulated board appends one line per frame
+/// it is sent, as a bench's logic analyser would see it (the crash tests compare it with the
+/// store's log).
+fn sim_trace() -> Option<&'static Mutex<std::fs::File>> {
+    static TRACE: std::sync::OnceLock<Option<Mutex<std::fs::File>>> = std::sync::OnceLock::new();
+    TRACE
+        .get_or_init(|| {
+            let path = std::env::var_os("DMFB_SIM_TRACE")?;
+            let file = std::fs::OpenOptions::new().create(true).append(true).open(path).ok()?;
+            Some(Mutex::new(file))
+        })
+        .as_ref()
+}
+
 impl Board for SimChip {
     fn apply(&mut self, frame: &CheckedFrame) -> Result<(), BoardError> {
         self.lock().apply(frame.frame());
+        if let Some(trace) = sim_trace() {
+            use std::io::Write;
+            let on: Vec<String> = frame
+                .frame()
+                .electrodes
+                .iter()
+                .map(|e| format!("{}:{}", e.row, e.col))
+                .collect();
+            let mut f = trace.lock().unwrap_or_else(|e| e.into_inner());
+            let _ = writeln!(f, "{}", on.join(" "));
+        }
         Ok(())
     }
 
@@ -93,6 +121,10 @@ impl Board for SimChip {
 
     fn describe(&self) -> String {
         "simulator".into()
+    }
+
+    fn restore_counts(&mut self, counts: &[u64]) {
+        self.lock().restore_counts(counts);
     }
 }
 

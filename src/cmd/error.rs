@@ -38,6 +38,9 @@ pub enum CmdError {
     /// A protocol is bad or does not fit the chip.
     #[error(transparent)]
     Assay(#[from] crate::assay::AssayError),
+    /// The bench store cannot be used.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
     /// An assay run stopped before every step was done.
     #[error("assay did not complete: {0}")]
     AssayIncomplete(String),

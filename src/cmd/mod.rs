@@ -11,7 +11,9 @@ pub mod eval;
 pub mod profile;
 mod progress;
 pub mod render;
+pub mod runs;
 pub mod sim;
+pub mod store;
 pub mod train;
 pub mod tui;
 
@@ -53,6 +55,10 @@ pub enum Command {
         #[command(subcommand)]
         action: assay::AssayAction,
     },
+    /// List the runs a bench store holds.
+    Runs(runs::RunsArgs),
+    /// Write a run's cycle log as CSV or JSON lines.
+    Export(runs::ExportArgs),
     /// Chip profile tools.
     Profile {
         /// What to do with a profile.
@@ -74,6 +80,8 @@ pub fn run(cli: Cli) -> Result<(), CmdError> {
         Some(Command::Render(a)) => render::run(a),
         Some(Command::Calibrate(a)) => calibrate::run(a),
         Some(Command::Assay { action }) => assay::run(action),
+        Some(Command::Runs(a)) => runs::run_runs(a),
+        Some(Command::Export(a)) => runs::run_export(a),
         Some(Command::Profile { action }) => profile::run(action),
     }
 }

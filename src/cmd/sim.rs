@@ -2,6 +2,7 @@
 //! itself ([`run_routing`]) is what `dmfb eval` repeats per router and seed.
 
 use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
+use super::store::StoreArgs;
 use super::{CmdError, progress};
 use crate::board::SimChip;
 use crate::chip::{Coord, CoordParseError, DropletId, paths, rules};
@@ -10,9 +11,11 @@ use crate::profile::Profile;
 use crate::route::{RouteError, RouterKind};
 use crate::sim::stream_seed;
 use crate::sim::tasks::{RoutingTask as Task, TaskGenerator};
+use crate::store::{RunInfo, StoreChoice, StoreSession, attach};
 use clap::Args;
 use indicatif::ProgressBar;
 use serde::Serialize;
+use std::path::PathBuf;
 
 /// `dmfb sim`.
 #[derive(Debug, Clone, Args)]
@@ -37,6 +40,8 @@ pub struct SimArgs {
     /// Fraction of degrading electrodes (overrides the profile).
     #[arg(long, allow_negative_numbers = true)]
     degrade_frac: Option<f64>,
+    #[command(flatten)]
+    store: StoreArgs,
     #[command(flatten)]
     json: JsonArg,
 }
@@ -88,6 +93,9 @@ pub enum RunError {
     /// The router could not be built.
     #[error(transparent)]
     Route(#[from] RouteError),
+    /// The bench store could not be opened.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
     /// The engine failed.
     #[error(transparent)]
     Engine(#[from] EngineError),
@@ -159,6 +167,8 @@ pub struct RunConfig {
     pub lowered: Option<Lowered>,
     /// Advanced by one per task.
     pub progress: ProgressBar,
+    /// The store to record the run in (`dmfb sim --store`), with the run's description.
+    pub store: Option<(StoreChoice, RunInfo)>,
 }
 
 impl RunConfig {
@@ -172,6 +182,7 @@ impl RunConfig {
             models: ModelArgs::default(),
             lowered: None,
             progress: ProgressBar::hidden(),
+            store: None,
         }
     }
 }
@@ -210,6 +221,9 @@ pub struct RunResult {
     /// For a learning router (`rl-online`, `rl-twin`): the updates it swapped in.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub learning_updates: Option<u64>,
+    /// The chip and run in the store, when the run was recorded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub store: Option<StoreSession>,
 }
 
 impl RunResult {
@@ -228,6 +242,7 @@ impl RunResult {
             per_task_completed: Vec::with_capacity(cfg.tasks.min(100_000)),
             lowered_visits: cfg.lowered.map(|_| Vec::new()),
             learning_updates: None,
+            store: None,
         }
     }
 
@@ -245,8 +260,13 @@ impl RunResult {
     }
 }
 
-/// The engine over a simulated `profile` chip for `router`, with the run's wear and lowering.
-fn simulated_engine(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Result<(Engine, SimChip), RunError> {
+/// The engine over a simulated `profile` chip for `router`, with the run's wear and lowering,
+/// and its chip's wear and journal from the store when the run has one.
+fn simulated_engine(
+    profile: &Profile,
+    router: RouterKind,
+    cfg: &RunConfig,
+) -> Result<(Engine, SimChip, Option<StoreSession>), RunError> {
     let mut spec = profile.simulator.clone();
     if let Some(f) = cfg.degrade_frac {
         if !(0.0..=1.0).contains(&f) {
@@ -256,23 +276,31 @@ fn simulated_engine(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> R
     }
     let (rows, cols) = (profile.grid.rows, profile.grid.cols);
     let router = router.build(cfg.models.for_router(router), rows, cols, true)?;
-    let (mut engine, chip) = backend::simulated(profile.clone(), &spec, cfg.seed, router)?;
+    let (engine, chip) = backend::simulated(profile.clone(), &spec, cfg.seed, router)?;
+    let (mut engine, session) = match &cfg.store {
+        Some((choice, info)) => {
+            let (engine, session) = attach(choice, "sim", info, engine)?;
+            (engine, Some(session))
+        }
+        None => (engine, None),
+    };
     if let Some(l) = cfg.lowered {
         engine.set_voltage(l.at, l.vpp).map_err(RunError::Lower)?;
     }
-    Ok((engine, chip))
+    Ok((engine, chip, session))
 }
 
 /// Runs `router` over `cfg.tasks` seeded routing tasks on a simulated `profile` chip.
 pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Result<RunResult, RunError> {
     check_count("--tasks", cfg.tasks, MAX_TASKS)?;
-    let (mut engine, chip) = simulated_engine(profile, router, cfg)?;
+    let (mut engine, chip, session) = simulated_engine(profile, router, cfg)?;
     let fixed = engine.blocked().to_vec();
     if !TaskGenerator::has_task(engine.grid(), &fixed) {
         return Err(RunError::NoTask(profile.label()));
     }
     let mut tasks = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 3));
     let mut out = RunResult::empty(router, cfg);
+    out.store = session;
     let mut shortest_total = 0u64;
     for _ in 0..cfg.tasks {
         let task = tasks.next_task();
@@ -345,8 +373,22 @@ pub fn run(args: SimArgs) -> Result<(), CmdError> {
     cfg.lowered = args.lower;
     cfg.models = args.models;
     cfg.progress = progress::bar(args.tasks as u64, "tasks");
+    let info = RunInfo {
+        command: "sim".into(),
+        router: Some(args.router.to_string()),
+        model: cfg.models.for_router(args.router).map(PathBuf::from),
+        protocol: None,
+        seed: Some(args.seed),
+    };
+    cfg.store = args.store.choice(false).map(|c| (c, info));
     let r = run_routing(&profile, args.router, &cfg)?;
     cfg.progress.finish_and_clear();
+    if let Some(s) = &r.store {
+        eprintln!("{}", s.describe());
+        if let Some(w) = &s.warning {
+            eprintln!("warning: {w}");
+        }
+    }
     if args.json.json {
         println!("{}", to_json(&r)?);
     } else {

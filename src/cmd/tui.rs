@@ -2,6 +2,7 @@
 
 use super::CmdError;
 use super::args::ProfileArg;
+use super::store::StoreArgs;
 use crate::assay::{Plan, Protocol};
 use crate::engine::backend::BackendKind;
 use crate::route::RouterKind;
@@ -29,6 +30,8 @@ pub struct TuiArgs {
     /// A protocol to load (checked against the profile first); `A` runs it, `X` aborts it.
     #[arg(long)]
     protocol: Option<PathBuf>,
+    #[command(flatten)]
+    store: StoreArgs,
 }
 
 impl Default for TuiArgs {
@@ -41,6 +44,7 @@ impl Default for TuiArgs {
             model: None,
             period_ms: None,
             protocol: None,
+            store: StoreArgs::default(),
         }
     }
 }
@@ -64,5 +68,6 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
         model: args.model.as_deref(),
         period_ms: args.period_ms,
         plan,
+        store: args.store.choice(true),
     })?)
 }

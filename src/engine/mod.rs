@@ -3,16 +3,18 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod backend;
+pub mod journal;
 mod plan;
 mod request;
 pub mod worker;
 
 use crate::board::{Board, BoardError, DropletSensor, HealthTruth, SensorError};
 use crate::chip::{Coord, DropletId, Frame, Grid, Rect};
-use crate::health::HealthEstimate;
+use crate::health::{ElectrodeState, HealthEstimate, RestoreError};
 use crate::interlock::{Allowance, CheckedFrame, Interlock, Refusal};
 use crate::profile::{MoveModel, Profile};
 use crate::route::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind};
+pub use journal::{CycleRecord, Journal, JournalError, MoveOutcome};
 pub use plan::CyclePlan;
 pub use request::RequestError;
 use serde::Serialize;
@@ -30,6 +32,9 @@ pub enum EngineError {
     /// The router could not decide.
     #[error(transparent)]
     Route(#[from] RouteError),
+    /// The store could not keep a cycle; the board is off and the engine stops.
+    #[error(transparent)]
+    Journal(#[from] JournalError),
 }
 
 /// A droplet the engine tracks, with its current task.
@@ -174,6 +179,8 @@ pub struct CycleReport {
     pub split: Vec<(DropletId, DropletId)>,
     /// Droplets drawn into a reservoir as planned.
     pub drained: Vec<DropletId>,
+    /// Every pulled droplet's verified move.
+    pub moves: Vec<MoveOutcome>,
 }
 
 /// How one observation matched the tracked droplets.
@@ -207,6 +214,10 @@ pub struct Engine {
     stats: Stats,
     events: VecDeque<Event>,
     move_model: MoveModel,
+    journal: Option<Box<dyn Journal>>,
+    /// Events and electrodes of the cycle in progress, for the journal.
+    cycle_events: Vec<Event>,
+    touched: Vec<usize>,
 }
 
 /// Most events kept for the log.
@@ -243,6 +254,9 @@ impl Engine {
             sensor,
             truth_source: None,
             router,
+            journal: None,
+            cycle_events: Vec::new(),
+            touched: Vec::new(),
         };
         engine.board.all_off()?;
         engine.resync()?;
@@ -254,6 +268,48 @@ impl Engine {
     pub fn with_truth(mut self, truth: Box<dyn HealthTruth>) -> Self {
         self.truth_source = Some(truth);
         self
+    }
+
+    /// The engine recording every cycle in `journal` from now on.
+    pub fn with_journal(mut self, journal: Box<dyn Journal>) -> Self {
+        self.journal = Some(journal);
+        self
+    }
+
+    /// Gives the engine what the store kept of its chip: each listed electrode's counts and
+    /// health posterior, and the board the counts (the simulator takes them as its wear).
+    pub fn restore_wear(&mut self, electrodes: &[(usize, ElectrodeState)]) -> Result<(), RestoreError> {
+        for (i, state) in electrodes {
+            self.health.restore(*i, state)?;
+        }
+        let counts = self.health.counts().to_vec();
+        self.board.restore_counts(&counts);
+        Ok(())
+    }
+
+    /// Hands the finished cycle to the journal, if there is one; when the journal fails the
+    /// board goes all-off and the cycle's error stops the caller.
+    fn commit(&mut self, report: CycleReport) -> Result<CycleReport, EngineError> {
+        let events = std::mem::take(&mut self.cycle_events);
+        let mut cells = std::mem::take(&mut self.touched);
+        let Some(journal) = self.journal.as_mut() else {
+            return Ok(report);
+        };
+        cells.sort_unstable();
+        cells.dedup();
+        let record = CycleRecord {
+            cycle: self.stats.cycles,
+            report: &report,
+            droplets: &self.droplets,
+            events: &events,
+            electrodes: cells.iter().map(|&i| (i, self.health.state(i))).collect(),
+        };
+        if let Err(e) = journal.record(&record) {
+            self.last_frame = Frame::empty();
+            let _ = self.board.all_off();
+            return Err(e.into());
+        }
+        Ok(report)
     }
 
     /// Reads the true health into the engine's buffer; false when the backend has none.
@@ -346,6 +402,9 @@ impl Engine {
     }
 
     fn log(&mut self, e: Event) {
+        if self.journal.is_some() {
+            self.cycle_events.push(e.clone());
+        }
         if self.events.len() >= EVENT_CAP {
             self.events.pop_front();
         }
@@ -418,6 +477,9 @@ impl Engine {
         self.board.set_voltage_ratio(c, vpp / self.profile.drive.vpp)?;
         let i = self.grid.index(c);
         self.voltages[i] = vpp;
+        if let Some(j) = self.journal.as_mut() {
+            j.voltage(i, vpp).map_err(|e| RequestError::Journal(e.to_string()))?;
+        }
         Ok(())
     }
 
@@ -516,10 +578,10 @@ impl Engine {
             .map(|(v, _)| v.id)
             .collect();
         let frame = Frame::of(moves.into_iter().flatten());
-        let report = self.actuate(frame)?;
+        let report = self.actuate_frame(frame)?;
         self.supervise(&waiting);
         self.tell_outcome(&views, None);
-        Ok(report)
+        self.commit(report)
     }
 
     /// The droplets as the router sees them, and the router's moves for them, routing around
@@ -572,6 +634,12 @@ impl Engine {
 
     /// Applies an operator frame (manual actuation, dispensing) through the interlock.
     pub fn actuate(&mut self, frame: Frame) -> Result<CycleReport, EngineError> {
+        let report = self.actuate_frame(frame)?;
+        self.commit(report)
+    }
+
+    /// [`Self::actuate`] without the journal (the caller commits the cycle).
+    fn actuate_frame(&mut self, frame: Frame) -> Result<CycleReport, EngineError> {
         let positions: Vec<Coord> = self.droplets.iter().map(|d| d.pos).collect();
         match self.interlock.check(&frame, &positions, &self.blocked) {
             Ok(checked) => self.apply_checked(checked, &Allowance::default()),
@@ -582,13 +650,18 @@ impl Engine {
     /// Energises a frame the interlock passed (with the exceptions `allow` it was checked
     /// under), observes, and updates the droplets, the health estimate and the statistics.
     fn apply_checked(&mut self, checked: CheckedFrame, allow: &Allowance) -> Result<CycleReport, EngineError> {
+        if let Some(j) = &self.journal {
+            j.ready()?;
+        }
         if let Err(e) = self.board.apply(&checked) {
             let _ = self.board.all_off();
             return Err(e.into());
         }
         self.stats.cycles += 1;
         for &e in &checked.frame().electrodes {
-            self.health.record_actuation(self.grid.index(e));
+            let i = self.grid.index(e);
+            self.health.record_actuation(i);
+            self.touched.push(i);
         }
         self.last_frame = checked.frame().clone();
         let seen = match self.sensor.observe() {
@@ -635,6 +708,13 @@ impl Engine {
                     MoveModel::Target => self.grid.index(toward),
                 };
                 self.health.record_move(i, success);
+                self.touched.push(i);
+                report.moves.push(MoveOutcome {
+                    id: d.id,
+                    from,
+                    toward,
+                    moved: success,
+                });
                 self.stats.moves += 1;
                 if !success {
                     self.stats.failed_moves += 1;
@@ -665,6 +745,12 @@ impl Engine {
 
     /// Dispenses a droplet from reservoir `index` onto its port (one cycle).
     pub fn dispense(&mut self, index: usize) -> Result<CycleReport, EngineError> {
+        let report = self.dispense_frame(index)?;
+        self.commit(report)
+    }
+
+    /// [`Self::dispense`] without the journal.
+    fn dispense_frame(&mut self, index: usize) -> Result<CycleReport, EngineError> {
         let Some(port) = self.profile.port(index) else {
             return Ok(self.refuse(Refusal::NoReservoir(index)));
         };
@@ -679,7 +765,7 @@ impl Engine {
             let droplet = d.id;
             return Ok(self.refuse(Refusal::PortReserved { port, droplet }));
         }
-        self.actuate(Frame {
+        self.actuate_frame(Frame {
             electrodes: vec![port],
             reservoirs: vec![index],
         })

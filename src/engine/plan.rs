@@ -53,7 +53,7 @@ impl Engine {
         };
         self.supervise(&waiting);
         self.tell_outcome(&views, Some(&mask));
-        Ok(report)
+        self.commit(report)
     }
 
     /// Whether the plan's own part would pass the interlock now (the router's moves aside).

@@ -46,6 +46,9 @@ pub enum RequestError {
     /// The board refused the setting.
     #[error(transparent)]
     Board(#[from] BoardError),
+    /// The store could not keep the setting (the store's message).
+    #[error("{0}")]
+    Journal(String),
 }
 
 /// Checks that the bench described by `drive` can drive an electrode at `vpp`.

@@ -27,7 +27,42 @@ pub const PRIOR_WEAK: f64 = 0.004;
 /// reasons, and no single outcome may rule a hypothesis out for good.
 pub const SLIP: f64 = 0.01;
 
-const HYPOTHESES: usize = 1 + TAU_GRID.len() + WEAK_GRID.len();
+/// Number of wear hypotheses weighed per electrode.
+pub const HYPOTHESES: usize = 1 + TAU_GRID.len() + WEAK_GRID.len();
+
+/// What the estimate knows of one electrode, for a store to keep and give back.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ElectrodeState {
+    /// Times it was energised.
+    pub count: u64,
+    /// Moves observed from it.
+    pub observed: u64,
+    /// Of those, the ones that failed.
+    pub failed: u64,
+    /// Log posterior weights of the [`HYPOTHESES`] hypotheses, "healthy" first.
+    pub log_w: Vec<f64>,
+}
+
+/// Why a stored electrode state cannot be restored.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RestoreError {
+    /// The electrode index is off the chip.
+    #[error("electrode index {index} is off a chip of {cells} electrodes")]
+    Index {
+        /// The index.
+        index: usize,
+        /// Electrodes of the chip.
+        cells: usize,
+    },
+    /// The posterior has the wrong number of weights or a weight that is not a number.
+    #[error("electrode {index}: the posterior has {got} weights (expected {HYPOTHESES}) or one is NaN")]
+    Posterior {
+        /// The electrode.
+        index: usize,
+        /// Weights found.
+        got: usize,
+    },
+}
 
 /// Health estimate of every electrode of one chip.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -141,6 +176,38 @@ impl HealthEstimate {
         (self.observed[i], self.failed[i])
     }
 
+    /// Everything the estimate knows of electrode `i`.
+    pub fn state(&self, i: usize) -> ElectrodeState {
+        ElectrodeState {
+            count: self.counts[i],
+            observed: self.observed[i],
+            failed: self.failed[i],
+            log_w: self.log_w[i * HYPOTHESES..(i + 1) * HYPOTHESES].to_vec(),
+        }
+    }
+
+    /// Puts back what a store kept of electrode `i` (the inverse of [`Self::state`]).
+    pub fn restore(&mut self, i: usize, state: &ElectrodeState) -> Result<(), RestoreError> {
+        if i >= self.len() {
+            return Err(RestoreError::Index {
+                index: i,
+                cells: self.len(),
+            });
+        }
+        if state.log_w.len() != HYPOTHESES || state.log_w.iter().any(|w| w.is_nan()) {
+            return Err(RestoreError::Posterior {
+                index: i,
+                got: state.log_w.len(),
+            });
+        }
+        self.counts[i] = state.count;
+        self.observed[i] = state.observed;
+        self.failed[i] = state.failed;
+        self.log_w[i * HYPOTHESES..(i + 1) * HYPOTHESES].copy_from_slice(&state.log_w);
+        self.refresh(i);
+        Ok(())
+    }
+
     /// Number of electrodes covered.
     pub fn len(&self) -> usize {
         self.counts.len()
@@ -200,5 +267,22 @@ mod tests {
             h.mean(0)
         );
         assert_eq!(h.observations(0), (33, 3));
+    }
+
+    #[test]
+    fn a_restored_electrode_is_the_one_that_was_saved() {
+        let mut h = HealthEstimate::new(2);
+        for _ in 0..40 {
+            h.record_actuation(1);
+        }
+        h.record_move(1, false);
+        h.record_move(1, false);
+        let mut fresh = HealthEstimate::new(2);
+        fresh.restore(1, &h.state(1)).expect("restore");
+        assert_eq!(fresh, h);
+        let mut bad = h.state(1);
+        bad.log_w.pop();
+        assert!(fresh.restore(1, &bad).is_err());
+        assert!(fresh.restore(2, &h.state(1)).is_err());
     }
 }

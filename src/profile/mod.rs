@@ -56,6 +56,9 @@ pub struct Profile {
     /// Free text shown in the console.
     #[serde(default)]
     pub description: String,
+    /// The chip's serial, the id the store keeps its wear under (default: backend and name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serial: Option<String>,
     /// The electrode array.
     pub grid: GridSpec,
     /// Reservoirs on the edges that dispense droplets.
@@ -483,6 +486,7 @@ impl Profile {
         Profile {
             name: format!("sim-{rows}x{cols}"),
             description: String::new(),
+            serial: None,
             grid: GridSpec {
                 rows,
                 cols,

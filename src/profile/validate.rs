@@ -45,6 +45,17 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
             "must not contain control characters or escapes",
         ));
     }
+    if let Some(serial) = &p.serial {
+        let ok =
+            (1..=64).contains(&serial.chars().count()) && !serial.chars().any(|c| c.is_control() || c.is_whitespace());
+        if !ok {
+            return Err(ck.fail(
+                "serial",
+                serial,
+                "must be 1 to 64 characters without spaces or control characters",
+            ));
+        }
+    }
     let (rows, cols) = (p.grid.rows, p.grid.cols);
     if !(2..=MAX_SIDE).contains(&rows) {
         return Err(ck.fail("grid.rows", rows, format!("must be between 2 and {MAX_SIDE}")));

@@ -68,16 +68,23 @@ impl Wear {
     /// Records one actuation of electrode `i` and updates its d.
     pub fn actuate(&mut self, i: usize) {
         self.counts[i] += 1;
+        self.refresh(i);
+    }
+
+    /// Sets electrode `i`'s count to `n` (a chip reopened from the store) and its d to match.
+    pub fn set_count(&mut self, i: usize, n: u64) {
+        self.counts[i] = n;
+        self.refresh(i);
+    }
+
+    /// d of electrode `i` at its count.
+    fn refresh(&mut self, i: usize) {
         if !self.degrading[i] {
             return;
         }
         let n = self.counts[i];
         match self.model {
-            DegradationModel::Discrete => {
-                if n.is_multiple_of(self.step) {
-                    self.d[i] = self.tau[i].powi((n / self.step) as i32);
-                }
-            }
+            DegradationModel::Discrete => self.d[i] = self.tau[i].powi((n / self.step) as i32),
             DegradationModel::Continuous => self.d[i] = self.tau[i].powf(2.0 * n as f64 / self.c[i]),
         }
     }

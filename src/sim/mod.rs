@@ -121,6 +121,14 @@ impl Simulator {
         self.wear.counts()
     }
 
+    /// Gives the chip the actuation counts it had when it was last used (from the store); wear
+    /// follows the counts. Counts beyond the chip's electrodes are ignored.
+    pub fn restore_counts(&mut self, counts: &[u64]) {
+        for (i, &n) in counts.iter().enumerate().take(self.grid.len()) {
+            self.wear.set_count(i, n);
+        }
+    }
+
     /// Whether electrode `i` is one of the degrading electrodes.
     pub fn is_degrading(&self, i: usize) -> bool {
         self.wear.is_degrading(i)

@@ -38,6 +38,8 @@ pub struct ConsoleOptions<'a> {
     pub period_ms: Option<u64>,
     /// A protocol checked against the profile, loaded for `A` to run.
     pub plan: Option<crate::assay::Plan>,
+    /// The bench store to keep the chip's wear and the run in; none for `--no-store`.
+    pub store: Option<crate::store::StoreChoice>,
 }
 
 /// Why the console stopped other than by the operator quitting.
@@ -55,6 +57,9 @@ pub enum ConsoleError {
     /// The terminal or the event loop failed.
     #[error("terminal error: {0}")]
     Terminal(#[from] std::io::Error),
+    /// The bench store cannot be used (nothing was energised).
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
     /// Standard input or output is not a terminal.
     #[error("the console needs a terminal on stdin and stdout (for headless runs use dmfb sim or dmfb eval)")]
     NoTerminal,
@@ -103,6 +108,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;
     let seed = profile.simulator.seed;
     let engine = backend::open(profile, opts.backend, router)?;
+    let (engine, notes) = open_store(&opts, engine)?;
     let driver = opts.plan.map(|plan| {
         let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
         Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn worker::Driver>
@@ -113,16 +119,44 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .thread_name("dmfb-console")
         .enable_all()
         .build()?;
-    rt.block_on(console(handle))
+    rt.block_on(console(handle, notes))
+}
+
+/// The engine with its chip's wear and the run's journal from the store, if there is one, and
+/// what the console tells the operator about the chip.
+fn open_store(
+    opts: &ConsoleOptions,
+    engine: crate::engine::Engine,
+) -> Result<(crate::engine::Engine, Vec<String>), ConsoleError> {
+    let Some(choice) = &opts.store else {
+        return Ok((
+            engine,
+            vec!["no store: this chip's wear will not be kept (--no-store)".into()],
+        ));
+    };
+    let info = crate::store::RunInfo {
+        command: "tui".into(),
+        router: Some(opts.router.to_string()),
+        model: opts.model.map(Path::to_path_buf),
+        protocol: opts.plan.as_ref().map(|p| std::path::PathBuf::from(&p.file)),
+        seed: None,
+    };
+    let (engine, session) = crate::store::attach(choice, &opts.backend.to_string(), &info, engine)?;
+    let mut notes = vec![session.describe()];
+    notes.extend(session.warning.clone().map(|w| format!("warning: {w}")));
+    Ok((engine, notes))
 }
 
 /// The console on a started engine: terminal up, loop, terminal down, engine stopped.
-async fn console(mut handle: WorkerHandle) -> Result<(), ConsoleError> {
+async fn console(mut handle: WorkerHandle, notes: Vec<String>) -> Result<(), ConsoleError> {
     let mut signals = signals::guard(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
     let mut terminal = ratatui::try_init().inspect_err(|_| ratatui::restore())?;
     let mut app = App::new(truecolor_terminal());
+    for note in notes {
+        app.say(note);
+    }
     app.say("console ready: '?' lists the keys");
     let outcome = event_loop(&mut terminal, &mut app, &mut handle, &mut signals).await;
     ratatui::restore();

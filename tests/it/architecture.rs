@@ -17,6 +17,7 @@ const LAYERS: &[&[&str]] = &[
     &["rl"],
     &["route"],
     &["engine"],
+    &["store"],
     &["assay"],
     &["tui"],
     &["cmd"],

@@ -15,6 +15,7 @@ mod profiles;
 mod rl;
 mod shift_register;
 mod stall;
+mod store;
 mod tmux_e2e;
 mod tui;
 mod twin;

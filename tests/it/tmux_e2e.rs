@@ -41,7 +41,9 @@ impl Session {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         tmux(&["kill-session", "-t", &name]);
-        tmux(&["new-session", "-d", "-s", &name, "-x", "100", "-y", "30", "sh"]);
+        // The console's default store goes in the session's own folder, not the user's.
+        let shell = format!("env XDG_DATA_HOME={}/data sh", dir.display());
+        tmux(&["new-session", "-d", "-s", &name, "-x", "100", "-y", "30", &shell]);
         Self { name, dir }
     }
 
@@ -158,6 +160,37 @@ fn route_a_droplet_and_quit_in_a_real_terminal() {
     restored(&s);
     let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
     assert!(stderr.contains("board all-off"), "stderr: {stderr}");
+}
+
+#[test]
+fn the_console_remembers_the_chip_it_drove() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("store");
+    s.run_console();
+    s.wait_for("unworn");
+    s.keys(&["d", "1"]);
+    s.wait_for("appeared at (0,4)");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    s.wait_for("DONE");
+    std::fs::remove_file(s.dir.join("rc")).expect("rc");
+    s.run_console();
+    let screen = s.wait_for("console ready");
+    assert!(
+        screen.contains("chip 'sim:sim-10x10': 1 cycles over 1 earlier runs"),
+        "{screen}"
+    );
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    let listing = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .arg("runs")
+        .env("XDG_DATA_HOME", s.dir.join("data"))
+        .output()
+        .expect("dmfb runs");
+    let listing = String::from_utf8_lossy(&listing.stdout);
+    assert_eq!(listing.matches("sim:sim-10x10  tui adaptive").count(), 2, "{listing}");
 }
 
 fn console_pid(s: &Session) -> String {

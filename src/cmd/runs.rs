@@ -1,0 +1,109 @@
+//! `dmfb runs` (the runs a store holds) and `dmfb export RUN` (a run's cycle log as CSV or JSON
+//! lines, for a notebook).
+
+use super::CmdError;
+use super::args::{JsonArg, to_json};
+use crate::store::{self, ExportFormat, RunSummary, Store, default_path};
+use clap::Args;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// `dmfb runs`.
+#[derive(Debug, Clone, Args)]
+pub struct RunsArgs {
+    /// The store (default: dmfb/bench.sqlite in the user's data directory).
+    #[arg(long)]
+    store: Option<PathBuf>,
+    #[command(flatten)]
+    json: JsonArg,
+}
+
+/// `dmfb export`.
+#[derive(Debug, Clone, Args)]
+#[command(group(clap::ArgGroup::new("format").required(true).args(["csv", "jsonl"])))]
+pub struct ExportArgs {
+    /// The run (its id in `dmfb runs`).
+    run: i64,
+    /// The store (default: dmfb/bench.sqlite in the user's data directory).
+    #[arg(long)]
+    store: Option<PathBuf>,
+    /// CSV: one row per cycle and droplet move (columns in the README).
+    #[arg(long)]
+    csv: bool,
+    /// JSON lines: one object per cycle.
+    #[arg(long)]
+    jsonl: bool,
+    /// Write to this file instead of stdout.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Lists the runs.
+pub fn run_runs(args: RunsArgs) -> Result<(), CmdError> {
+    let path = args.store.unwrap_or_else(default_path);
+    let conn = Store::open_read(&path)?;
+    let runs = store::runs(&conn, &path)?;
+    if args.json.json {
+        println!("{}", to_json(&runs)?);
+        return Ok(());
+    }
+    if runs.is_empty() {
+        println!("no runs in {}", path.display());
+    }
+    for r in &runs {
+        println!("{}", line(r));
+    }
+    Ok(())
+}
+
+/// One run as a line: id, chip, command, router, cycles, and whether it ended.
+fn line(r: &RunSummary) -> String {
+    let ended = if r.ended_ms.is_some() { "ended" } else { "interrupted" };
+    let seed = r.seed.map(|s| format!(" seed {s}")).unwrap_or_default();
+    let protocol = r
+        .protocol
+        .as_deref()
+        .map(|p| format!(" protocol {p}"))
+        .unwrap_or_default();
+    format!(
+        "{:>5}  {}  {} {}{seed}{protocol}  {} cycles  {ended}",
+        r.id,
+        r.chip,
+        r.command,
+        r.router.as_deref().unwrap_or("-"),
+        r.cycles
+    )
+}
+
+/// Exports one run.
+pub fn run_export(args: ExportArgs) -> Result<(), CmdError> {
+    let path = args.store.unwrap_or_else(default_path);
+    let conn = Store::open_read(&path)?;
+    let rows = store::cycles(&conn, &path, args.run)?;
+    let format = if args.csv {
+        ExportFormat::Csv
+    } else {
+        ExportFormat::Jsonl
+    };
+    let write_err = |p: PathBuf| {
+        move |e: std::io::Error| CmdError::Write {
+            path: p,
+            reason: e.to_string(),
+        }
+    };
+    match &args.out {
+        Some(out) => {
+            let file = std::fs::File::create(out).map_err(write_err(out.clone()))?;
+            let mut w = std::io::BufWriter::new(file);
+            store::export(&rows, args.run, format, &mut w)
+                .and_then(|()| w.flush())
+                .map_err(write_err(out.clone()))
+        }
+        None => {
+            let mut w = std::io::BufWriter::new(std::io::stdout().lock());
+            store::export(&rows, args.run, format, &mut w)
+                .and_then(|()| w.flush())
+                .map_err(write_err(PathBuf::from("-")))
+        }
+    }
+}

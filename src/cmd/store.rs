@@ -1,0 +1,54 @@
+//! The store flags (`--store`, `--no-store`, `--chip`, `--keep-wear`, `--new-chip`) and opening a
+//! chip's session in the store for a command's engine.
+
+use crate::store::{ProfileChange, StoreChoice, default_path};
+use clap::Args;
+use std::path::PathBuf;
+
+/// The store flags.
+#[derive(Debug, Clone, Default, Args)]
+pub struct StoreArgs {
+    /// The bench store, a SQLite file that keeps each chip's wear and every run (the console's
+    /// default: dmfb/bench.sqlite in the user's data directory).
+    #[arg(long, conflicts_with = "no_store")]
+    pub store: Option<PathBuf>,
+    /// Keep nothing: the chip starts unworn and the run is not recorded.
+    #[arg(long)]
+    pub no_store: bool,
+    /// The chip's id in the store (default: the profile's serial, else BACKEND:PROFILE-NAME).
+    #[arg(long)]
+    pub chip: Option<String>,
+    /// The chip's profile changed since the store saw it: keep its wear anyway.
+    #[arg(long, conflicts_with = "new_chip")]
+    pub keep_wear: bool,
+    /// A new chip under the same id: retire the old record (its runs stay listed) and start unworn.
+    #[arg(long)]
+    pub new_chip: bool,
+}
+
+impl StoreArgs {
+    /// The store to use: `--store`, else the default path when `default_on`, else none.
+    pub fn path(&self, default_on: bool) -> Option<PathBuf> {
+        if self.no_store {
+            return None;
+        }
+        self.store.clone().or_else(|| default_on.then(default_path))
+    }
+
+    /// What the flags choose, with the default store when `default_on`; none for `--no-store`.
+    pub fn choice(&self, default_on: bool) -> Option<StoreChoice> {
+        Some(StoreChoice {
+            path: self.path(default_on)?,
+            chip: self.chip.clone(),
+            on_change: self.on_change(),
+        })
+    }
+
+    fn on_change(&self) -> ProfileChange {
+        match (self.keep_wear, self.new_chip) {
+            (true, _) => ProfileChange::KeepWear,
+            (_, true) => ProfileChange::NewChip,
+            _ => ProfileChange::Refuse,
+        }
+    }
+}

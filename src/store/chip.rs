@@ -1,0 +1,302 @@
+//! Chips in the store: found by id, checked against the profile they were last used with, and
+//! their wear read back; a chip's age for the operator.
+
+use super::{Store, StoreError, now_ms, short_hash};
+use crate::chip::Coord;
+use crate::health::{ElectrodeState, HYPOTHESES, HealthEstimate};
+use crate::profile::Profile;
+use rusqlite::{OptionalExtension, params};
+use serde::Serialize;
+
+/// Which chip a session is on.
+#[derive(Debug, Clone)]
+pub struct ChipSpec<'a> {
+    /// The chip's id (`--chip`, else the profile's serial, else backend and profile name).
+    pub id: String,
+    /// Its profile now.
+    pub profile: &'a Profile,
+}
+
+impl<'a> ChipSpec<'a> {
+    /// The chip `explicit` names, else the profile's serial, else `BACKEND:PROFILE-NAME`.
+    pub fn new(explicit: Option<&str>, backend: &str, profile: &'a Profile) -> Self {
+        let id = explicit
+            .map(str::to_string)
+            .or_else(|| profile.serial.clone())
+            .unwrap_or_else(|| format!("{backend}:{}", profile.name));
+        ChipSpec { id, profile }
+    }
+}
+
+/// What to do when a chip's profile changed since the store last saw it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ProfileChange {
+    /// Stop with [`StoreError::ProfileChanged`] so the operator chooses.
+    #[default]
+    Refuse,
+    /// Keep the wear (the same physical chip, its profile edited).
+    KeepWear,
+    /// Retire the old record and start the chip fresh (a new chip under the same id), changed
+    /// profile or not.
+    NewChip,
+}
+
+/// One of a chip's most worn electrodes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WornElectrode {
+    /// The electrode.
+    pub at: Coord,
+    /// Times energised.
+    pub count: u64,
+    /// Moves observed from it that failed.
+    pub failed: u64,
+    /// Posterior mean of its move success rate.
+    pub health: f64,
+}
+
+/// How old a chip is.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ChipAge {
+    /// Cycles run on it over all runs.
+    pub cycles: u64,
+    /// Runs recorded.
+    pub runs: u64,
+    /// Its least healthy electrodes (at most five), worst first.
+    pub worst: Vec<WornElectrode>,
+}
+
+/// A chip opened in the store.
+#[derive(Debug, Clone)]
+pub struct OpenedChip {
+    /// Its row in the store.
+    pub(crate) key: i64,
+    /// Its id.
+    pub id: String,
+    /// Whether the store had it before this session.
+    pub known: bool,
+    /// The wear kept for it: each electrode's counts and posterior.
+    pub wear: Vec<(usize, ElectrodeState)>,
+    /// Drive voltages set on it that are still in force, Vpp by electrode.
+    pub voltages: Vec<(usize, f64)>,
+    /// Its age.
+    pub age: ChipAge,
+    /// A line for the operator when the profile changed and the wear was kept anyway.
+    pub warning: Option<String>,
+}
+
+/// The hash of a profile's content: everything but its source path and its free-text
+/// description, which do not change the chip.
+pub fn profile_hash(profile: &Profile) -> String {
+    let mut p = profile.clone();
+    p.description.clear();
+    short_hash(&serde_json::to_vec(&p).unwrap_or_default())
+}
+
+impl Store {
+    /// Finds `spec`'s chip (or records it as new) and reads back its wear; a changed profile
+    /// is handled as `on_change` says, and [`ProfileChange::NewChip`] always starts afresh.
+    pub fn open_chip(&mut self, spec: &ChipSpec<'_>, on_change: ProfileChange) -> Result<OpenedChip, StoreError> {
+        let hash = profile_hash(spec.profile);
+        let grid = format!("{}x{}", spec.profile.grid.rows, spec.profile.grid.cols);
+        let mut warning = None;
+        let key = match self.active_chip(&spec.id)? {
+            Some((key, _, _)) if on_change == ProfileChange::NewChip => {
+                self.retire(key)?;
+                None
+            }
+            Some((key, old_hash, _)) if old_hash == hash => Some(key),
+            Some((key, old_hash, old_grid)) => match on_change {
+                ProfileChange::Refuse if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
+                ProfileChange::Refuse => return Err(profile_changed(spec, old_hash, hash)),
+                ProfileChange::KeepWear if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
+                ProfileChange::KeepWear => {
+                    self.rehash(key, &hash)?;
+                    warning = Some(format!(
+                        "chip '{}': profile changed (hash {old_hash} → {hash}); its wear was kept",
+                        spec.id
+                    ));
+                    Some(key)
+                }
+                ProfileChange::NewChip => {
+                    self.retire(key)?;
+                    None
+                }
+            },
+            None => None,
+        };
+        let known = key.is_some();
+        let key = match key {
+            Some(k) => k,
+            None => self.insert_chip(spec, &hash)?,
+        };
+        let wear = self.wear(key, spec.profile.grid.rows * spec.profile.grid.cols)?;
+        let age = self.age(key, spec.profile, &wear)?;
+        let voltages = self.voltages(key)?;
+        Ok(OpenedChip {
+            key,
+            id: spec.id.clone(),
+            known,
+            wear,
+            voltages,
+            age,
+            warning,
+        })
+    }
+
+    fn active_chip(&self, id: &str) -> Result<Option<(i64, String, String)>, StoreError> {
+        self.conn
+            .query_row(
+                "SELECT key, profile_hash, rows || 'x' || cols FROM chips WHERE id = ?1 AND retired_ms IS NULL",
+                [id],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+            )
+            .optional()
+            .map_err(|e| StoreError::sql(&self.path, e))
+    }
+
+    fn rehash(&self, key: i64, hash: &str) -> Result<(), StoreError> {
+        self.conn
+            .execute("UPDATE chips SET profile_hash = ?1 WHERE key = ?2", params![hash, key])
+            .map(drop)
+            .map_err(|e| StoreError::sql(&self.path, e))
+    }
+
+    fn retire(&self, key: i64) -> Result<(), StoreError> {
+        self.conn
+            .execute(
+                "UPDATE chips SET retired_ms = ?1 WHERE key = ?2",
+                params![now_ms(), key],
+            )
+            .map(drop)
+            .map_err(|e| StoreError::sql(&self.path, e))
+    }
+
+    fn insert_chip(&self, spec: &ChipSpec<'_>, hash: &str) -> Result<i64, StoreError> {
+        let p = spec.profile;
+        self.conn
+            .execute(
+                "INSERT INTO chips (id, profile_name, profile_hash, rows, cols, created_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                params![spec.id, p.name, hash, p.grid.rows as i64, p.grid.cols as i64, now_ms()],
+            )
+            .map_err(|e| StoreError::sql(&self.path, e))?;
+        Ok(self.conn.last_insert_rowid())
+    }
+
+    /// Every electrode row kept for chip `key` (those never energised nor observed have none).
+    fn wear(&self, key: i64, cells: usize) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
+        let sql = |e| StoreError::sql(&self.path, e);
+        let mut stmt = self
+            .conn
+            .prepare("SELECT idx, count, observed, failed, posterior FROM electrodes WHERE chip = ?1 ORDER BY idx")
+            .map_err(sql)?;
+        let rows = stmt
+            .query_map([key], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, i64>(3)?,
+                    r.get::<_, Vec<u8>>(4)?,
+                ))
+            })
+            .map_err(sql)?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (idx, count, observed, failed, blob) = row.map_err(sql)?;
+            let bad = |what: &str| StoreError::Data {
+                path: self.path.clone(),
+                detail: format!("chip row {key}, electrode {idx}: {what}"),
+            };
+            let idx = usize::try_from(idx)
+                .ok()
+                .filter(|&i| i < cells)
+                .ok_or_else(|| bad("index off the chip"))?;
+            let log_w = decode_posterior(&blob).ok_or_else(|| bad("posterior is not {HYPOTHESES} numbers"))?;
+            let state = ElectrodeState {
+                count: count.max(0) as u64,
+                observed: observed.max(0) as u64,
+                failed: failed.max(0) as u64,
+                log_w,
+            };
+            out.push((idx, state));
+        }
+        Ok(out)
+    }
+
+    fn voltages(&self, key: i64) -> Result<Vec<(usize, f64)>, StoreError> {
+        let sql = |e| StoreError::sql(&self.path, e);
+        let mut stmt = self
+            .conn
+            .prepare("SELECT idx, vpp FROM voltages WHERE chip = ?1 ORDER BY idx")
+            .map_err(sql)?;
+        let rows = stmt
+            .query_map([key], |r| Ok((r.get::<_, i64>(0)? as usize, r.get::<_, f64>(1)?)))
+            .map_err(sql)?;
+        rows.collect::<Result<_, _>>().map_err(sql)
+    }
+
+    fn age(&self, key: i64, profile: &Profile, wear: &[(usize, ElectrodeState)]) -> Result<ChipAge, StoreError> {
+        let (cycles, runs): (i64, i64) = self
+            .conn
+            .query_row(
+                "SELECT c.cycles, (SELECT COUNT(*) FROM runs WHERE chip = c.key) FROM chips c WHERE c.key = ?1",
+                [key],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .map_err(|e| StoreError::sql(&self.path, e))?;
+        let grid = profile.grid();
+        let mut health = HealthEstimate::new(grid.len());
+        for (i, s) in wear {
+            // Rows were checked by `wear`; a posterior that still fails to restore is skipped.
+            let _ = health.restore(*i, s);
+        }
+        let mut worst: Vec<WornElectrode> = wear
+            .iter()
+            .map(|(i, s)| WornElectrode {
+                at: grid.coord(*i),
+                count: s.count,
+                failed: s.failed,
+                health: health.mean(*i),
+            })
+            .collect();
+        worst.sort_by(|a, b| a.health.total_cmp(&b.health).then(b.count.cmp(&a.count)));
+        worst.truncate(5);
+        Ok(ChipAge {
+            cycles: cycles.max(0) as u64,
+            runs: runs.max(0) as u64,
+            worst,
+        })
+    }
+}
+
+fn profile_changed(spec: &ChipSpec<'_>, old: String, new: String) -> StoreError {
+    StoreError::ProfileChanged {
+        chip: spec.id.clone(),
+        old,
+        new,
+    }
+}
+
+fn grid_changed(spec: &ChipSpec<'_>, old: String, new: String) -> StoreError {
+    StoreError::GridChanged {
+        chip: spec.id.clone(),
+        old,
+        new,
+    }
+}
+
+/// The posterior as little-endian f64s.
+pub(crate) fn encode_posterior(log_w: &[f64]) -> Vec<u8> {
+    log_w.iter().flat_map(|w| w.to_le_bytes()).collect()
+}
+
+fn decode_posterior(blob: &[u8]) -> Option<Vec<f64>> {
+    if blob.len() != HYPOTHESES * 8 {
+        return None;
+    }
+    let w: Vec<f64> = blob
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
+    w.iter().all(|x| !x.is_nan()).then_some(w)
+}
