@@ -16,7 +16,7 @@ pub struct StoreArgs {
     #[arg(long)]
     pub no_store: bool,
     /// The chip's id in the store (default: the profile's serial, else BACKEND:PROFILE-NAME).
-    #[arg(long)]
+    #[arg(long, value_parser = chip_id)]
     pub chip: Option<String>,
     /// The chip's profile changed since the store saw it: keep its wear anyway.
     #[arg(long, conflicts_with = "new_chip")]
@@ -24,6 +24,17 @@ pub struct StoreArgs {
     /// A new chip under the same id: retire the old record (its runs stay listed) and start unworn.
     #[arg(long)]
     pub new_chip: bool,
+}
+
+/// Why a `--chip` value is not an id.
+#[derive(Debug, thiserror::Error)]
+#[error("a chip id is 1 to 64 characters without spaces or control characters")]
+pub struct ChipIdError;
+
+/// `--chip`: 1 to 64 characters, no spaces, no control characters (as a profile's serial).
+fn chip_id(s: &str) -> Result<String, ChipIdError> {
+    let ok = (1..=64).contains(&s.chars().count()) && !s.chars().any(|c| c.is_control() || c.is_whitespace());
+    ok.then(|| s.to_string()).ok_or(ChipIdError)
 }
 
 impl StoreArgs {

@@ -5,6 +5,7 @@ use super::chip::{OpenedChip, encode_posterior};
 use super::{Store, StoreError, now_ms, short_hash};
 use crate::engine::{CycleRecord, Engine, Event, Journal, JournalError};
 use crate::health::RestoreError;
+use crate::profile::Profile;
 use rusqlite::{Connection, params};
 use serde_json::json;
 use std::fs::File;
@@ -47,23 +48,33 @@ impl Store {
                 path: self.path.clone(),
                 detail: e.to_string(),
             })?;
-        let journal = self.begin_run(chip, info)?;
+        let backend = engine.board_name();
+        let journal = self.begin_run(chip, info, &backend, engine.profile())?;
         let run = journal.run;
         Ok((engine.with_journal(Box::new(journal)), run))
     }
 
-    /// Records a new run of `chip` and returns its journal.
-    pub fn begin_run(self, chip: &OpenedChip, info: &RunInfo) -> Result<StoreJournal, StoreError> {
+    /// Records a new run of `chip` on `backend` with `profile`, with the chip's wear at its start,
+    /// and returns its journal.
+    pub fn begin_run(
+        self,
+        chip: &OpenedChip,
+        info: &RunInfo,
+        backend: &str,
+        profile: &Profile,
+    ) -> Result<StoreJournal, StoreError> {
         let model_hash = info
             .model
             .as_deref()
             .and_then(|m| std::fs::read(m).ok())
             .map(|b| short_hash(&b));
         let text = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+        let sql = |e| StoreError::sql(&self.path, e);
+        let profile_json = serde_json::to_string(profile).unwrap_or_default();
         self.conn
             .execute(
-                "INSERT INTO runs (chip, command, router, model, model_hash, protocol, seed, started_ms)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                "INSERT INTO runs (chip, command, router, model, model_hash, protocol, seed, backend, profile, started_ms)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
                 params![
                     chip.key,
                     info.command,
@@ -72,11 +83,20 @@ impl Store {
                     model_hash,
                     text(&info.protocol),
                     info.seed.map(|s| s as i64),
+                    backend,
+                    profile_json,
                     now_ms()
                 ],
             )
-            .map_err(|e| StoreError::sql(&self.path, e))?;
+            .map_err(sql)?;
         let run = self.conn.last_insert_rowid();
+        self.conn
+            .execute(
+                "INSERT INTO run_wear (run, idx, count, observed, failed, posterior)
+                 SELECT ?1, idx, count, observed, failed, posterior FROM electrodes WHERE chip = ?2",
+                params![run, chip.key],
+            )
+            .map_err(sql)?;
         Ok(StoreJournal {
             conn: self.conn,
             path: self.path,
@@ -156,10 +176,13 @@ impl StoreJournal {
 fn cycle_row(c: &CycleRecord<'_>) -> [String; 5] {
     let f = &c.report.frame;
     let electrodes: Vec<[usize; 2]> = f.electrodes.iter().map(|e| [e.row, e.col]).collect();
-    let droplets: Vec<[u64; 3]> = c
+    let droplets: Vec<serde_json::Value> = c
         .droplets
         .iter()
-        .map(|d| [u64::from(d.id), d.pos.row as u64, d.pos.col as u64])
+        .map(|d| {
+            let dest = d.dest.map(|g| [g.row, g.col]);
+            json!([d.id, d.pos.row, d.pos.col, dest, d.task_cycles])
+        })
         .collect();
     let moves: Vec<serde_json::Value> = c
         .report
@@ -205,17 +228,24 @@ impl Journal for StoreJournal {
     }
 
     fn voltage(&mut self, electrode: usize, vpp: f64) -> Result<(), JournalError> {
-        self.conn
-            .execute(
+        let (chip, run, seq, idx) = (self.chip, self.run, self.seq, electrode as i64);
+        let write = |conn: &mut Connection| -> rusqlite::Result<()> {
+            let tx = conn.transaction()?;
+            tx.execute(
                 "INSERT INTO voltages (chip, idx, vpp, run) VALUES (?1, ?2, ?3, ?4)
                  ON CONFLICT (chip, idx) DO UPDATE SET vpp = excluded.vpp, run = excluded.run",
-                params![self.chip, electrode as i64, vpp, self.run],
-            )
-            .map(drop)
-            .map_err(|e| JournalError {
-                cycle: self.seq as u64,
-                source: Box::new(StoreError::sql(&self.path, e)),
-            })
+                params![chip, idx, vpp, run],
+            )?;
+            tx.execute(
+                "INSERT INTO voltage_log (run, after_seq, idx, vpp) VALUES (?1, ?2, ?3, ?4)",
+                params![run, seq, idx, vpp],
+            )?;
+            tx.commit()
+        };
+        write(&mut self.conn).map_err(|e| JournalError {
+            cycle: seq as u64,
+            source: Box::new(StoreError::sql(&self.path, e)),
+        })
     }
 }
 

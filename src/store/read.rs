@@ -34,6 +34,10 @@ pub struct RunSummary {
     pub cycles: i64,
 }
 
+/// A droplet in the log: id, row, col, destination `[row, col]` (none when idle), cycles on
+/// its task.
+pub type LoggedDroplet = (u64, usize, usize, Option<[usize; 2]>, u64);
+
 /// One logged cycle, its JSON columns parsed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CycleRow {
@@ -45,8 +49,9 @@ pub struct CycleRow {
     pub electrodes: Vec<[usize; 2]>,
     /// Reservoir relays energised.
     pub reservoirs: Vec<usize>,
-    /// Droplets after the cycle, `[id, row, col]`.
-    pub droplets: Vec<[u64; 3]>,
+    /// Droplets after the cycle: id, row, col, destination `[row, col]` (none when idle),
+    /// cycles on its task.
+    pub droplets: Vec<LoggedDroplet>,
     /// Moves, `[id, from_row, from_col, to_row, to_col, moved]`.
     pub moves: Vec<(u64, usize, usize, usize, usize, bool)>,
     /// The interlock's refusal, if the frame was refused.

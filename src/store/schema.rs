@@ -4,7 +4,8 @@ use rusqlite::Connection;
 
 /// Each migration takes the file from version `i` to `i + 1`.
 const MIGRATIONS: &[&str] = &[
-    // 1: chips, their electrodes' wear, voltages, runs and the cycle log.
+    // 1: chips, their electrodes' wear, voltages, runs (with the profile and the chip's wear at
+    // their start, so a run can be replayed from its log), the voltage changes and the cycle log.
     "CREATE TABLE chips (
         key INTEGER PRIMARY KEY,
         id TEXT NOT NULL,
@@ -42,9 +43,26 @@ const MIGRATIONS: &[&str] = &[
         model_hash TEXT,
         protocol TEXT,
         seed INTEGER,
+        backend TEXT NOT NULL,
+        profile TEXT NOT NULL,
         started_ms INTEGER NOT NULL,
         ended_ms INTEGER,
         cycles INTEGER NOT NULL DEFAULT 0
+    );
+    CREATE TABLE run_wear (
+        run INTEGER NOT NULL REFERENCES runs(id),
+        idx INTEGER NOT NULL,
+        count INTEGER NOT NULL,
+        observed INTEGER NOT NULL,
+        failed INTEGER NOT NULL,
+        posterior BLOB NOT NULL,
+        PRIMARY KEY (run, idx)
+    ) WITHOUT ROWID;
+    CREATE TABLE voltage_log (
+        run INTEGER NOT NULL REFERENCES runs(id),
+        after_seq INTEGER NOT NULL,
+        idx INTEGER NOT NULL,
+        vpp REAL NOT NULL
     );
     CREATE TABLE cycles (
         run INTEGER NOT NULL REFERENCES runs(id),

@@ -97,6 +97,27 @@ fn a_reopened_chip_has_the_wear_and_counts_it_was_closed_with() {
         "the simulated chip takes the counts as its wear"
     );
     assert_eq!(engine.voltages()[3 * 6 + 4], 150.0, "the lowered drive is restored");
+    drop(engine);
+    let conn = rusqlite::Connection::open(&path).expect("open");
+    let same: i64 = conn
+        .query_row(
+            "SELECT COUNT(*) FROM run_wear w JOIN electrodes e ON e.idx = w.idx AND e.count = w.count AND e.posterior = w.posterior WHERE w.run = 2",
+            [],
+            |r| r.get(0),
+        )
+        .expect("run_wear");
+    let touched: i64 = conn
+        .query_row("SELECT COUNT(*) FROM electrodes", [], |r| r.get(0))
+        .expect("electrodes");
+    assert_eq!(same, touched, "run 2 keeps the wear it started from, for a replay");
+    let logged: i64 = conn
+        .query_row(
+            "SELECT COUNT(*) FROM voltage_log WHERE run = 1 AND idx = 22 AND vpp = 150.0",
+            [],
+            |r| r.get(0),
+        )
+        .expect("voltage_log");
+    assert_eq!(logged, 1);
 }
 
 /// Electrode counts of the chip in the store, and the same counts summed from its cycle log.
