@@ -41,8 +41,12 @@ pub struct ExportArgs {
 /// Lists the runs.
 pub fn run_runs(args: RunsArgs) -> Result<(), CmdError> {
     let path = args.store.unwrap_or_else(default_path);
-    let conn = Store::open_read(&path)?;
-    let runs = store::runs(&conn, &path)?;
+    let runs = if path.exists() {
+        store::runs(&Store::open_read(&path)?, &path)?
+    } else {
+        // No store yet is no runs yet (the console makes the store on its first start).
+        Vec::new()
+    };
     if args.json.json {
         println!("{}", to_json(&runs)?);
         return Ok(());

@@ -166,6 +166,13 @@ impl Store {
         let flags = OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_CREATE | OpenFlags::SQLITE_OPEN_NO_MUTEX;
         let sql = |e| StoreError::sql(path, e);
         let mut conn = Connection::open_with_flags(path, flags).map_err(sql)?;
+        let found = schema::version(&conn).map_err(sql)?;
+        if schema::foreign(&conn, found).map_err(sql)? {
+            return Err(StoreError::Corrupt {
+                path: path.into(),
+                detail: "a SQLite database of another program; dmfb leaves it untouched".into(),
+            });
+        }
         let mode: String = conn
             .query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))
             .map_err(sql)?;
@@ -177,7 +184,6 @@ impl Store {
         }
         conn.execute_batch("PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;")
             .map_err(sql)?;
-        let found = schema::version(&conn).map_err(sql)?;
         if found > schema::LATEST {
             return Err(StoreError::TooNew {
                 path: path.into(),

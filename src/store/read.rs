@@ -92,6 +92,9 @@ impl Store {
         let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
         let conn = Connection::open_with_flags(path, flags).map_err(|e| StoreError::sql(path, e))?;
         let found = schema::version(&conn).map_err(|e| StoreError::sql(path, e))?;
+        if schema::foreign(&conn, found).map_err(|e| StoreError::sql(path, e))? {
+            return Err(not_a_store(path, found));
+        }
         if found > schema::LATEST {
             return Err(StoreError::TooNew {
                 path: path.into(),
@@ -109,7 +112,7 @@ impl Store {
 fn not_a_store(path: &Path, found: u32) -> StoreError {
     StoreError::Corrupt {
         path: path.into(),
-        detail: format!("schema version {found}: not written by this dmfb (run a console on it once to upgrade)"),
+        detail: format!("schema version {found}, not a store this dmfb can read"),
     }
 }
 

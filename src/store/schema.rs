@@ -78,6 +78,20 @@ const MIGRATIONS: &[&str] = &[
     ) WITHOUT ROWID;",
 ];
 
+/// `PRAGMA application_id` of a dmfb store: "DMFB" in ASCII.
+pub const APPLICATION_ID: i32 = 0x444d_4642;
+
+/// Whether the file at `conn` is someone else's SQLite database: one with tables but no dmfb
+/// schema, or another program's application id.
+pub fn foreign(conn: &Connection, version: u32) -> rusqlite::Result<bool> {
+    let id: i32 = conn.query_row("PRAGMA application_id", [], |r| r.get(0))?;
+    if version > 0 {
+        return Ok(id != APPLICATION_ID);
+    }
+    let tables: i64 = conn.query_row("SELECT COUNT(*) FROM sqlite_master", [], |r| r.get(0))?;
+    Ok(tables > 0 || (id != 0 && id != APPLICATION_ID))
+}
+
 /// The schema version this build writes.
 pub const LATEST: u32 = MIGRATIONS.len() as u32;
 
@@ -91,6 +105,7 @@ pub fn migrate(conn: &mut Connection, from: u32) -> rusqlite::Result<()> {
     for (i, sql) in MIGRATIONS.iter().enumerate().skip(from as usize) {
         let tx = conn.transaction()?;
         tx.execute_batch(sql)?;
+        tx.pragma_update(None, "application_id", APPLICATION_ID)?;
         tx.pragma_update(None, "user_version", i as u32 + 1)?;
         tx.commit()?;
     }

@@ -349,6 +349,20 @@ fn bad_stores_are_refused_before_anything_is_energised() {
     let (code, err, sent) = run(&junk, "junk");
     assert_eq!((code, sent.as_str()), (Some(2), ""), "{err}");
     assert!(err.contains("not a dmfb store or damaged"), "{err}");
+    // Another program's database: left untouched.
+    let other = dir.join("other.sqlite");
+    let conn = rusqlite::Connection::open(&other).expect("other");
+    conn.execute_batch("CREATE TABLE samples (id INTEGER PRIMARY KEY, name TEXT)")
+        .expect("table");
+    drop(conn);
+    let before = std::fs::read(&other).expect("read");
+    let (code, err, sent) = run(&other, "other");
+    assert_eq!((code, sent.as_str()), (Some(2), ""), "{err}");
+    assert!(err.contains("another program"), "{err}");
+    assert!(
+        std::fs::read(&other).expect("read") == before,
+        "not a byte of the other database changed"
+    );
     // Written by a newer dmfb.
     let newer = dir.join("newer.sqlite");
     drop(Store::open(&newer).expect("create"));
@@ -457,6 +471,11 @@ fn runs_export_as_csv_and_json_lines() {
     let text = std::fs::read_to_string(&csv_path).expect("csv");
     assert_eq!(text.lines().next(), Some(store::CSV_HEADER));
     assert_eq!(text.lines().count(), moves + 1, "one row per cycle and move");
+    let nothing = dir.join("not-yet.sqlite");
+    let empty = dmfb(&["runs", "--store", nothing.to_str().expect("utf-8")], &trace);
+    assert!(empty.status.success());
+    assert!(String::from_utf8_lossy(&empty.stdout).starts_with("no runs in"));
+    assert!(!nothing.exists(), "listing runs creates no store");
     let none = dmfb(&["export", "7", "--store", s, "--csv"], &trace);
     assert_eq!(none.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&none.stderr).contains("no run 7"));
