@@ -69,6 +69,8 @@ pub struct RunArgs {
     #[arg(long)]
     dry_run: bool,
     #[command(flatten)]
+    store: super::store::StoreArgs,
+    #[command(flatten)]
     json: JsonArg,
 }
 
@@ -187,7 +189,7 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
     }
     let (rows, cols) = (profile.grid.rows, profile.grid.cols);
     let router = a.router.build(a.models.for_router(a.router), rows, cols, true)?;
-    let (mut engine, chip) = if a.camera {
+    let (engine, chip) = if a.camera {
         backend::simulated_camera(profile.clone(), &spec, a.seed, router, Conditions::default()).map_err(|e| {
             CmdError::InFile {
                 path: profile.source.clone(),
@@ -197,6 +199,10 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
     } else {
         backend::simulated(profile.clone(), &spec, a.seed, router)?
     };
+    let mut engine = match a.store.choice(false).filter(|_| !a.dry_run) {
+        Some(choice) => attach_store(&choice, a, engine)?,
+        None => engine,
+    };
     if let Some(l) = a.lower.filter(|_| !a.dry_run) {
         engine.set_voltage(l.at, l.vpp).map_err(|e| CmdError::BadArg {
             flag: "--lower",
@@ -205,6 +211,23 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
         })?;
     }
     Ok((engine, chip))
+}
+
+/// The engine on its chip in the store (`--store`): the chip's wear restored, the run recorded.
+fn attach_store(choice: &crate::store::StoreChoice, a: &RunArgs, engine: Engine) -> Result<Engine, CmdError> {
+    let info = crate::store::RunInfo {
+        command: "assay run".into(),
+        router: Some(a.router.to_string()),
+        model: a.models.for_router(a.router).map(PathBuf::from),
+        protocol: Some(a.protocol.clone()),
+        seed: Some(a.seed),
+    };
+    let (engine, session) = crate::store::attach(choice, "sim", &info, engine)?;
+    eprintln!("{}", session.describe());
+    if let Some(w) = &session.warning {
+        eprintln!("warning: {w}");
+    }
+    Ok(engine)
 }
 
 fn print_reports(reports: &[AssayReport], a: &RunArgs) -> Result<(), CmdError> {

@@ -480,3 +480,49 @@ fn runs_export_as_csv_and_json_lines() {
     assert_eq!(none.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&none.stderr).contains("no run 7"));
 }
+
+#[test]
+fn nuip_on_a_reopened_chip_keeps_off_the_electrode_that_failed_yesterday() {
+    let dir = temp("nuip");
+    let trace = dir.join("trace");
+    for router in ["adaptive", "rl-health"] {
+        let store = dir.join(format!("{router}.sqlite"));
+        let day = || {
+            let out = dmfb(
+                &[
+                    "assay",
+                    "run",
+                    root().join("protocols/nuip.toml").to_str().expect("utf-8"),
+                    "--profile",
+                    root().join("profiles/fabricated-6x6.toml").to_str().expect("utf-8"),
+                    "--lower",
+                    "3,4:150",
+                    "--router",
+                    router,
+                    "--store",
+                    store.to_str().expect("utf-8"),
+                    "--json",
+                ],
+                &trace,
+            );
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+            assert_eq!(report["completed"], true);
+            report["watch"].clone()
+        };
+        let first = day();
+        let second = day();
+        assert!(
+            first["failures"].as_u64() > Some(0),
+            "{router}: the first day finds (3,4) weak: {first}"
+        );
+        assert_eq!(
+            second["failures"], 0,
+            "{router}: the second day does not fail on it: {second}"
+        );
+        assert!(
+            second["visits"].as_u64() < first["visits"].as_u64(),
+            "{router}: fewer visits on the second day: {first} then {second}"
+        );
+    }
+}
