@@ -59,6 +59,8 @@ pub enum Command {
     Runs(runs::RunsArgs),
     /// Write a run's cycle log as CSV or JSON lines.
     Export(runs::ExportArgs),
+    /// Open the console on a recorded run (no board): step, seek, play.
+    Replay(runs::ReplayArgs),
     /// Chip profile tools.
     Profile {
         /// What to do with a profile.
@@ -82,6 +84,7 @@ pub fn run(cli: Cli) -> Result<(), CmdError> {
         Some(Command::Assay { action }) => assay::run(action),
         Some(Command::Runs(a)) => runs::run_runs(a),
         Some(Command::Export(a)) => runs::run_export(a),
+        Some(Command::Replay(a)) => runs::run_replay(a),
         Some(Command::Profile { action }) => profile::run(action),
     }
 }

@@ -38,6 +38,33 @@ pub struct ExportArgs {
     out: Option<PathBuf>,
 }
 
+/// `dmfb replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// The run (its id in `dmfb runs`).
+    run: i64,
+    /// The store (default: dmfb/bench.sqlite in the user's data directory).
+    #[arg(long)]
+    store: Option<PathBuf>,
+    /// Play speed, cycles per second (0.25 to 1000; `+`/`-` change it).
+    #[arg(long, default_value_t = 10.0)]
+    speed: f64,
+}
+
+/// Opens the console on a recorded run.
+pub fn run_replay(args: ReplayArgs) -> Result<(), CmdError> {
+    if !(0.25..=1000.0).contains(&args.speed) {
+        return Err(CmdError::BadArg {
+            flag: "--speed",
+            value: args.speed.to_string(),
+            reason: "must be between 0.25 and 1000 cycles per second".into(),
+        });
+    }
+    let path = args.store.unwrap_or_else(default_path);
+    let cursor = store::Replay::load(&path, args.run)?.cursor();
+    Ok(crate::tui::replay::run_replay(cursor, args.speed)?)
+}
+
 /// Lists the runs.
 pub fn run_runs(args: RunsArgs) -> Result<(), CmdError> {
     let path = args.store.unwrap_or_else(default_path);

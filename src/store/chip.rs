@@ -290,7 +290,7 @@ pub(crate) fn encode_posterior(log_w: &[f64]) -> Vec<u8> {
     log_w.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
 
-fn decode_posterior(blob: &[u8]) -> Option<Vec<f64>> {
+pub(crate) fn decode_posterior(blob: &[u8]) -> Option<Vec<f64>> {
     if blob.len() != HYPOTHESES * 8 {
         return None;
     }

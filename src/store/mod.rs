@@ -9,12 +9,14 @@
 mod chip;
 mod journal;
 mod read;
+mod replay;
 mod schema;
 mod session;
 
 pub use chip::{ChipAge, ChipSpec, OpenedChip, ProfileChange, WornElectrode};
 pub use journal::{RunInfo, StoreJournal};
 pub use read::{CSV_HEADER, CycleRow, ExportFormat, RunSummary, cycles, export, runs};
+pub use replay::{Replay, ReplayCursor};
 pub use session::{StoreChoice, StoreSession, attach};
 
 use rusqlite::{Connection, ErrorCode, OpenFlags};
@@ -243,12 +245,21 @@ fn lock(path: &Path) -> Result<File, StoreError> {
             }
             _ => io(e),
         })?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(StoreError::Locked { path: path.into() }),
-        Err(std::fs::TryLockError::Error(e)) => Err(io(e)),
+    // A console that has just closed may still hold the lock for a moment (a child process
+    // between fork and exec shares the descriptor), so a held lock is tried for half a second.
+    for _ in 0..LOCK_TRIES {
+        match file.try_lock() {
+            Ok(()) => return Ok(file),
+            Err(std::fs::TryLockError::WouldBlock) => std::thread::sleep(LOCK_WAIT),
+            Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+        }
     }
+    Err(StoreError::Locked { path: path.into() })
 }
+
+/// How often and how long apart a held store lock is tried.
+const LOCK_TRIES: u32 = 10;
+const LOCK_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// Milliseconds since 1970, for the store's timestamps.
 fn now_ms() -> i64 {

@@ -56,6 +56,9 @@ pub enum Mode {
     RouteDest(DropletId),
     /// Typing a number.
     Typing(Prompt, String),
+    /// Replaying a recorded run (`dmfb replay`): the replay reads the keys; the status line
+    /// says which.
+    Replay(String),
 }
 
 /// The console's state.
@@ -122,7 +125,8 @@ impl App {
         self.snap.as_ref()?.droplets.iter().find(|d| d.pos == c).map(|d| d.id)
     }
 
-    fn move_cursor(&mut self, key: KeyCode) -> bool {
+    /// Moves the cursor for an arrow or h/j/k/l key; false for any other key.
+    pub fn move_cursor(&mut self, key: KeyCode) -> bool {
         let (rows, cols) = self.snap.as_ref().map_or((1, 1), |s| s.size);
         let c = self.cursor;
         self.cursor = match key {
@@ -150,6 +154,7 @@ impl App {
             Mode::RouteDest(id) => self.key_route(id, key.code),
             Mode::Typing(prompt, text) => self.key_typing(prompt, text, key.code),
             Mode::Normal => self.key_normal(key.code),
+            Mode::Replay(_) => Vec::new(),
         }
     }
 

@@ -183,6 +183,7 @@ fn status_line(app: &App, s: &Snapshot) -> Line<'static> {
             "drive voltage for {c} in Vpp (nominal {}): {t}_  (Enter, Esc)",
             s.nominal_vpp
         ),
+        Mode::Replay(text) => text.clone(),
     };
     Line::from(Span::styled(text, Style::default().add_modifier(Modifier::REVERSED)))
 }

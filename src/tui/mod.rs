@@ -5,6 +5,7 @@
 
 pub mod app;
 pub mod draw;
+pub mod replay;
 mod signals;
 
 use crate::engine::backend::{self, BackendError, BackendKind};

@@ -476,6 +476,9 @@ fn runs_export_as_csv_and_json_lines() {
     assert!(empty.status.success());
     assert!(String::from_utf8_lossy(&empty.stdout).starts_with("no runs in"));
     assert!(!nothing.exists(), "listing runs creates no store");
+    let replay = dmfb(&["replay", "7", "--store", s], &trace);
+    assert_eq!(replay.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&replay.stderr).contains("no run 7"));
     let none = dmfb(&["export", "7", "--store", s, "--csv"], &trace);
     assert_eq!(none.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&none.stderr).contains("no run 7"));
@@ -525,4 +528,60 @@ fn nuip_on_a_reopened_chip_keeps_off_the_electrode_that_failed_yesterday() {
             "{router}: fewer visits on the second day: {first} then {second}"
         );
     }
+}
+
+/// The console drawn from `snap` at 100×32, as text (the header aside: a replay says so there).
+fn frame_text(snap: &dmfb::engine::worker::Snapshot) -> String {
+    let mut app = dmfb::tui::app::App::new(false);
+    app.snap = Some(snap.clone());
+    let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(100, 32)).expect("terminal");
+    t.draw(|f| dmfb::tui::draw::draw(f, &app)).expect("draw");
+    let buf = t.backend().buffer().clone();
+    let lines: Vec<String> = (1..buf.area.height)
+        .map(|y| (0..buf.area.width).map(|x| buf[(x, y)].symbol().to_string()).collect())
+        .collect();
+    lines.join("\n")
+}
+
+#[test]
+fn a_replayed_run_shows_each_cycle_as_it_was_live() {
+    let dir = temp("replay");
+    let path = dir.join("bench.sqlite");
+    // A worn chip first, so the replay starts from stored wear, not from zero.
+    let router = || RouterKind::Adaptive.build(None, 6, 6, true).expect("router");
+    let (engine, chip) = backend::simulated(fabricated(), &fabricated().simulator, 8, router()).expect("engine");
+    let (mut engine, _) = store::attach(&choice(&path), "sim", &info(), engine).expect("attach");
+    shuttle(&mut engine, &chip, 150);
+    drop(engine);
+    let (engine, chip) = backend::simulated(fabricated(), &fabricated().simulator, 9, router()).expect("engine");
+    let (mut engine, session) = store::attach(&choice(&path), "sim", &info(), engine).expect("attach");
+    let mut live = Vec::new();
+    let mut record = |engine: &mut dmfb::engine::Engine| {
+        let mut s = dmfb::engine::worker::snapshot(engine, false, Duration::ZERO, 0);
+        s.truth.clear();
+        live.push(s);
+    };
+    engine.dispense(0).expect("dispense");
+    record(&mut engine);
+    for k in 0..240 {
+        if k == 60 {
+            engine.set_voltage(Coord { row: 3, col: 4 }, 150.0).expect("lower");
+        }
+        shuttle(&mut engine, &chip, 1);
+        record(&mut engine);
+    }
+    drop(engine);
+    let mut cursor = store::Replay::load(&path, session.run).expect("load").cursor();
+    assert_eq!(cursor.len(), live.len());
+    for (k, want) in live.iter().enumerate() {
+        cursor.seek(k + 1);
+        let got = cursor.snapshot();
+        assert_eq!(&got, want, "cycle {}: the replayed state differs", k + 1);
+        assert_eq!(frame_text(&got), frame_text(want), "cycle {}", k + 1);
+    }
+    // Back and forth: seeking back replays from the start to the same state.
+    cursor.seek(17);
+    assert_eq!(&cursor.snapshot(), &live[16]);
+    cursor.seek(cursor.len());
+    assert_eq!(&cursor.snapshot(), live.last().expect("last"));
 }

@@ -193,6 +193,52 @@ fn the_console_remembers_the_chip_it_drove() {
     assert_eq!(listing.matches("sim:sim-10x10  tui adaptive").count(), 2, "{listing}");
 }
 
+#[test]
+fn a_recorded_run_replays_in_a_real_terminal() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("replay");
+    let bin = env!("CARGO_BIN_EXE_dmfb");
+    let store = s.dir.join("bench.sqlite");
+    let root = env!("CARGO_MANIFEST_DIR");
+    let rec = Command::new(bin)
+        .args([
+            "sim",
+            "--tasks",
+            "5",
+            "--profile",
+            &format!("{root}/profiles/fabricated-6x6.toml"),
+        ])
+        .args(["--store", store.to_str().expect("utf-8")])
+        .output()
+        .expect("record a run");
+    assert!(rec.status.success());
+    let d = s.dir.display();
+    s.type_line(&format!(
+        "{bin} replay 1 --store {} 2>{d}/stderr; echo $? >{d}/rc; stty -a >{d}/stty; echo DONE",
+        store.display()
+    ));
+    let start = s.wait_for("REPLAY run 1 row 0/");
+    let total: String = start
+        .split("row 0/")
+        .nth(1)
+        .expect("row count")
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    s.keys(&["End"]);
+    s.wait_for(&format!("row {total}/{total}"));
+    s.keys(&["g", "7", "Enter"]);
+    let at7 = s.wait_for("row 7/");
+    assert!(at7.contains("row 7 cycle 7:"), "the log ends at row 7:\n{at7}");
+    s.keys(&["Left", "Left"]);
+    s.wait_for("row 5/");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}
+
 fn console_pid(s: &Session) -> String {
     let shell = tmux(&["display", "-p", "-t", &s.name, "#{pane_pid}"]);
     let deadline = Instant::now() + Duration::from_secs(10);

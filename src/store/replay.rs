@@ -1,0 +1,295 @@
+//! A recorded run played back from its log: the chip's wear at the run's start, then each
+//! logged cycle applied in order (actuations, then move outcomes, exactly as the engine learnt
+//! them), so the console can show any cycle as it was.
+
+use super::chip::decode_posterior;
+use super::read::{CycleRow, cycles};
+use super::{Store, StoreError};
+use crate::chip::{Coord, Grid};
+use crate::engine::Stats;
+use crate::engine::worker::{DropletInfo, Snapshot};
+use crate::health::{ElectrodeState, HealthEstimate};
+use crate::profile::{MoveModel, Profile};
+use crate::route::RouterKind;
+use clap::ValueEnum;
+use rusqlite::Connection;
+use std::path::Path;
+
+/// A run loaded for replay.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// The run's id.
+    pub run: i64,
+    /// The profile it ran with.
+    pub profile: Profile,
+    backend: String,
+    router: RouterKind,
+    start: Vec<(usize, ElectrodeState)>,
+    voltages: Vec<(i64, usize, f64)>,
+    /// Its logged cycles, in order.
+    pub rows: Vec<CycleRow>,
+}
+
+/// The state after some number of rows.
+#[derive(Debug, Clone)]
+struct State {
+    applied: usize,
+    health: HealthEstimate,
+    voltages: Vec<f64>,
+    stats: Stats,
+    energised: Vec<Coord>,
+}
+
+/// A replay positioned at a row, stepping forward cheaply and back by replaying from the start.
+#[derive(Debug, Clone)]
+pub struct ReplayCursor {
+    replay: Replay,
+    state: State,
+}
+
+impl Replay {
+    /// Loads run `run` of the store at `path` (opened to read: a console may be writing it).
+    pub fn load(path: &Path, run: i64) -> Result<Self, StoreError> {
+        let conn = Store::open_read(path)?;
+        let rows = cycles(&conn, path, run)?;
+        let sql = |e| StoreError::sql(path, e);
+        let (profile, backend, router): (String, String, Option<String>) = conn
+            .query_row("SELECT profile, backend, router FROM runs WHERE id = ?1", [run], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?))
+            })
+            .map_err(sql)?;
+        let data = |detail: String| StoreError::Data {
+            path: path.into(),
+            detail: format!("run {run}: {detail}"),
+        };
+        let profile: Profile = serde_json::from_str(&profile).map_err(|e| data(format!("its profile: {e}")))?;
+        let router = router
+            .as_deref()
+            .and_then(|r| RouterKind::from_str(r, true).ok())
+            .unwrap_or(RouterKind::Adaptive);
+        Ok(Replay {
+            run,
+            start: start_wear(&conn, path, run, profile.grid().len())?,
+            voltages: voltage_log(&conn, run).map_err(sql)?,
+            profile,
+            backend,
+            router,
+            rows,
+        })
+    }
+
+    /// A cursor at the run's start.
+    pub fn cursor(self) -> ReplayCursor {
+        let state = self.initial();
+        ReplayCursor { replay: self, state }
+    }
+
+    fn initial(&self) -> State {
+        let grid = self.profile.grid();
+        let mut health = HealthEstimate::new(grid.len());
+        for (i, s) in &self.start {
+            // Rows were checked when read; one that still does not fit is left at the prior.
+            let _ = health.restore(*i, s);
+        }
+        let mut state = State {
+            applied: 0,
+            health,
+            voltages: vec![self.profile.drive.vpp; grid.len()],
+            stats: Stats::default(),
+            energised: Vec::new(),
+        };
+        self.apply_voltages(&mut state);
+        state
+    }
+
+    /// Voltage changes made after `state.applied` rows (setting them twice changes nothing).
+    fn apply_voltages(&self, state: &mut State) {
+        for &(after, i, vpp) in &self.voltages {
+            if after == state.applied as i64 && i < state.voltages.len() {
+                state.voltages[i] = vpp;
+            }
+        }
+    }
+
+    /// Applies row `state.applied + 1` to `state`, as the engine did (after the voltage changes
+    /// made before it).
+    fn apply(&self, grid: &Grid, state: &mut State) {
+        self.apply_voltages(state);
+        let row = &self.rows[state.applied];
+        let cell = |r: usize, c: usize| Coord::new(r, c);
+        if row.refused.is_none() {
+            state.stats.cycles += 1;
+            state.energised = row.electrodes.iter().map(|&[r, c]| cell(r, c)).collect();
+        } else {
+            state.stats.refusals += 1;
+        }
+        for &[r, c] in &row.electrodes {
+            if row.refused.is_none() && grid.in_bounds(cell(r, c)) {
+                state.health.record_actuation(grid.index(cell(r, c)));
+            }
+        }
+        for &(_, fr, fc, tr, tc, moved) in &row.moves {
+            let governing = match self.profile.simulator.move_model {
+                MoveModel::Source => cell(fr, fc),
+                MoveModel::Target => cell(tr, tc),
+            };
+            if grid.in_bounds(governing) {
+                state.health.record_move(grid.index(governing), moved);
+            }
+            state.stats.moves += 1;
+            state.stats.failed_moves += u64::from(!moved);
+        }
+        self.count_events(row, &mut state.stats);
+        state.applied += 1;
+    }
+
+    /// The statistics a row's events change: arrivals, stalls, tasks given up.
+    fn count_events(&self, row: &CycleRow, stats: &mut Stats) {
+        let stall = self.profile.routing.stall_cycles.max(1);
+        for e in &row.events {
+            if let Some(a) = e.get("Arrived") {
+                stats.tasks_completed += 1;
+                stats.task_cycles.push(a["cycles"].as_u64().unwrap_or(0));
+            } else if let Some(s) = e.get("Stalled") {
+                stats.stalls += u64::from(s["cycles"].as_u64() == Some(stall));
+            } else if e.get("Abandoned").is_some() {
+                stats.abandoned += 1;
+            }
+        }
+    }
+}
+
+impl ReplayCursor {
+    /// The replay.
+    pub fn replay(&self) -> &Replay {
+        &self.replay
+    }
+
+    /// Rows applied so far (0 = the run's start).
+    pub fn position(&self) -> usize {
+        self.state.applied
+    }
+
+    /// Rows in the run.
+    pub fn len(&self) -> usize {
+        self.replay.rows.len()
+    }
+
+    /// Whether the run logged no cycle.
+    pub fn is_empty(&self) -> bool {
+        self.replay.rows.is_empty()
+    }
+
+    /// Moves to just after row `k` (clamped to the run).
+    pub fn seek(&mut self, k: usize) {
+        let k = k.min(self.len());
+        if k < self.state.applied {
+            self.state = self.replay.initial();
+        }
+        let grid = self.replay.profile.grid();
+        while self.state.applied < k {
+            self.replay.apply(&grid, &mut self.state);
+        }
+    }
+
+    /// The row last applied, if any.
+    pub fn row(&self) -> Option<&CycleRow> {
+        self.state.applied.checked_sub(1).map(|i| &self.replay.rows[i])
+    }
+
+    /// What the console showed after the row last applied (truth, learning and assay panels
+    /// are not recorded and stay empty).
+    pub fn snapshot(&self) -> Snapshot {
+        let r = &self.replay;
+        let p = &r.profile;
+        let grid = p.grid();
+        let s = &self.state;
+        let droplets = self.row().map_or_else(Vec::new, |row| {
+            row.droplets
+                .iter()
+                .map(|&(id, row, col, dest, cycles)| DropletInfo {
+                    id: id as u32,
+                    pos: Coord::new(row, col),
+                    dest: dest.map(|[r, c]| Coord::new(r, c)),
+                    cycles,
+                })
+                .collect()
+        });
+        Snapshot {
+            chip: p.name.clone(),
+            backend: r.backend.clone(),
+            router: r.router,
+            size: (grid.rows(), grid.cols()),
+            missing: grid.missing_mask().to_vec(),
+            blocked: p.fixed_blocked(),
+            modules: p.modules.iter().map(|m| m.name.clone()).zip(p.module_rects()).collect(),
+            reservoirs: p
+                .reservoirs
+                .iter()
+                .enumerate()
+                .filter_map(|(i, res)| p.port(i).map(|c| (res.id.clone(), res.reagent.clone(), c)))
+                .collect(),
+            droplets,
+            energised: s.energised.clone(),
+            voltages: s.voltages.clone(),
+            nominal_vpp: p.drive.vpp,
+            counts: s.health.counts().to_vec(),
+            health: (0..grid.len()).map(|i| s.health.mean(i)).collect(),
+            truth: Vec::new(),
+            stats: s.stats.clone(),
+            running: false,
+            period_ms: 0,
+            repeats_left: 0,
+            learning: None,
+            driver: None,
+        }
+    }
+}
+
+/// The chip's wear when run `run` started.
+fn start_wear(
+    conn: &Connection,
+    path: &Path,
+    run: i64,
+    cells: usize,
+) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
+    let sql = |e| StoreError::sql(path, e);
+    let mut stmt = conn
+        .prepare("SELECT idx, count, observed, failed, posterior FROM run_wear WHERE run = ?1 ORDER BY idx")
+        .map_err(sql)?;
+    let rows = stmt
+        .query_map([run], |r| {
+            Ok((
+                r.get::<_, i64>(0)?,
+                r.get::<_, i64>(1)?,
+                r.get::<_, i64>(2)?,
+                r.get::<_, i64>(3)?,
+                r.get::<_, Vec<u8>>(4)?,
+            ))
+        })
+        .map_err(sql)?;
+    let mut out = Vec::new();
+    for row in rows {
+        let (idx, count, observed, failed, blob) = row.map_err(sql)?;
+        let (Some(log_w), Ok(i)) = (decode_posterior(&blob), usize::try_from(idx)) else {
+            continue;
+        };
+        if i < cells {
+            let state = ElectrodeState {
+                count: count.max(0) as u64,
+                observed: observed.max(0) as u64,
+                failed: failed.max(0) as u64,
+                log_w,
+            };
+            out.push((i, state));
+        }
+    }
+    Ok(out)
+}
+
+/// Run `run`'s voltage changes: (rows before it, electrode, Vpp), in order.
+fn voltage_log(conn: &Connection, run: i64) -> rusqlite::Result<Vec<(i64, usize, f64)>> {
+    let mut stmt = conn.prepare("SELECT after_seq, idx, vpp FROM voltage_log WHERE run = ?1 ORDER BY rowid")?;
+    let rows = stmt.query_map([run], |r| Ok((r.get(0)?, r.get::<_, i64>(1)? as usize, r.get(2)?)))?;
+    rows.collect()
+}
