@@ -124,6 +124,8 @@ pub struct Snapshot {
     pub counts: Vec<u64>,
     /// Estimated health (posterior mean), row-major.
     pub health: Vec<f64>,
+    /// Moves observed from each electrode that failed, row-major.
+    pub failed: Vec<u64>,
     /// True health (simulator only; empty otherwise).
     pub truth: Vec<f64>,
     /// Session statistics.
@@ -549,6 +551,7 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         nominal_vpp: p.drive.vpp,
         counts: engine.health().counts().to_vec(),
         health: (0..grid.len()).map(|i| engine.health().mean(i)).collect(),
+        failed: (0..grid.len()).map(|i| engine.health().observations(i).1).collect(),
         truth,
         stats: engine.stats().clone(),
         running,

@@ -18,6 +18,8 @@ pub enum View {
     Health,
     /// Actuation counts.
     Counts,
+    /// Failed moves per electrode (the chip's failures, kept by the store across runs).
+    Failures,
     /// True health (simulator only).
     Truth,
 }
@@ -29,6 +31,7 @@ impl View {
             View::Live => "live",
             View::Health => "health est.",
             View::Counts => "counts",
+            View::Failures => "failures",
             View::Truth => "true health",
         }
     }
@@ -302,7 +305,8 @@ impl App {
                 self.view = match self.view {
                     View::Live => View::Health,
                     View::Health => View::Counts,
-                    View::Counts => View::Truth,
+                    View::Counts => View::Failures,
+                    View::Failures => View::Truth,
                     View::Truth => View::Live,
                 };
             }
@@ -458,7 +462,7 @@ pub const KEYS: &[KeyRow] = &[
     ),
     row(
         "m",
-        "view: live, estimated health, counts, true health",
+        "view: live, estimated health, counts, failures, true health",
         &[('m', Action::NextView)],
     ),
     row(

@@ -241,6 +241,10 @@ impl GridView<'_> {
                 let max = s.counts.iter().copied().max().unwrap_or(0).max(1) as f64;
                 p.heat(1.0 - s.counts[i] as f64 / max)
             }
+            View::Failures => {
+                let max = s.failed.iter().copied().max().unwrap_or(0).max(1) as f64;
+                p.heat(1.0 - s.failed.get(i).copied().unwrap_or(0) as f64 / max)
+            }
         };
         let mut fg = Color::Gray;
         let mut label = ['·', ' '];
@@ -410,8 +414,13 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
         let truth = s.truth.get(i).map_or(String::new(), |t| format!(" true {t:.2}"));
         lines.push(Line::from(Span::styled(
             format!(
-                "cursor {}: n={} d^={:.2}{} {} Vpp",
-                app.cursor, s.counts[i], s.health[i], truth, s.voltages[i]
+                "cursor {}: n={} failed {} d^={:.2}{} {} Vpp",
+                app.cursor,
+                s.counts[i],
+                s.failed.get(i).copied().unwrap_or(0),
+                s.health[i],
+                truth,
+                s.voltages[i]
             ),
             Style::default().fg(Color::Cyan),
         )));

@@ -59,7 +59,7 @@ fn default_profile() -> Profile {
 
 #[test]
 fn every_view_at_both_sizes_matches_its_snapshot() {
-    for view in [View::Live, View::Health, View::Counts, View::Truth] {
+    for view in [View::Live, View::Health, View::Counts, View::Failures, View::Truth] {
         for (w, h) in [(80, 24), (120, 40)] {
             let mut app = scene(default_profile(), false);
             app.view = view;
@@ -253,4 +253,19 @@ fn dispense_route_arrive_through_the_worker() {
     assert_eq!(s.droplets[0].pos, Coord::new(6, 3));
     assert!(s.stats.moves >= 7 && s.stats.cycles >= 7);
     assert!(app.log.iter().any(|l| l.contains("arrived")), "{:?}", app.log);
+}
+
+#[test]
+fn the_failures_view_shades_the_electrode_that_failed() {
+    let mut app = scene(default_profile(), false);
+    app.view = View::Failures;
+    let snap = app.snap.as_mut().expect("snapshot");
+    let cols = snap.size.1;
+    snap.failed[2 * cols + 7] = 4;
+    let t = render(&app, 80, 24);
+    let buf = t.backend().buffer();
+    // Electrode (r, c) is drawn at x = 1 + 2c, y = 2 + r (inside the grid's border).
+    let bg = |r: u16, c: u16| buf[(1 + 2 * c, 2 + r)].bg;
+    assert_ne!(bg(2, 7), bg(2, 6), "the failed electrode stands out");
+    assert_eq!(bg(2, 5), bg(2, 6), "the others share one shade");
 }
