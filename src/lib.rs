@@ -14,5 +14,6 @@ pub mod rl;
 pub mod route;
 pub mod sim;
 pub mod store;
+pub mod study;
 pub mod tui;
 pub mod vision;

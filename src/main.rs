@@ -25,6 +25,7 @@ fn exit_code(e: &CmdError) -> i32 {
         CmdError::Console(c) => console_code(c),
         CmdError::Engine(_)
         | CmdError::AssayIncomplete(_)
+        | CmdError::Study(_)
         | CmdError::Train(_)
         | CmdError::Write { .. }
         | CmdError::Json(_) => 1,

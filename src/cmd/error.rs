@@ -41,6 +41,9 @@ pub enum CmdError {
     /// The bench store cannot be used.
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
+    /// A degradation study could not run or be fitted.
+    #[error(transparent)]
+    Study(#[from] crate::study::droplet::ShuttleError),
     /// An assay run stopped before every step was done.
     #[error("assay did not complete: {0}")]
     AssayIncomplete(String),

@@ -14,6 +14,7 @@ pub mod render;
 pub mod runs;
 pub mod sim;
 pub mod store;
+pub mod study;
 pub mod train;
 pub mod tui;
 
@@ -61,6 +62,12 @@ pub enum Command {
     Export(runs::ExportArgs),
     /// Open the console on a recorded run (no board): step, seek, play.
     Replay(runs::ReplayArgs),
+    /// Degradation studies: fit an electrode's wear rate.
+    Study {
+        /// Which study.
+        #[command(subcommand)]
+        action: study::StudyAction,
+    },
     /// Chip profile tools.
     Profile {
         /// What to do with a profile.
@@ -85,6 +92,7 @@ pub fn run(cli: Cli) -> Result<(), CmdError> {
         Some(Command::Runs(a)) => runs::run_runs(a),
         Some(Command::Export(a)) => runs::run_export(a),
         Some(Command::Replay(a)) => runs::run_replay(a),
+        Some(Command::Study { action }) => study::run(action),
         Some(Command::Profile { action }) => profile::run(action),
     }
 }

@@ -18,6 +18,7 @@ const LAYERS: &[&[&str]] = &[
     &["route"],
     &["engine"],
     &["store"],
+    &["study"],
     &["assay"],
     &["tui"],
     &["cmd"],

@@ -16,6 +16,7 @@ mod rl;
 mod shift_register;
 mod stall;
 mod store;
+mod study;
 mod tmux_e2e;
 mod tui;
 mod twin;

@@ -1,0 +1,197 @@
+//! `dmfb study droplet`: shuttle a droplet over one electrode at a chosen drive, record each move
+//! it governs with its count, and fit the wear rate (`crate::study`); points and the fitted curve
+//! as CSV.
+
+use super::CmdError;
+use super::args::{JsonArg, ProfileArg, to_json};
+use super::store::StoreArgs;
+use crate::chip::Coord;
+use crate::engine::{Engine, backend};
+use crate::route::RouterKind;
+use crate::store::{RunInfo, attach};
+use crate::study::droplet::{Observation, ShuttleError, shuttle};
+use crate::study::{DecayFit, fit_moves};
+use clap::{Args, Subcommand};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// `dmfb study …`.
+#[derive(Debug, Subcommand)]
+pub enum StudyAction {
+    /// Shuttle a droplet over an electrode N times and fit its wear rate (simulated chip).
+    Droplet(DropletArgs),
+}
+
+/// `dmfb study droplet`.
+#[derive(Debug, Clone, Args)]
+pub struct DropletArgs {
+    #[command(flatten)]
+    profile: ProfileArg,
+    /// The studied electrode, ROW,COL.
+    #[arg(long)]
+    electrode: Coord,
+    /// The neighbour the droplet shuttles to (default: the first free neighbour).
+    #[arg(long)]
+    partner: Option<Coord>,
+    /// Drive of the studied electrode, Vpp (default: nominal).
+    #[arg(long, allow_negative_numbers = true)]
+    vpp: Option<f64>,
+    /// Moves off (or onto) the electrode to observe, 20 to 1 000 000.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(20..=1_000_000))]
+    moves: u64,
+    /// Seed of the simulated chip.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The c to give τ at (τ and c are not told apart by the data; default 500, the health
+    /// estimate's).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 500.0)]
+    c: f64,
+    /// Folder for points.csv (count, moved) and fit.csv (count, fitted, low, high).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    store: StoreArgs,
+    #[command(flatten)]
+    json: JsonArg,
+}
+
+/// What a droplet study found.
+#[derive(Debug, Clone, Serialize)]
+pub struct DropletStudy {
+    /// The studied electrode.
+    pub electrode: Coord,
+    /// Its shuttle partner.
+    pub partner: Coord,
+    /// Its drive, Vpp.
+    pub vpp: f64,
+    /// (V/Va)².
+    pub force: f64,
+    /// Moves observed.
+    pub observed: usize,
+    /// Of those, failed.
+    pub failed: usize,
+    /// The fit.
+    pub fit: DecayFit,
+}
+
+/// Runs a study subcommand.
+pub fn run(action: StudyAction) -> Result<(), CmdError> {
+    match action {
+        StudyAction::Droplet(a) => droplet(a),
+    }
+}
+
+fn droplet(a: DropletArgs) -> Result<(), CmdError> {
+    let profile = a.profile.load()?;
+    let grid = profile.grid();
+    let blocked = profile.fixed_blocked();
+    let free = |c: Coord| grid.is_electrode(c) && !blocked[grid.index(c)];
+    if !free(a.electrode) {
+        return Err(bad("--electrode", a.electrode, "must be a free electrode of the chip"));
+    }
+    let partner = match a.partner {
+        Some(p) if free(p) && p.manhattan(a.electrode) == 1 => p,
+        Some(p) => return Err(bad("--partner", p, "must be a free electrode next to --electrode")),
+        None => grid
+            .neighbours(a.electrode)
+            .map(|(_, c)| c)
+            .find(|&c| free(c))
+            .ok_or_else(|| bad("--electrode", a.electrode, "has no free neighbour to shuttle to"))?,
+    };
+    if !(a.c.is_finite() && a.c > 0.0) {
+        return Err(bad("--c", a.c, "must be a positive number"));
+    }
+    let vpp = a.vpp.unwrap_or(profile.drive.vpp);
+    let router = RouterKind::Static.build(None, grid.rows(), grid.cols(), true)?;
+    let (engine, chip) = backend::simulated(profile.clone(), &profile.simulator, a.seed, router)?;
+    let mut engine = open_store(&a, engine)?;
+    engine
+        .set_voltage(a.electrode, vpp)
+        .map_err(|e| bad("--vpp", vpp, &e.to_string()))?;
+    chip.lock().place(partner).map_err(crate::cmd::sim::RunError::from)?;
+    engine.resync()?;
+    let obs = shuttle(&mut engine, a.electrode, partner, a.moves as usize, 50 * a.moves).map_err(shuttle_error)?;
+    drop(engine);
+    let force = (vpp / profile.drive.vpp).powi(2).min(1.0);
+    let points: Vec<(u64, bool)> = obs.iter().map(|o| (o.count, o.moved)).collect();
+    let fit = fit_moves(&points, force, a.c).map_err(ShuttleError::from)?;
+    let study = DropletStudy {
+        electrode: a.electrode,
+        partner,
+        vpp,
+        force,
+        observed: obs.len(),
+        failed: obs.iter().filter(|o| !o.moved).count(),
+        fit,
+    };
+    if let Some(dir) = &a.out {
+        write_csv(dir, &obs, &study).map_err(CmdError::write(dir))?;
+    }
+    print(&study, a.json.json)
+}
+
+fn open_store(a: &DropletArgs, engine: Engine) -> Result<Engine, CmdError> {
+    let Some(choice) = a.store.choice(false) else {
+        return Ok(engine);
+    };
+    let info = RunInfo {
+        command: "study droplet".into(),
+        seed: Some(a.seed),
+        ..RunInfo::default()
+    };
+    let (engine, session) = attach(&choice, "sim", &info, engine)?;
+    eprintln!("{}", session.describe());
+    Ok(engine)
+}
+
+fn shuttle_error(e: ShuttleError) -> CmdError {
+    match e {
+        ShuttleError::Engine(e) => CmdError::Engine(e),
+        other => CmdError::Study(other),
+    }
+}
+
+fn bad(flag: &'static str, value: impl ToString, reason: &str) -> CmdError {
+    CmdError::BadArg {
+        flag,
+        value: value.to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn print(s: &DropletStudy, json: bool) -> Result<(), CmdError> {
+    if json {
+        println!("{}", to_json(s)?);
+        return Ok(());
+    }
+    let f = &s.fit;
+    println!(
+        "electrode {} (shuttled with {}) at {} Vpp: {} moves, {} failed",
+        s.electrode, s.partner, s.vpp, s.observed, s.failed
+    );
+    println!(
+        "wear rate k = {:.6} per actuation (95% {:.6} .. {:.6}); at c = {}: tau = {:.3} ({:.3} .. {:.3})",
+        f.k, f.k_ci[0], f.k_ci[1], f.c, f.tau, f.tau_ci[0], f.tau_ci[1]
+    );
+    Ok(())
+}
+
+/// points.csv and fit.csv in `dir`.
+fn write_csv(dir: &Path, obs: &[Observation], s: &DropletStudy) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut points = std::io::BufWriter::new(std::fs::File::create(dir.join("points.csv"))?);
+    writeln!(points, "count,moved")?;
+    for o in obs {
+        writeln!(points, "{},{}", o.count, u8::from(o.moved))?;
+    }
+    points.flush()?;
+    let mut fit = std::io::BufWriter::new(std::fs::File::create(dir.join("fit.csv"))?);
+    writeln!(fit, "count,fitted,low,high")?;
+    let top = obs.iter().map(|o| o.count).max().unwrap_or(0);
+    for n in (0..=top).step_by((top as usize / 100).max(1)) {
+        let [p, lo, hi] = s.fit.curve(n as f64, s.force);
+        writeln!(fit, "{n},{p:.6},{lo:.6},{hi:.6}")?;
+    }
+    fit.flush()
+}
