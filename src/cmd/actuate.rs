@@ -27,6 +27,8 @@ pub struct ActuateArgs {
     #[arg(long, allow_negative_numbers = true, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=60_000))]
     period_ms: u64,
     #[command(flatten)]
+    store: super::store::StoreArgs,
+    #[command(flatten)]
     json: JsonArg,
 }
 
@@ -46,12 +48,14 @@ pub struct ActuateReport {
 }
 
 /// Fires `electrodes` `times` times through the engine (interlock included) on the simulator,
-/// one cycle every `period`.
+/// one cycle every `period`; with `store`, on the chip the store remembers (its counts go on
+/// from where they were and are kept).
 pub fn actuate(
     profile: &Profile,
     electrodes: &[Coord],
     times: u32,
     period: Duration,
+    store: Option<&crate::store::StoreChoice>,
 ) -> Result<ActuateReport, CmdError> {
     let grid = profile.grid();
     if let Some(c) = electrodes.iter().find(|c| !grid.is_electrode(**c)) {
@@ -62,7 +66,19 @@ pub fn actuate(
         });
     }
     let router = RouterKind::Static.build(None, grid.rows(), grid.cols(), true)?;
-    let (mut engine, chip) = backend::simulated(profile.clone(), &profile.simulator, profile.simulator.seed, router)?;
+    let (engine, chip) = backend::simulated(profile.clone(), &profile.simulator, profile.simulator.seed, router)?;
+    let mut engine = match store {
+        Some(choice) => {
+            let info = crate::store::RunInfo {
+                command: "actuate".into(),
+                ..crate::store::RunInfo::default()
+            };
+            let (engine, session) = crate::store::attach(choice, "sim", &info, engine)?;
+            eprintln!("{}", session.describe());
+            engine
+        }
+        None => engine,
+    };
     let count = |chip: &SimChip| -> Vec<u64> {
         electrodes
             .iter()
@@ -98,6 +114,7 @@ pub fn run(args: ActuateArgs) -> Result<(), CmdError> {
         &args.electrodes,
         args.times,
         Duration::from_millis(args.period_ms),
+        args.store.choice(false).as_ref(),
     )?;
     if args.json.json {
         println!("{}", to_json(&r)?);

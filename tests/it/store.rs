@@ -585,3 +585,40 @@ fn a_replayed_run_shows_each_cycle_as_it_was_live() {
     cursor.seek(cursor.len());
     assert_eq!(&cursor.snapshot(), live.last().expect("last"));
 }
+
+#[test]
+fn an_actuation_sequence_goes_on_from_the_counts_the_store_kept() {
+    let dir = temp("actuate");
+    let store = dir.join("bench.sqlite");
+    let trace = dir.join("trace");
+    let profile = root().join("profiles/fabricated-6x6.toml");
+    let fire = || {
+        let out = dmfb(
+            &[
+                "actuate",
+                "--profile",
+                profile.to_str().expect("utf-8"),
+                "--electrode",
+                "3,4",
+                "--times",
+                "40",
+                "--store",
+                store.to_str().expect("utf-8"),
+                "--json",
+            ],
+            &trace,
+        );
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        (r["before"][0].as_u64(), r["after"][0].as_u64())
+    };
+    assert_eq!(fire(), (Some(0), Some(40)));
+    assert_eq!(
+        fire(),
+        (Some(40), Some(80)),
+        "the second sequence starts where the first ended"
+    );
+    let (counts, logged, _) = counts_and_log(&store);
+    assert_eq!(counts[3 * 6 + 4], 80);
+    assert_eq!(counts, logged);
+}
