@@ -105,21 +105,16 @@ impl Store {
                 None
             }
             Some((key, old_hash, _)) if old_hash == hash => Some(key),
-            Some((key, old_hash, old_grid)) => match on_change {
-                ProfileChange::Refuse if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
+            Some((_, _, old_grid)) if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
+            Some((key, old_hash, _)) => match on_change {
                 ProfileChange::Refuse => return Err(profile_changed(spec, old_hash, hash)),
-                ProfileChange::KeepWear if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
-                ProfileChange::KeepWear => {
+                ProfileChange::KeepWear | ProfileChange::NewChip => {
                     self.rehash(key, &hash)?;
                     warning = Some(format!(
                         "chip '{}': profile changed (hash {old_hash} → {hash}); its wear was kept",
                         spec.id
                     ));
                     Some(key)
-                }
-                ProfileChange::NewChip => {
-                    self.retire(key)?;
-                    None
                 }
             },
             None => None,
@@ -184,43 +179,8 @@ impl Store {
 
     /// Every electrode row kept for chip `key` (those never energised nor observed have none).
     fn wear(&self, key: i64, cells: usize) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
-        let sql = |e| StoreError::sql(&self.path, e);
-        let mut stmt = self
-            .conn
-            .prepare("SELECT idx, count, observed, failed, posterior FROM electrodes WHERE chip = ?1 ORDER BY idx")
-            .map_err(sql)?;
-        let rows = stmt
-            .query_map([key], |r| {
-                Ok((
-                    r.get::<_, i64>(0)?,
-                    r.get::<_, i64>(1)?,
-                    r.get::<_, i64>(2)?,
-                    r.get::<_, i64>(3)?,
-                    r.get::<_, Vec<u8>>(4)?,
-                ))
-            })
-            .map_err(sql)?;
-        let mut out = Vec::new();
-        for row in rows {
-            let (idx, count, observed, failed, blob) = row.map_err(sql)?;
-            let bad = |what: &str| StoreError::Data {
-                path: self.path.clone(),
-                detail: format!("chip row {key}, electrode {idx}: {what}"),
-            };
-            let idx = usize::try_from(idx)
-                .ok()
-                .filter(|&i| i < cells)
-                .ok_or_else(|| bad("index off the chip"))?;
-            let log_w = decode_posterior(&blob).ok_or_else(|| bad("posterior is not {HYPOTHESES} numbers"))?;
-            let state = ElectrodeState {
-                count: count.max(0) as u64,
-                observed: observed.max(0) as u64,
-                failed: failed.max(0) as u64,
-                log_w,
-            };
-            out.push((idx, state));
-        }
-        Ok(out)
+        let sql = "SELECT idx, count, observed, failed, posterior FROM electrodes WHERE chip = ?1 ORDER BY idx";
+        read_states(&self.conn, &self.path, sql, key, cells)
     }
 
     fn voltages(&self, key: i64) -> Result<Vec<(usize, f64)>, StoreError> {
@@ -285,12 +245,57 @@ fn grid_changed(spec: &ChipSpec<'_>, old: String, new: String) -> StoreError {
     }
 }
 
+/// The electrode states `sql` selects for `key` (`idx, count, observed, failed, posterior`), checked
+/// against a chip of `cells` electrodes: the chip's wear now, or a run's wear at its start.
+pub(crate) fn read_states(
+    conn: &rusqlite::Connection,
+    path: &std::path::Path,
+    sql: &str,
+    key: i64,
+    cells: usize,
+) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
+    let fail = |e| StoreError::sql(path, e);
+    let mut stmt = conn.prepare(sql).map_err(fail)?;
+    let rows = stmt
+        .query_map([key], |r| {
+            Ok((
+                r.get::<_, i64>(0)?,
+                r.get::<_, i64>(1)?,
+                r.get::<_, i64>(2)?,
+                r.get::<_, i64>(3)?,
+                r.get::<_, Vec<u8>>(4)?,
+            ))
+        })
+        .map_err(fail)?;
+    let mut out = Vec::new();
+    for row in rows {
+        let (idx, count, observed, failed, blob) = row.map_err(fail)?;
+        let bad = |what: &str| StoreError::Data {
+            path: path.into(),
+            detail: format!("row {key}, electrode {idx}: {what}"),
+        };
+        let idx = usize::try_from(idx)
+            .ok()
+            .filter(|&i| i < cells)
+            .ok_or_else(|| bad("index off the chip"))?;
+        let log_w = decode_posterior(&blob).ok_or_else(|| bad("posterior is not {HYPOTHESES} numbers"))?;
+        let state = ElectrodeState {
+            count: count.max(0) as u64,
+            observed: observed.max(0) as u64,
+            failed: failed.max(0) as u64,
+            log_w,
+        };
+        out.push((idx, state));
+    }
+    Ok(out)
+}
+
 /// The posterior as little-endian f64s.
 pub(crate) fn encode_posterior(log_w: &[f64]) -> Vec<u8> {
     log_w.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
 
-pub(crate) fn decode_posterior(blob: &[u8]) -> Option<Vec<f64>> {
+fn decode_posterior(blob: &[u8]) -> Option<Vec<f64>> {
     if blob.len() != HYPOTHESES * 8 {
         return None;
     }

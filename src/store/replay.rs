@@ -2,7 +2,7 @@
 //! logged cycle applied in order (actuations, then move outcomes, exactly as the engine learnt
 //! them), so the console can show any cycle as it was.
 
-use super::chip::decode_posterior;
+use super::chip::read_states;
 use super::read::{CycleRow, cycles};
 use super::{Store, StoreError};
 use crate::chip::{Coord, Grid};
@@ -69,7 +69,13 @@ impl Replay {
             .unwrap_or(RouterKind::Adaptive);
         Ok(Replay {
             run,
-            start: start_wear(&conn, path, run, profile.grid().len())?,
+            start: read_states(
+                &conn,
+                path,
+                "SELECT idx, count, observed, failed, posterior FROM run_wear WHERE run = ?1 ORDER BY idx",
+                run,
+                profile.grid().len(),
+            )?,
             voltages: voltage_log(&conn, run).map_err(sql)?,
             profile,
             backend,
@@ -117,15 +123,13 @@ impl Replay {
         self.apply_voltages(state);
         let row = &self.rows[state.applied];
         let cell = |r: usize, c: usize| Coord::new(r, c);
-        if row.refused.is_none() {
+        if row.refused.is_some() {
+            state.stats.refusals += 1;
+        } else {
             state.stats.cycles += 1;
             state.energised = row.electrodes.iter().map(|&[r, c]| cell(r, c)).collect();
-        } else {
-            state.stats.refusals += 1;
-        }
-        for &[r, c] in &row.electrodes {
-            if row.refused.is_none() && grid.in_bounds(cell(r, c)) {
-                state.health.record_actuation(grid.index(cell(r, c)));
+            for &e in state.energised.iter().filter(|&&e| grid.in_bounds(e)) {
+                state.health.record_actuation(grid.index(e));
             }
         }
         for &(_, fr, fc, tr, tc, moved) in &row.moves {
@@ -245,47 +249,6 @@ impl ReplayCursor {
             driver: None,
         }
     }
-}
-
-/// The chip's wear when run `run` started.
-fn start_wear(
-    conn: &Connection,
-    path: &Path,
-    run: i64,
-    cells: usize,
-) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
-    let sql = |e| StoreError::sql(path, e);
-    let mut stmt = conn
-        .prepare("SELECT idx, count, observed, failed, posterior FROM run_wear WHERE run = ?1 ORDER BY idx")
-        .map_err(sql)?;
-    let rows = stmt
-        .query_map([run], |r| {
-            Ok((
-                r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                r.get::<_, i64>(2)?,
-                r.get::<_, i64>(3)?,
-                r.get::<_, Vec<u8>>(4)?,
-            ))
-        })
-        .map_err(sql)?;
-    let mut out = Vec::new();
-    for row in rows {
-        let (idx, count, observed, failed, blob) = row.map_err(sql)?;
-        let (Some(log_w), Ok(i)) = (decode_posterior(&blob), usize::try_from(idx)) else {
-            continue;
-        };
-        if i < cells {
-            let state = ElectrodeState {
-                count: count.max(0) as u64,
-                observed: observed.max(0) as u64,
-                failed: failed.max(0) as u64,
-                log_w,
-            };
-            out.push((i, state));
-        }
-    }
-    Ok(out)
 }
 
 /// Run `run`'s voltage changes: (rows before it, electrode, Vpp), in order.
