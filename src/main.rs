@@ -16,6 +16,8 @@ fn exit_code(e: &CmdError) -> i32 {
         | CmdError::Refused(_)
         | CmdError::Assay(_)
         | CmdError::Store(_)
+        | CmdError::Measure(_)
+        | CmdError::Fit { .. }
         | CmdError::BadArg { .. }
         | CmdError::NotAnElectrode { .. }
         | CmdError::UnusedFlag { .. }

@@ -44,6 +44,17 @@ pub enum CmdError {
     /// A degradation study could not run or be fitted.
     #[error(transparent)]
     Study(#[from] crate::study::droplet::ShuttleError),
+    /// A measurement file cannot be used.
+    #[error(transparent)]
+    Measure(#[from] crate::study::measure::MeasureError),
+    /// A measurement file's readings cannot be fitted.
+    #[error("{}: {source}", path.display())]
+    Fit {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: crate::study::StudyError,
+    },
     /// An assay run stopped before every step was done.
     #[error("assay did not complete: {0}")]
     AssayIncomplete(String),

@@ -1,12 +1,14 @@
 //! Chip profiles: one TOML file per chip describing its grid, reservoirs, modules, drive,
 //! wiring, camera and simulator settings; loaded with serde and validated with clear errors.
 
+mod edit;
 mod validate;
 
 use crate::chip::{Coord, Grid, Rect};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+pub use edit::write_wear_law;
 pub use validate::validate;
 
 /// The default profile, embedded so `dmfb` works from any directory.

@@ -101,3 +101,159 @@ fn bad_study_requests_are_refused() {
         assert!(err.contains(want), "{args:?}: {err}");
     }
 }
+
+/// Oscilloscope readings of a simulated chip: the capacitance each electrode of
+/// profiles/study-6x6.toml would show at each count so that its force is the simulator's own
+/// d(n) (through V = 1 − e^(−t/RC), 1 ms hold, 1 ms healthy RC), read as a charging time to
+/// 1 − 1/e of Vpp with 1 % Gaussian noise.
+fn simulated_readings(seed: u64, electrodes: &[usize]) -> String {
+    use dmfb::sim::degradation::Wear;
+    use rand::{Rng, SeedableRng};
+    let profile = dmfb::profile::Profile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/study-6x6.toml"))
+        .expect("profile");
+    let mut wear = Wear::draw(36, &profile.simulator, seed);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let mut gauss = move || {
+        let (u, v): (f64, f64) = (rng.random_range(f64::EPSILON..1.0), rng.random());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let (hold, rc0): (f64, f64) = (1e-3, 1e-3);
+    let v0 = 1.0 - (-hold / rc0).exp();
+    let mut csv = String::from("# simulated oscilloscope readings\nrow,col,count,charge_time_s\n");
+    for &i in electrodes {
+        for n in (0..=1000).step_by(100) {
+            wear.set_count(i, n);
+            let v = wear.d(i).sqrt() * v0;
+            let rc = -hold / (1.0 - v).ln();
+            let t = rc * (1.0 + 0.01 * gauss());
+            csv += &format!("{},{},{n},{t:.9}\n", i / 6, i % 6);
+        }
+    }
+    csv
+}
+
+fn measurements(file: &Path, args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args([
+            "study",
+            "measurements",
+            file.to_str().expect("utf-8"),
+            "--hold",
+            "0.001",
+        ])
+        .args(args)
+        .output()
+        .expect("run dmfb study measurements")
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("dmfb-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+#[test]
+fn least_squares_on_simulated_readings_holds_the_truth_for_20_seeds() {
+    let truth = -2.0 * 0.6f64.ln() / 600.0;
+    let dir = temp_dir("measure-seeds");
+    let mut covered = 0;
+    for seed in 1..=20 {
+        let file = dir.join(format!("s{seed}.csv"));
+        std::fs::write(&file, simulated_readings(seed, &[7, 14, 21])).expect("write");
+        let out = measurements(&file, &["--c", "600", "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        let [lo, hi] = [0, 1].map(|j| v["pooled"]["k_ci"][j].as_f64().expect("ci"));
+        assert_eq!(v["electrodes"].as_array().map(Vec::len), Some(3), "{v}");
+        assert!(
+            (v["pooled"]["k"].as_f64().expect("k") - truth).abs() < 0.05 * truth,
+            "{v}"
+        );
+        covered += usize::from(lo <= truth && truth <= hi);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    eprintln!("measurements: the 95% interval held k = {truth} in {covered} of 20 seeds");
+    assert!(
+        covered >= 18,
+        "the 95% interval held k = {truth} in {covered} of 20 seeds"
+    );
+}
+
+#[test]
+fn a_measurement_study_plots_and_writes_its_law_into_a_profile() {
+    let dir = temp_dir("measure-out");
+    let file = dir.join("readings.csv");
+    std::fs::write(&file, simulated_readings(3, &[0, 8])).expect("write");
+    let profile = dir.join("chip.toml");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sim-5x5.toml"),
+        &profile,
+    )
+    .expect("copy");
+    let out_dir = dir.join("out");
+    let out = measurements(
+        &file,
+        &[
+            "--c",
+            "600",
+            "--out",
+            out_dir.to_str().expect("utf-8"),
+            "--write-profile",
+            profile.to_str().expect("utf-8"),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    if let Some(keep) = std::env::var_os("DMFB_KEEP_PLOT") {
+        std::fs::copy(out_dir.join("fit.png"), keep).expect("keep the plot");
+    }
+    let png = image::open(out_dir.join("fit.png")).expect("a PNG").to_rgb8();
+    assert_eq!(png.dimensions(), (900, 600));
+    assert!(
+        png.pixels().filter(|p| p.0 == [255, 0, 0]).count() > 50,
+        "the readings are drawn"
+    );
+    let points = std::fs::read_to_string(out_dir.join("points.csv")).expect("points");
+    assert_eq!(points.lines().count(), 1 + 2 * 11);
+    let p = dmfb::profile::Profile::load(&profile).expect("the edited profile loads");
+    let [lo, hi] = p.simulator.tau_range;
+    assert!(0.5 < lo && lo <= hi && hi < 0.7, "{lo} {hi}");
+    assert_eq!(p.simulator.c_range, [600.0, 600.0]);
+    assert_eq!(p.simulator.degradation, dmfb::profile::DegradationModel::Continuous);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_measurement_files_and_flags_exit_2_naming_the_problem() {
+    let dir = temp_dir("measure-bad");
+    let cases: [(&str, &[&str], &str); 5] = [
+        ("row,col,count,charge_time_s\n0,0,0,0.001\n0,0,zz,0.002\n", &[], ":3:"),
+        ("row,col,charge_time_s\n0,0,0.001\n", &[], "no `count` column"),
+        (
+            "row,col,count,capacitance_f\n0,0,0,1e-9\n0,0,9,2e-9\n",
+            &["--reading", "capacitance"],
+            "--resistance",
+        ),
+        (
+            "row,col,count,charge_time_s\n0,0,0,0.001\n0,0,100,0.001\n",
+            &["--threshold", "1.5"],
+            "--threshold",
+        ),
+        (
+            "row,col,count,charge_time_s\n0,0,0,0.001\n0,0,100,0.0011\n",
+            &[],
+            "too few",
+        ),
+    ];
+    for (i, (text, args, expect)) in cases.iter().enumerate() {
+        let file = dir.join(format!("bad{i}.csv"));
+        std::fs::write(&file, text).expect("write");
+        let out = measurements(&file, args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "case {i}: {err}");
+        assert!(err.contains(expect), "case {i}: {err}");
+    }
+    let out = measurements(&dir.join("missing.csv"), &[]);
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}

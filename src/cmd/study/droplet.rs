@@ -1,27 +1,22 @@
 //! `dmfb study droplet`: shuttle a droplet over one electrode at a chosen drive, record each move
-//! it governs with its count, and fit the wear rate (`crate::study`); points and the fitted curve
-//! as CSV.
+//! it governs with its count, and fit the wear rate (`crate::study`); the points, the fitted
+//! curve (CSV and PNG) and, if asked, the law into a profile.
 
-use super::CmdError;
-use super::args::{JsonArg, ProfileArg, to_json};
-use super::store::StoreArgs;
+use super::output;
 use crate::chip::Coord;
+use crate::cmd::CmdError;
+use crate::cmd::args::{JsonArg, ProfileArg, to_json};
+use crate::cmd::store::StoreArgs;
 use crate::engine::{Engine, backend};
 use crate::route::RouterKind;
 use crate::store::{RunInfo, attach};
 use crate::study::droplet::{Observation, ShuttleError, shuttle};
+use crate::study::plot::Plot;
 use crate::study::{DecayFit, fit_moves};
-use clap::{Args, Subcommand};
+use clap::Args;
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-
-/// `dmfb study …`.
-#[derive(Debug, Subcommand)]
-pub enum StudyAction {
-    /// Shuttle a droplet over an electrode N times and fit its wear rate (simulated chip).
-    Droplet(DropletArgs),
-}
 
 /// `dmfb study droplet`.
 #[derive(Debug, Clone, Args)]
@@ -47,9 +42,13 @@ pub struct DropletArgs {
     /// estimate's).
     #[arg(long, allow_negative_numbers = true, default_value_t = 500.0)]
     c: f64,
-    /// Folder for points.csv (count, moved) and fit.csv (count, fitted, low, high).
+    /// Folder for points.csv (count, moved), fit.csv (count, fitted, low, high) and fit.png.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write the fitted tau's 95% interval at --c into this profile's [simulator] section
+    /// (comments and other keys kept).
+    #[arg(long)]
+    write_profile: Option<PathBuf>,
     #[command(flatten)]
     store: StoreArgs,
     #[command(flatten)]
@@ -75,14 +74,11 @@ pub struct DropletStudy {
     pub fit: DecayFit,
 }
 
-/// Runs a study subcommand.
-pub fn run(action: StudyAction) -> Result<(), CmdError> {
-    match action {
-        StudyAction::Droplet(a) => droplet(a),
+/// Runs `dmfb study droplet`.
+pub fn run(a: DropletArgs) -> Result<(), CmdError> {
+    if let Some(path) = &a.write_profile {
+        crate::profile::Profile::load(path)?;
     }
-}
-
-fn droplet(a: DropletArgs) -> Result<(), CmdError> {
     let profile = a.profile.load()?;
     let grid = profile.grid();
     let blocked = profile.fixed_blocked();
@@ -126,7 +122,10 @@ fn droplet(a: DropletArgs) -> Result<(), CmdError> {
         fit,
     };
     if let Some(dir) = &a.out {
-        write_csv(dir, &obs, &study).map_err(CmdError::write(dir))?;
+        write_outputs(dir, &obs, &study)?;
+    }
+    if let Some(path) = &a.write_profile {
+        output::write_profile(path, study.fit.tau_ci, study.fit.c)?;
     }
     print(&study, a.json.json)
 }
@@ -165,33 +164,50 @@ fn print(s: &DropletStudy, json: bool) -> Result<(), CmdError> {
         println!("{}", to_json(s)?);
         return Ok(());
     }
-    let f = &s.fit;
     println!(
         "electrode {} (shuttled with {}) at {} Vpp: {} moves, {} failed",
         s.electrode, s.partner, s.vpp, s.observed, s.failed
     );
-    println!(
-        "wear rate k = {:.6} per actuation (95% {:.6} .. {:.6}); at c = {}: tau = {:.3} ({:.3} .. {:.3})",
-        f.k, f.k_ci[0], f.k_ci[1], f.c, f.tau, f.tau_ci[0], f.tau_ci[1]
-    );
+    println!("{}", output::fit_line(&s.fit));
     Ok(())
 }
 
-/// points.csv and fit.csv in `dir`.
-fn write_csv(dir: &Path, obs: &[Observation], s: &DropletStudy) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let mut points = std::io::BufWriter::new(std::fs::File::create(dir.join("points.csv"))?);
+/// points.csv, fit.csv and fit.png in `dir`.
+fn write_outputs(dir: &Path, obs: &[Observation], s: &DropletStudy) -> Result<(), CmdError> {
+    std::fs::create_dir_all(dir).map_err(CmdError::write(dir))?;
+    let path = dir.join("points.csv");
+    write_points(&path, obs).map_err(CmdError::write(&path))?;
+    let top = obs.iter().map(|o| o.count).max().unwrap_or(0);
+    output::write_fit_csv(dir, &s.fit, s.force, top)?;
+    let plot = Plot {
+        title: format!("Droplet study: electrode {} at {} Vpp", s.electrode, s.vpp),
+        x_label: "actuation count".into(),
+        y_label: "moves that succeeded".into(),
+        points: success_rates(obs, 25),
+        points_label: "observed rate (25 bins)".into(),
+        curve: output::curve(&s.fit, s.force, top),
+    };
+    output::write_plot(dir, &plot)
+}
+
+fn write_points(path: &Path, obs: &[Observation]) -> std::io::Result<()> {
+    let mut points = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(points, "count,moved")?;
     for o in obs {
         writeln!(points, "{},{}", o.count, u8::from(o.moved))?;
     }
-    points.flush()?;
-    let mut fit = std::io::BufWriter::new(std::fs::File::create(dir.join("fit.csv"))?);
-    writeln!(fit, "count,fitted,low,high")?;
-    let top = obs.iter().map(|o| o.count).max().unwrap_or(0);
-    for n in (0..=top).step_by((top as usize / 100).max(1)) {
-        let [p, lo, hi] = s.fit.curve(n as f64, s.force);
-        writeln!(fit, "{n},{p:.6},{lo:.6},{hi:.6}")?;
-    }
-    fit.flush()
+    points.flush()
+}
+
+/// The share of moves that succeeded in each of `bins` equal runs of observations, at their
+/// mean count.
+fn success_rates(obs: &[Observation], bins: usize) -> Vec<(f64, f64)> {
+    let per = obs.len().div_ceil(bins.max(1)).max(1);
+    obs.chunks(per)
+        .map(|c| {
+            let n = c.len() as f64;
+            let count = c.iter().map(|o| o.count as f64).sum::<f64>() / n;
+            (count, c.iter().filter(|o| o.moved).count() as f64 / n)
+        })
+        .collect()
 }

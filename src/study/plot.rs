@@ -1,0 +1,185 @@
+//! A study's plot as PNG (plotters' bitmap backend, encoded by `image`): the measured points,
+//! the fitted curve and its 95 % band. Text needs a TrueType font, looked for at run time
+//! (`DMFB_FONT`, then common system paths); without one the plot is drawn without text and the
+//! caller is told.
+
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// Fonts tried in order when `DMFB_FONT` is not set (Debian/Raspberry Pi OS, Fedora, macOS).
+const FONT_PATHS: [&str; 5] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/truetype/freefont/FreeSans.ttf",
+    "/System/Library/Fonts/Supplemental/Arial.ttf",
+];
+
+/// What a study plot shows.
+#[derive(Debug, Clone, Default)]
+pub struct Plot {
+    /// The caption.
+    pub title: String,
+    /// The x axis.
+    pub x_label: String,
+    /// The y axis.
+    pub y_label: String,
+    /// The measured points (x, y).
+    pub points: Vec<(f64, f64)>,
+    /// What the points are, for the legend.
+    pub points_label: String,
+    /// The fitted curve: x with the fitted y and its band's two ends.
+    pub curve: Vec<(f64, [f64; 3])>,
+}
+
+/// Why a plot could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw the plot {path}: {reason}")]
+pub struct PlotError {
+    /// The PNG's path.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// How the plot was drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drawn {
+    /// With its caption, axes' labels and legend.
+    WithText,
+    /// Without text: no font was found.
+    WithoutText,
+}
+
+/// Draws `plot` into a `width`×`height` PNG at `path`.
+pub fn write_png(plot: &Plot, path: &Path, (width, height): (u32, u32)) -> Result<Drawn, PlotError> {
+    let fail = |reason: String| PlotError {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let text = font_registered();
+    let mut buf = vec![0u8; width as usize * height as usize * 3];
+    draw(plot, &mut buf, (width, height), text).map_err(|e| fail(e.0))?;
+    let image = image::RgbImage::from_raw(width, height, buf).ok_or_else(|| fail("buffer size".into()))?;
+    image.save(path).map_err(|e| fail(e.to_string()))?;
+    Ok(if text { Drawn::WithText } else { Drawn::WithoutText })
+}
+
+/// What plotters said when it could not draw.
+#[derive(Debug)]
+struct DrawError(String);
+
+fn draw(plot: &Plot, buf: &mut [u8], size: (u32, u32), text: bool) -> Result<(), DrawError> {
+    let err = |e: &dyn std::fmt::Display| DrawError(e.to_string());
+    let root = BitMapBackend::with_buffer(buf, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let (x_max, y_max) = extent(plot);
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(16).x_label_area_size(44).y_label_area_size(60);
+    if text {
+        builder.caption(&plot.title, ("sans-serif", 20));
+    }
+    let mut chart = builder
+        .build_cartesian_2d(0f64..x_max, 0f64..y_max)
+        .map_err(|e| err(&e))?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(&plot.x_label)
+            .y_desc(&plot.y_label)
+            .x_label_formatter(&|v| format!("{v:.0}"));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(|e| err(&e))?;
+    let band = RGBColor(120, 160, 230);
+    let low: Vec<(f64, f64)> = plot.curve.iter().map(|&(x, y)| (x, y[1])).collect();
+    let high: Vec<(f64, f64)> = plot.curve.iter().map(|&(x, y)| (x, y[2])).collect();
+    chart
+        .draw_series(LineSeries::new(low, band.stroke_width(1)))
+        .map_err(|e| err(&e))?;
+    let series = chart
+        .draw_series(LineSeries::new(high, band.stroke_width(1)))
+        .map_err(|e| err(&e))?;
+    series
+        .label("95% band")
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], band));
+    let fitted = plot.curve.iter().map(|&(x, y)| (x, y[0]));
+    let series = chart
+        .draw_series(LineSeries::new(fitted, BLUE.stroke_width(2)))
+        .map_err(|e| err(&e))?;
+    series
+        .label("fit")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    let dots = plot.points.iter().map(|&p| Circle::new(p, 3, RED.filled()));
+    let series = chart.draw_series(dots).map_err(|e| err(&e))?;
+    series
+        .label(plot.points_label.as_str())
+        .legend(|(x, y)| Circle::new((x + 10, y), 3, RED.filled()));
+    if text {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))
+}
+
+/// The axes' ends: a little past the data.
+fn extent(plot: &Plot) -> (f64, f64) {
+    let xs = plot.points.iter().map(|p| p.0).chain(plot.curve.iter().map(|c| c.0));
+    let ys = plot
+        .points
+        .iter()
+        .map(|p| p.1)
+        .chain(plot.curve.iter().flat_map(|c| c.1));
+    let x = xs.filter(|v| v.is_finite()).fold(1.0, f64::max);
+    let y = ys.filter(|v| v.is_finite()).fold(1.0, f64::max);
+    (x * 1.02, y * 1.05)
+}
+
+/// Registers the first font found as "sans-serif", once; whether one was.
+fn font_registered() -> bool {
+    static FOUND: OnceLock<bool> = OnceLock::new();
+    *FOUND.get_or_init(|| {
+        let chosen = std::env::var_os("DMFB_FONT").map(PathBuf::from);
+        let candidates = chosen.into_iter().chain(FONT_PATHS.iter().map(PathBuf::from));
+        for path in candidates {
+            let Ok(bytes) = std::fs::read(&path) else { continue };
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                return true;
+            }
+        }
+        false
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plot_is_a_png_of_the_asked_size_with_the_curve_drawn() {
+        let plot = Plot {
+            title: "t".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            points: vec![(0.0, 1.0), (50.0, 0.6), (100.0, 0.35)],
+            points_label: "points".into(),
+            curve: (0..=100)
+                .map(|x| (x as f64, [(-0.01 * x as f64).exp(), 0.3, 1.0]))
+                .collect(),
+        };
+        let path = std::env::temp_dir().join(format!("dmfb-plot-{}.png", std::process::id()));
+        write_png(&plot, &path, (400, 300)).expect("plot");
+        let img = image::open(&path).expect("png").to_rgb8();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(img.dimensions(), (400, 300));
+        let blue = img.pixels().filter(|p| p.0 == [0, 0, 255]).count();
+        let red = img.pixels().filter(|p| p.0 == [255, 0, 0]).count();
+        assert!(blue > 200 && red > 20, "blue {blue}, red {red}");
+    }
+}
