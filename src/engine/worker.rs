@@ -124,6 +124,8 @@ pub struct Snapshot {
     pub counts: Vec<u64>,
     /// Estimated health (posterior mean), row-major.
     pub health: Vec<f64>,
+    /// The whole health estimate (the cursor chart carries it to other counts).
+    pub estimate: crate::health::HealthEstimate,
     /// Moves observed from each electrode that failed, row-major.
     pub failed: Vec<u64>,
     /// True health (simulator only; empty otherwise).
@@ -551,6 +553,7 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         nominal_vpp: p.drive.vpp,
         counts: engine.health().counts().to_vec(),
         health: (0..grid.len()).map(|i| engine.health().mean(i)).collect(),
+        estimate: engine.health().clone(),
         failed: (0..grid.len()).map(|i| engine.health().observations(i).1).collect(),
         truth,
         stats: engine.stats().clone(),

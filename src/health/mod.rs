@@ -116,19 +116,32 @@ impl HealthEstimate {
     }
 
     fn refresh(&mut self, i: usize) {
+        let n = self.counts[i];
+        let (m, m2) = self.moments(i, n);
+        self.mean[i] = m;
+        self.std[i] = (m2 - m * m).max(0.0).sqrt();
+    }
+
+    /// The posterior's first two moments of electrode `i`'s success rate at count `n`.
+    fn moments(&self, i: usize, n: u64) -> (f64, f64) {
         let lw = &self.log_w[i * HYPOTHESES..(i + 1) * HYPOTHESES];
         let top = lw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let w: Vec<f64> = lw.iter().map(|l| (l - top).exp()).collect();
         let total: f64 = w.iter().sum();
-        let n = self.counts[i];
         let (mut m, mut m2) = (0.0, 0.0);
         for (h, wh) in w.iter().enumerate() {
             let p = success_prob(h, n);
             m += wh / total * p;
             m2 += wh / total * p * p;
         }
-        self.mean[i] = m;
-        self.std[i] = (m2 - m * m).max(0.0).sqrt();
+        (m, m2)
+    }
+
+    /// What the estimate now expects of electrode `i`'s success rate once its count is `n`
+    /// (the posterior as it stands, carried to another count): the console's health-vs-count
+    /// chart.
+    pub fn forecast(&self, i: usize, n: u64) -> f64 {
+        self.moments(i, n).0
     }
 
     /// Records that electrode `i` was energised for one cycle.
@@ -230,6 +243,23 @@ mod tests {
         let expected = (1.0 - PRIOR_WEAK) * (1.0 - SLIP) + PRIOR_WEAK * weak;
         assert!((h.mean(0) - expected).abs() < 1e-12, "{}", h.mean(0));
         assert!(h.mean(0) > 0.985);
+    }
+
+    #[test]
+    fn the_forecast_at_the_current_count_is_the_mean_and_falls_with_wear() {
+        let mut h = HealthEstimate::new(1);
+        for _ in 0..300 {
+            h.record_actuation(0);
+        }
+        assert!((h.forecast(0, 300) - h.mean(0)).abs() < 1e-12);
+        assert!(h.forecast(0, 0) > h.forecast(0, 300));
+        assert!(h.forecast(0, 300) > h.forecast(0, 3000));
+        let weak: f64 = WEAK_GRID.iter().sum::<f64>() / WEAK_GRID.len() as f64;
+        let floor = (1.0 - PRIOR_DEGRADING - PRIOR_WEAK) * (1.0 - SLIP) + PRIOR_WEAK * weak;
+        assert!(
+            h.forecast(0, 100_000) < floor + PRIOR_DEGRADING * 0.02,
+            "only the healthy stay"
+        );
     }
 
     #[test]

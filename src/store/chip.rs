@@ -92,7 +92,31 @@ pub fn profile_hash(profile: &Profile) -> String {
     short_hash(&serde_json::to_vec(&p).unwrap_or_default())
 }
 
+/// Tasks of a chip's life kept for the console's chart (the most recent).
+pub const TASK_HISTORY: usize = 5000;
+
 impl Store {
+    /// Cycles each finished routing task took on `chip`, oldest first, over every run the store
+    /// kept (the last [`TASK_HISTORY`]): the console's "cycles per task over the chip's life".
+    pub fn task_history(&self, chip: &OpenedChip) -> Result<Vec<u64>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT json_extract(e.value, '$.Arrived.cycles')
+                 FROM runs r JOIN cycles c ON c.run = r.id, json_each(c.events) e
+                 WHERE r.chip = ?1 AND c.events LIKE '%Arrived%'
+                   AND json_extract(e.value, '$.Arrived.cycles') IS NOT NULL
+                 ORDER BY c.run DESC, c.seq DESC, e.key DESC LIMIT ?2",
+            )
+            .map_err(|e| StoreError::sql(&self.path, e))?;
+        let mut cycles: Vec<u64> = stmt
+            .query_map(params![chip.key, TASK_HISTORY as i64], |r| r.get::<_, i64>(0))
+            .and_then(|rows| rows.map(|r| r.map(|v| v.max(0) as u64)).collect())
+            .map_err(|e| StoreError::sql(&self.path, e))?;
+        cycles.reverse();
+        Ok(cycles)
+    }
+
     /// Finds `spec`'s chip (or records it as new) and reads back its wear; a changed profile
     /// is handled as `on_change` says, and [`ProfileChange::NewChip`] always starts afresh.
     pub fn open_chip(&mut self, spec: &ChipSpec<'_>, on_change: ProfileChange) -> Result<OpenedChip, StoreError> {

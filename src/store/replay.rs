@@ -239,6 +239,7 @@ impl ReplayCursor {
             nominal_vpp: p.drive.vpp,
             counts: s.health.counts().to_vec(),
             health: (0..grid.len()).map(|i| s.health.mean(i)).collect(),
+            estimate: s.health.clone(),
             failed: (0..grid.len()).map(|i| s.health.observations(i).1).collect(),
             truth: Vec::new(),
             stats: s.stats.clone(),

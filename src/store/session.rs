@@ -31,6 +31,9 @@ pub struct StoreSession {
     /// A warning (the profile changed and the wear was kept).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
+    /// Cycles each task took on this chip in the earlier runs, oldest first.
+    #[serde(skip)]
+    pub task_history: Vec<u64>,
 }
 
 impl StoreSession {
@@ -74,6 +77,7 @@ pub fn attach(
         &ChipSpec::new(choice.chip.as_deref(), backend, &profile),
         choice.on_change,
     )?;
+    let task_history = store.task_history(&chip)?;
     let (mut engine, run) = store.attach(&chip, info, engine)?;
     let mut warning = chip.warning;
     for &(i, vpp) in &chip.voltages {
@@ -90,6 +94,7 @@ pub fn attach(
             run,
             age: chip.age,
             warning,
+            task_history,
         },
     ))
 }

@@ -83,6 +83,12 @@ pub struct App {
     pub quit: bool,
     /// Whether the terminal renders 24-bit colour.
     pub truecolor: bool,
+    /// Whether the side panel shows the charts instead of the droplets and statistics.
+    pub charts: bool,
+    /// Cycles per task of the chip's earlier runs (from the store), oldest first.
+    pub history: Vec<u64>,
+    /// The learning router's curve: (episodes, mean recent reward) each time episodes grew.
+    pub learning_curve: Vec<(f64, f64)>,
 }
 
 impl App {
@@ -97,6 +103,9 @@ impl App {
             log: VecDeque::new(),
             quit: false,
             truecolor,
+            charts: false,
+            history: Vec::new(),
+            learning_curve: Vec::new(),
         }
     }
 
@@ -117,10 +126,27 @@ impl App {
                     self.cursor.row.min(rows.saturating_sub(1)),
                     self.cursor.col.min(cols.saturating_sub(1)),
                 );
+                self.note_learning(&s);
                 self.snap = Some(*s);
             }
             Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
             Telemetry::Stopped => self.say("engine stopped; board all-off"),
+        }
+    }
+
+    /// Adds a point to the learning curve when the learning router finished more episodes.
+    fn note_learning(&mut self, s: &Snapshot) {
+        const CAP: usize = 2000;
+        let Some(l) = s.learning else { return };
+        let last = self.learning_curve.last().map_or(0.0, |p| p.0);
+        if (l.episodes as f64) < last {
+            self.learning_curve.clear(); // another learner: a new curve
+        }
+        if l.episodes as f64 > last || (self.learning_curve.is_empty() && l.episodes > 0) {
+            if self.learning_curve.len() >= CAP {
+                self.learning_curve.drain(..CAP / 2);
+            }
+            self.learning_curve.push((l.episodes as f64, l.recent_reward));
         }
     }
 
@@ -290,6 +316,7 @@ impl App {
     fn change_mode(&mut self, action: Action) {
         match action {
             Action::Help => self.mode = Mode::Help,
+            Action::Charts => self.charts = !self.charts,
             Action::Dispense => self.start_dispense(),
             Action::Route => self.start_route(),
             Action::ToggleManual => {
@@ -388,6 +415,8 @@ pub enum Action {
     ToggleLearning,
     /// The next grid view.
     NextView,
+    /// Charts in the side panel, or back to droplets and statistics.
+    Charts,
     /// Halve the cycle period.
     Faster,
     /// Double the cycle period.
@@ -464,6 +493,11 @@ pub const KEYS: &[KeyRow] = &[
         "m",
         "view: live, estimated health, counts, failures, true health",
         &[('m', Action::NextView)],
+    ),
+    row(
+        "C",
+        "charts: chip-life cycles/task, learning curve, cursor health",
+        &[('C', Action::Charts)],
     ),
     row(
         "+ / -",

@@ -391,6 +391,9 @@ fn draw_assay(f: &mut TermFrame, d: &crate::engine::worker::DriverStatus, area: 
 }
 
 fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
+    if app.charts {
+        return super::charts::draw_charts(f, app, s, area);
+    }
     let [drops, stats] = Layout::vertical([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(area);
     if let Some(d) = &s.driver {
         let [assay, stats] = Layout::vertical([Constraint::Percentage(70), Constraint::Percentage(30)]).areas(area);

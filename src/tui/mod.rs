@@ -4,6 +4,7 @@
 //! SIGINT/SIGTERM/SIGHUP.
 
 pub mod app;
+mod charts;
 pub mod draw;
 pub mod replay;
 mod signals;
@@ -109,7 +110,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;
     let seed = profile.simulator.seed;
     let engine = backend::open(profile, opts.backend, router)?;
-    let (engine, notes) = open_store(&opts, engine)?;
+    let (engine, notes, history) = open_store(&opts, engine)?;
     let driver = opts.plan.map(|plan| {
         let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
         Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn worker::Driver>
@@ -120,19 +121,20 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .thread_name("dmfb-console")
         .enable_all()
         .build()?;
-    rt.block_on(console(handle, notes))
+    rt.block_on(console(handle, notes, history))
 }
 
-/// The engine with its chip's wear and the run's journal from the store, if there is one, and
-/// what the console tells the operator about the chip.
+/// The engine with its chip's wear and the run's journal from the store, if there is one,
+/// what the console tells the operator about the chip, and the cycles of its earlier tasks.
 fn open_store(
     opts: &ConsoleOptions,
     engine: crate::engine::Engine,
-) -> Result<(crate::engine::Engine, Vec<String>), ConsoleError> {
+) -> Result<(crate::engine::Engine, Vec<String>, Vec<u64>), ConsoleError> {
     let Some(choice) = &opts.store else {
         return Ok((
             engine,
             vec!["no store: this chip's wear will not be kept (--no-store)".into()],
+            Vec::new(),
         ));
     };
     let info = crate::store::RunInfo {
@@ -145,16 +147,17 @@ fn open_store(
     let (engine, session) = crate::store::attach(choice, &opts.backend.to_string(), &info, engine)?;
     let mut notes = vec![session.describe()];
     notes.extend(session.warning.clone().map(|w| format!("warning: {w}")));
-    Ok((engine, notes))
+    Ok((engine, notes, session.task_history))
 }
 
 /// The console on a started engine: terminal up, loop, terminal down, engine stopped.
-async fn console(mut handle: WorkerHandle, notes: Vec<String>) -> Result<(), ConsoleError> {
+async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>) -> Result<(), ConsoleError> {
     let mut signals = signals::guard(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
     let mut terminal = ratatui::try_init().inspect_err(|_| ratatui::restore())?;
     let mut app = App::new(truecolor_terminal());
+    app.history = history;
     for note in notes {
         app.say(note);
     }

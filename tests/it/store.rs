@@ -622,3 +622,37 @@ fn an_actuation_sequence_goes_on_from_the_counts_the_store_kept() {
     assert_eq!(counts[3 * 6 + 4], 80);
     assert_eq!(counts, logged);
 }
+
+#[test]
+fn a_chips_task_history_spans_its_runs() {
+    let dir = temp("history");
+    let store_path = dir.join("bench.sqlite");
+    let trace = dir.join("trace");
+    let profile = root().join("profiles/fabricated-6x6.toml");
+    let mut tasks = Vec::new();
+    for seed in ["1", "2"] {
+        let args = [
+            "sim",
+            "--tasks",
+            "4",
+            "--seed",
+            seed,
+            "--profile",
+            profile.to_str().expect("utf-8"),
+            "--store",
+            store_path.to_str().expect("utf-8"),
+            "--json",
+        ];
+        let out = dmfb(&args, &trace);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        tasks.push(v.clone());
+    }
+    let mut store = Store::open(&store_path).expect("open");
+    let chip = store
+        .open_chip(&ChipSpec::new(None, "sim", &fabricated()), ProfileChange::Refuse)
+        .expect("chip");
+    let history = store.task_history(&chip).expect("history");
+    assert_eq!(history.len(), 8, "{tasks:?}");
+    assert!(history.iter().all(|&c| c >= 1), "{history:?}");
+}

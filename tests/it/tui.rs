@@ -269,3 +269,36 @@ fn the_failures_view_shades_the_electrode_that_failed() {
     assert_ne!(bg(2, 7), bg(2, 6), "the failed electrode stands out");
     assert_eq!(bg(2, 5), bg(2, 6), "the others share one shade");
 }
+
+#[test]
+fn the_charts_show_the_chips_life_the_learning_and_the_cursor_electrode() {
+    let mut app = scene(default_profile(), false);
+    app.history = vec![12, 9, 14, 30, 11];
+    app.charts = true;
+    app.cursor = Coord::new(2, 7);
+    insta::assert_snapshot!("charts_120x40", render(&app, 120, 40).backend().to_string());
+    let text = render(&app, 120, 40).backend().to_string();
+    assert!(text.contains("chip's life, 5 earlier + 0 now"), "{text}");
+    assert!(text.contains("no learning router"), "{text}");
+    assert!(text.contains("(2,7): health estimate vs count"), "{text}");
+    // A learning router's curve appears once it has finished episodes.
+    let mut snap = app.snap.clone().expect("snapshot");
+    let mut learning = dmfb::route::LearningStats {
+        enabled: true,
+        ..Default::default()
+    };
+    for (episodes, reward) in [(1, -3.0), (2, -1.5), (3, 0.5)] {
+        learning.episodes = episodes;
+        learning.recent_reward = reward;
+        snap.learning = Some(learning);
+        let s = Box::new(snap.clone());
+        app.on_telemetry(Telemetry::Snapshot(s));
+    }
+    assert_eq!(app.learning_curve, vec![(1.0, -3.0), (2.0, -1.5), (3.0, 0.5)]);
+    let text = render(&app, 120, 40).backend().to_string();
+    assert!(text.contains("learning: reward per episode, 0 updates"), "{text}");
+    assert!(!text.contains("waiting for finished episodes"), "{text}");
+    // `C` toggles back to the droplets and statistics.
+    app.on_key(key(KeyCode::Char('C')));
+    assert!(!app.charts);
+}
