@@ -6,8 +6,8 @@ use super::store::StoreArgs;
 use super::{CmdError, progress};
 use crate::board::SimChip;
 use crate::chip::{Coord, CoordParseError, DropletId, paths, rules};
-use crate::engine::{Engine, EngineError, RequestError, backend};
-use crate::profile::Profile;
+use crate::engine::{Engine, EngineError, MoveOutcome, RequestError, backend};
+use crate::profile::{MoveModel, Profile};
 use crate::route::{RouteError, RouterKind};
 use crate::sim::stream_seed;
 use crate::sim::tasks::{RoutingTask as Task, TaskGenerator};
@@ -218,6 +218,16 @@ pub struct RunResult {
     /// start or end on it are not counted).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lowered_visits: Option<Vec<usize>>,
+    /// With a lowered electrode: the task (0-based) in which a move it governs first failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_lowered_failure: Option<usize>,
+    /// With a lowered electrode: the tasks after its first failure that crossed it although a
+    /// route of the same length avoided it (the goal is none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoidable_crossings: Option<Vec<usize>>,
+    /// Whether the current task has a shortest route that avoids the lowered electrode.
+    #[serde(skip)]
+    avoidable_now: bool,
     /// For a learning router (`rl-online`, `rl-twin`): the updates it swapped in.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub learning_updates: Option<u64>,
@@ -241,6 +251,9 @@ impl RunResult {
             per_task: Vec::with_capacity(cfg.tasks.min(100_000)),
             per_task_completed: Vec::with_capacity(cfg.tasks.min(100_000)),
             lowered_visits: cfg.lowered.map(|_| Vec::new()),
+            first_lowered_failure: None,
+            avoidable_crossings: cfg.lowered.map(|_| Vec::new()),
+            avoidable_now: false,
             learning_updates: None,
             store: None,
         }
@@ -256,8 +269,36 @@ impl RunResult {
             && visits.last() != Some(&current)
         {
             visits.push(current);
+            let after_failure = self.first_lowered_failure.is_some_and(|t| t < current);
+            if let (true, true, Some(a)) = (after_failure, self.avoidable_now, self.avoidable_crossings.as_mut()) {
+                a.push(current);
+            }
         }
     }
+
+    /// Notes the first failed move the lowered electrode governed.
+    fn note_failure(&mut self, lowered: Option<Lowered>, moves: &[MoveOutcome], model: MoveModel) {
+        let Some(l) = lowered else { return };
+        let governs = |m: &MoveOutcome| match model {
+            MoveModel::Source => m.from == l.at,
+            MoveModel::Target => m.toward == l.at,
+        };
+        if self.first_lowered_failure.is_none() && moves.iter().any(|m| !m.moved && governs(m)) {
+            self.first_lowered_failure = Some(self.per_task.len());
+        }
+    }
+}
+
+/// Whether `task` has a route as short as its shortest that keeps off `lowered`.
+fn avoidable(engine: &Engine, task: &Task, lowered: Option<Lowered>, shortest: u64) -> bool {
+    let Some(l) = lowered else { return false };
+    if task.start == l.at || task.dest == l.at {
+        return false;
+    }
+    let mut blocked = engine.blocked().to_vec();
+    blocked[engine.grid().index(l.at)] = true;
+    let without = paths::bfs_distances(engine.grid(), &blocked, task.dest)[engine.grid().index(task.start)];
+    u64::from(without) == shortest
 }
 
 /// The engine over a simulated `profile` chip for `router`, with the run's wear and lowering,
@@ -306,6 +347,7 @@ pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Re
         let task = tasks.next_task();
         let (id, shortest) = start_task(&mut engine, &chip, &task)?;
         shortest_total += shortest;
+        out.avoidable_now = avoidable(&engine, &task, cfg.lowered, shortest);
         let (cycles, arrived) = run_task(&mut engine, &chip, id, &task, cfg, &mut out)?;
         out.per_task.push(cycles);
         out.per_task_completed.push(arrived);
@@ -353,6 +395,7 @@ fn run_task(
         cycles += 1;
         let now: Vec<Coord> = chip.lock().droplets().iter().map(|d| d.pos).collect();
         out.note_lowered(cfg.lowered, task, &now);
+        out.note_failure(cfg.lowered, &report.moves, engine.profile().simulator.move_model);
         if now.len() == before.len() && rules::check_joint(&before, &now).is_err() {
             out.violations += 1;
         }

@@ -137,6 +137,15 @@ impl HealthEstimate {
         (m, m2)
     }
 
+    /// Whether electrode `i` has failed more often than chance explains (more than twice the
+    /// [`SLIP`] rate of its observed moves, and at least once): one failure on a little-used
+    /// electrode makes it a suspect, one in a hundred moves does not. Routers keep off suspects
+    /// when a route of the same length does.
+    pub fn suspect(&self, i: usize) -> bool {
+        let (observed, failed) = (self.observed[i], self.failed[i]);
+        failed > 0 && failed as f64 > 2.0 * SLIP * observed as f64
+    }
+
     /// What the estimate now expects of electrode `i`'s success rate once its count is `n`
     /// (the posterior as it stands, carried to another count): the console's health-vs-count
     /// chart.
@@ -260,6 +269,22 @@ mod tests {
             h.forecast(0, 100_000) < floor + PRIOR_DEGRADING * 0.02,
             "only the healthy stay"
         );
+    }
+
+    #[test]
+    fn a_failure_makes_a_suspect_until_moves_show_it_was_chance() {
+        let mut h = HealthEstimate::new(1);
+        assert!(!h.suspect(0));
+        h.record_move(0, false);
+        assert!(h.suspect(0));
+        for _ in 0..48 {
+            h.record_move(0, true);
+        }
+        assert!(h.suspect(0), "1 in 49 is still above twice the slip rate");
+        for _ in 0..51 {
+            h.record_move(0, true);
+        }
+        assert!(!h.suspect(0), "1 in 100 is chance");
     }
 
     #[test]

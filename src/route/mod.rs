@@ -6,6 +6,7 @@ mod learner;
 pub mod online;
 mod planners;
 pub mod rl;
+mod suspect;
 pub mod twin;
 
 use crate::chip::{Coord, DropletId, Grid, rules};

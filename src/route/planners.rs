@@ -63,8 +63,13 @@ pub enum HealthSource {
 const MIN_HEALTH: f64 = 1e-3;
 /// Extra expected cycles for passing next to another droplet (it may block the way).
 const CROWD_PENALTY: f64 = 4.0;
+/// Extra expected cycles `adaptive` charges for crossing a suspect electrode (one that failed
+/// more often than chance explains): enough to choose a route of the same length that avoids
+/// it over the small differences the counts make, far less than the two steps any detour on a
+/// grid costs, so a longer detour is still decided by the expected cycles alone.
+const SUSPECT_PREMIUM: f64 = 0.5;
 
-/// Minimum expected cycles Σ 1/d̂ to the destination, replanned every cycle.
+/// Minimum expected cycles Σ 1/d̂ to the destination (plus [`SUSPECT_PREMIUM`] per suspect electrode), replanned every cycle.
 #[derive(Debug)]
 pub struct CostRouter {
     source: HealthSource,
@@ -90,6 +95,12 @@ impl Router for CostRouter {
     }
 
     fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        let premium: Vec<f64> = (0..view.grid.len())
+            .map(|i| match self.source {
+                HealthSource::Estimate if view.health.suspect(i) => SUSPECT_PREMIUM,
+                _ => 0.0,
+            })
+            .collect();
         let health: Vec<f64> = match (self.source, view.truth) {
             (HealthSource::Estimate, _) => (0..view.grid.len()).map(|i| view.health.mean(i)).collect(),
             (HealthSource::Truth, Some(t)) => t.to_vec(),
@@ -109,13 +120,14 @@ impl Router for CostRouter {
             let others: Vec<Coord> = view.droplets.iter().filter(|o| o.id != d.id).map(|o| o.pos).collect();
             let step = |a: usize, b: usize| {
                 let (ca, cb) = (view.grid.coord(a), view.grid.coord(b));
-                let h = health[view.governing(ca, cb)].max(MIN_HEALTH);
+                let g = view.governing(ca, cb);
+                let h = health[g].max(MIN_HEALTH);
                 let crowd = if others.iter().any(|o| o.chebyshev(cb) <= 1) {
                     CROWD_PENALTY
                 } else {
                     0.0
                 };
-                1.0 / h + crowd
+                1.0 / h + premium[g] + crowd
             };
             let ctg = cost_to_go(view.grid, view.blocked, dest, step);
             let here = view.grid.index(d.pos);

@@ -5,7 +5,9 @@
 //! legal moves are ranked first by how often the droplet already stood on the electrode during
 //! this task (fewest first), then by the policy, so a policy that would oscillate between cells
 //! walks on instead (node counting: every reachable electrode is eventually tried, so the
-//! destination is reached); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
+//! destination is reached); `rl-health` and `rl-twin` also take an equally short route that
+//! keeps off electrodes that failed more often than chance explains (`suspect`, the suspect
+//! guard); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
 //! `[1, C, H, W]` (C = 3, or 4 with the wear channel), first output `[1, 4]` logits N, S, E, W.
 
 use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
@@ -241,6 +243,8 @@ pub struct RlRouter {
     kind: RouterKind,
     obs: Vec<f32>,
     guard: Option<RevisitGuard>,
+    /// Decisions where the suspect guard (`rl-health`, `rl-twin`) overruled the policy.
+    suspect_overrules: u64,
 }
 
 impl RlRouter {
@@ -257,6 +261,7 @@ impl RlRouter {
             policy,
             kind,
             guard: Some(RevisitGuard::default()),
+            suspect_overrules: 0,
         }
     }
 
@@ -289,6 +294,12 @@ impl RlRouter {
         self.guard.as_ref().map_or(0, |g| g.overrules)
     }
 
+    /// Decisions where the suspect guard put an equally short route that keeps off the suspect
+    /// electrodes before the policy's choice (`rl-health`, `rl-twin`; 0 for the others).
+    pub fn suspect_overrules(&self) -> u64 {
+        self.suspect_overrules
+    }
+
     fn candidates(&mut self, view: &RouteView, d: &DropletView) -> Result<Vec<Coord>, RouteError> {
         let Some(dest) = d.dest.filter(|g| *g != d.pos) else {
             return Ok(Vec::new());
@@ -297,10 +308,16 @@ impl RlRouter {
         encode_droplet(&self.policy, self.kind, view, d, dest, Some(&health), &mut self.obs)?;
         let logits = self.policy.logits(&self.obs)?;
         let ranked = legal_by_logit(view, d.pos, &logits);
-        Ok(match self.guard.as_mut() {
+        let ranked = match self.guard.as_mut() {
             Some(g) => g.order(d.id, ranked),
             None => ranked,
-        })
+        };
+        if !matches!(self.kind, RouterKind::RlHealth | RouterKind::RlTwin) {
+            return Ok(ranked);
+        }
+        let (ranked, changed) = super::suspect::prefer_clean(view, d.pos, dest, ranked);
+        self.suspect_overrules += u64::from(changed);
+        Ok(ranked)
     }
 }
 

@@ -4,6 +4,7 @@ mod architecture;
 mod assay;
 mod bench;
 mod common;
+mod first_failure;
 mod golden;
 mod headless;
 mod hostile;
