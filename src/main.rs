@@ -43,7 +43,8 @@ fn run_code(e: &RunError) -> i32 {
         | RunError::ZeroCount
         | RunError::Count { .. }
         | RunError::DuplicateRouter(_)
-        | RunError::NoTask(_) => 2,
+        | RunError::NoTask(_)
+        | RunError::NoGame(..) => 2,
         RunError::Store(_) => 2,
         RunError::Engine(_) | RunError::Sim(_) | RunError::NotSeen(_) | RunError::Panicked(_) => 1,
     }

@@ -1,5 +1,6 @@
 //! `dmfb eval`: every router on the same seeded tasks and the same initial wear, bucketed by
-//! chip age as in the paper's Fig. 8; routers run in parallel threads.
+//! chip age as in the paper's Fig. 8; routers run in parallel threads. With `--agents N` each
+//! task is a game of N droplets routed at once (`cmd::games`) and its figure the makespan.
 
 use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
 use super::sim::{MAX_TASKS, RunConfig, RunError, RunResult, check_count, run_routing};
@@ -37,6 +38,9 @@ pub struct EvalArgs {
     /// Fraction of degrading electrodes (overrides the profile).
     #[arg(long, allow_negative_numbers = true)]
     degrade_frac: Option<f64>,
+    /// Droplets routed at once per task (a game; 1 to 8): the figure is the makespan.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
+    agents: usize,
     #[command(flatten)]
     json: JsonArg,
 }
@@ -60,6 +64,8 @@ pub struct EvalConfig {
     pub models: ModelArgs,
     /// Advanced by one per task of every router and seed.
     pub progress: ProgressBar,
+    /// Droplets per task: 1 for single-droplet tasks, more for games.
+    pub agents: usize,
 }
 
 /// One router's evaluation figures, averaged over seeds.
@@ -77,6 +83,12 @@ pub struct RouterSummary {
     pub violations: u64,
     /// Updates a learning router swapped in, per seed (`None` for one that does not learn).
     pub learning_updates: Option<f64>,
+    /// Frames the interlock refused, per seed (games only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refusals: Option<f64>,
+    /// Mean lower bound of a game's makespan: its longest shortest path (games only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_lower_bound: Option<f64>,
 }
 
 /// The result of `dmfb eval`.
@@ -96,6 +108,9 @@ pub struct EvalReport {
     pub routers: BTreeMap<String, RouterSummary>,
     /// Router names in the order asked.
     pub order: Vec<String>,
+    /// Droplets per task (absent for single-droplet tasks).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub agents: Option<usize>,
 }
 
 /// Task index ranges of `buckets` chip-age buckets over `tasks` tasks, inclusive.
@@ -114,7 +129,10 @@ fn run_seeds(profile: &Profile, router: RouterKind, cfg: &EvalConfig) -> Result<
             rc.degrade_frac = cfg.degrade_frac;
             rc.models = cfg.models.clone();
             rc.progress = cfg.progress.clone();
-            run_routing(profile, router, &rc)
+            match cfg.agents {
+                1 => run_routing(profile, router, &rc),
+                n => super::games::run_games(profile, router, &rc, n),
+            }
         })
         .collect()
 }
@@ -140,6 +158,8 @@ fn summarise(runs: &[RunResult], buckets: &[[usize; 2]]) -> RouterSummary {
             .map(|r| r.learning_updates.map(|u| u as f64))
             .sum::<Option<f64>>()
             .map(|u| u / n),
+        refusals: None,
+        mean_lower_bound: None,
     }
 }
 
@@ -150,6 +170,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
     }
     check_count("--tasks", cfg.tasks, MAX_TASKS)?;
     check_count("--seeds", cfg.seeds, 1000)?;
+    check_count("--agents", cfg.agents, super::games::MAX_AGENTS)?;
     if let Some(r) = cfg
         .routers
         .iter()
@@ -175,7 +196,14 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
     });
     let mut routers = BTreeMap::new();
     for (kind, runs) in cfg.routers.iter().zip(results) {
-        routers.insert(kind.to_string(), summarise(&runs?, &buckets));
+        let runs = runs?;
+        let mut summary = summarise(&runs, &buckets);
+        if cfg.agents > 1 {
+            let n = runs.len() as f64;
+            summary.refusals = Some(runs.iter().map(|r| r.refusals as f64).sum::<f64>() / n);
+            summary.mean_lower_bound = Some(runs.iter().map(|r| r.mean_shortest_path).sum::<f64>() / n);
+        }
+        routers.insert(kind.to_string(), summary);
     }
     Ok(EvalReport {
         profile: profile.label(),
@@ -185,6 +213,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
         buckets,
         routers,
         order: cfg.routers.iter().map(|r| r.to_string()).collect(),
+        agents: (cfg.agents > 1).then_some(cfg.agents),
     })
 }
 
@@ -192,15 +221,20 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
 pub fn render_table(r: &EvalReport) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    let unit = match r.agents {
+        Some(n) => format!("games of {n} droplets"),
+        None => "tasks".to_string(),
+    };
     let _ = writeln!(
         s,
-        "profile {}  tasks {}  seeds {}  degrading {:.0}%",
+        "profile {}  {} {}  seeds {}  degrading {:.0}%",
         r.profile,
+        unit,
         r.tasks,
         r.seeds,
         r.degrade_frac * 100.0
     );
-    let _ = write!(s, "{:<14}", "tasks");
+    let _ = write!(s, "{:<14}", if r.agents.is_some() { "games" } else { "tasks" });
     for name in &r.order {
         let _ = write!(s, "{name:>12}");
     }
@@ -213,8 +247,12 @@ pub fn render_table(r: &EvalReport) -> String {
         s.push('\n');
     }
     type Cell = fn(&RouterSummary) -> String;
-    let rows: [(&str, Cell); 5] = [
+    let rows: [(&str, Cell); 7] = [
         ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
+        ("lower bound", |x| {
+            x.mean_lower_bound.map_or("-".into(), |b| format!("{b:.2}"))
+        }),
+        ("refusals", |x| x.refusals.map_or("-".into(), |v| format!("{v:.0}"))),
         ("completion", |x| format!("{:.1}%", x.completion * 100.0)),
         ("failed moves", |x| format!("{:.0}", x.failed_moves)),
         ("violations", |x| format!("{}", x.violations)),
@@ -223,6 +261,9 @@ pub fn render_table(r: &EvalReport) -> String {
         }),
     ];
     for (label, f) in rows {
+        if r.agents.is_none() && matches!(label, "lower bound" | "refusals") {
+            continue;
+        }
         let _ = write!(s, "{label:<14}");
         for name in &r.order {
             let _ = write!(s, "{:>12}", f(&r.routers[name]));
@@ -247,7 +288,8 @@ pub fn run(args: EvalArgs) -> Result<(), CmdError> {
         buckets: args.buckets,
         degrade_frac: args.degrade_frac,
         models: args.models,
-        progress: progress::bar(total, "tasks"),
+        progress: progress::bar(total, if args.agents > 1 { "games" } else { "tasks" }),
+        agents: args.agents,
     };
     if args.buckets > args.tasks && args.tasks > 0 {
         eprintln!(

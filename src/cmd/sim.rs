@@ -130,6 +130,9 @@ pub enum RunError {
     /// The chip has no two free electrodes side by side.
     #[error("{0}: no routing task exists on this chip (no two free electrodes side by side)")]
     NoTask(String),
+    /// The chip has no room for a game of that many droplets.
+    #[error("{0}: no room for a game of {1} droplets (starts and destinations more than one electrode apart)")]
+    NoGame(String, usize),
     /// The engine did not see the droplet the run placed.
     #[error("the placed droplet at {0} was not seen")]
     NotSeen(Coord),
@@ -237,7 +240,7 @@ pub struct RunResult {
 }
 
 impl RunResult {
-    fn empty(router: RouterKind, cfg: &RunConfig) -> Self {
+    pub(super) fn empty(router: RouterKind, cfg: &RunConfig) -> Self {
         Self {
             router: router.to_string(),
             tasks: cfg.tasks,
@@ -303,7 +306,7 @@ fn avoidable(engine: &Engine, task: &Task, lowered: Option<Lowered>, shortest: u
 
 /// The engine over a simulated `profile` chip for `router`, with the run's wear and lowering,
 /// and its chip's wear and journal from the store when the run has one.
-fn simulated_engine(
+pub(super) fn simulated_engine(
     profile: &Profile,
     router: RouterKind,
     cfg: &RunConfig,

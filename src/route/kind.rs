@@ -2,6 +2,7 @@
 //! whether it learns, and builds it. Nothing else matches on a router's name.
 
 use super::planners::{CostRouter, HealthSource, StaticRouter};
+use super::spacetime::SpaceTimeRouter;
 use super::{RouteError, Router, online, rl, twin};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -25,6 +26,9 @@ pub enum RouterKind {
     RlHealth,
     /// `rl-health` fine-tuned on a digital twin of the chip.
     RlTwin,
+    /// Prioritized space-time planning of all routed droplets at once (the multi-droplet
+    /// baseline) on the health estimate's expected cycles.
+    SpaceTime,
 }
 
 /// The two families of shipped policies (`models/FAMILY-NxN.onnx`).
@@ -56,7 +60,7 @@ impl ModelFamily {
 
 impl RouterKind {
     /// Every kind, in the order the console cycles through them.
-    pub const ALL: [RouterKind; 8] = [
+    pub const ALL: [RouterKind; 9] = [
         RouterKind::Static,
         RouterKind::Adaptive,
         RouterKind::Oracle,
@@ -65,6 +69,7 @@ impl RouterKind {
         RouterKind::RlOnline,
         RouterKind::RlHealth,
         RouterKind::RlTwin,
+        RouterKind::SpaceTime,
     ];
 
     /// The name on the command line and in reports.
@@ -78,6 +83,7 @@ impl RouterKind {
             RouterKind::RlOnline => "rl-online",
             RouterKind::RlHealth => "rl-health",
             RouterKind::RlTwin => "rl-twin",
+            RouterKind::SpaceTime => "space-time",
         }
     }
 
@@ -89,7 +95,7 @@ impl RouterKind {
     /// The policy family the router runs, if it runs one.
     pub fn model_family(self) -> Option<ModelFamily> {
         match self {
-            RouterKind::Static | RouterKind::Adaptive | RouterKind::Oracle => None,
+            RouterKind::Static | RouterKind::Adaptive | RouterKind::Oracle | RouterKind::SpaceTime => None,
             RouterKind::Rl | RouterKind::RlRaw | RouterKind::RlOnline => Some(ModelFamily::Rl),
             RouterKind::RlHealth | RouterKind::RlTwin => Some(ModelFamily::RlHealth),
         }
@@ -120,6 +126,7 @@ impl RouterKind {
             return Ok(match self {
                 RouterKind::Static => Box::new(StaticRouter::default()),
                 RouterKind::Oracle => Box::new(CostRouter::new(HealthSource::Truth)),
+                RouterKind::SpaceTime => Box::new(SpaceTimeRouter::default()),
                 _ => Box::new(CostRouter::new(HealthSource::Estimate)),
             });
         };

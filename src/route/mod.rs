@@ -6,6 +6,7 @@ mod learner;
 pub mod online;
 mod planners;
 pub mod rl;
+mod spacetime;
 mod suspect;
 pub mod twin;
 

@@ -121,6 +121,60 @@ impl TaskGenerator {
     }
 }
 
+/// A multi-droplet routing game: every droplet's start and destination, and the modules.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoutingGame {
+    /// Where each droplet starts (pairwise more than one electrode apart).
+    pub starts: Vec<Coord>,
+    /// Where each must go (pairwise more than one electrode apart, each reachable).
+    pub dests: Vec<Coord>,
+    /// Module areas blocked for the game.
+    pub modules: Vec<Rect>,
+}
+
+impl TaskGenerator {
+    /// A seeded game for `agents` droplets: modules as for a task, then starts and destinations
+    /// drawn from the free electrodes so that no two starts and no two destinations break the
+    /// static rule and every destination is reachable from its start; `None` when the chip has
+    /// no room for that many after 50 tries.
+    pub fn next_game(&mut self, agents: usize) -> Option<RoutingGame> {
+        for _ in 0..50 {
+            let modules = self.draw_modules();
+            let mut blocked = self.fixed.clone();
+            for c in modules.iter().flat_map(Rect::cells) {
+                blocked[self.grid.index(c)] = true;
+            }
+            let free: Vec<Coord> = self
+                .grid
+                .coords()
+                .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
+                .collect();
+            if let Some((starts, dests)) = self.draw_pairs(&free, &blocked, agents) {
+                return Some(RoutingGame { starts, dests, modules });
+            }
+        }
+        None
+    }
+
+    fn draw_pairs(&mut self, free: &[Coord], blocked: &[bool], agents: usize) -> Option<(Vec<Coord>, Vec<Coord>)> {
+        let apart = |cs: &[Coord], c: Coord| cs.iter().all(|o| o.chebyshev(c) > 1);
+        let (mut starts, mut dests) = (Vec::new(), Vec::new());
+        for _ in 0..agents * 40 {
+            if starts.len() == agents || free.len() < 2 {
+                break;
+            }
+            let s = free[self.rng.random_range(0..free.len())];
+            let d = free[self.rng.random_range(0..free.len())];
+            let reachable = bfs_distances(&self.grid, blocked, d)[self.grid.index(s)] != UNREACHABLE;
+            if s != d && reachable && apart(&starts, s) && apart(&dests, d) {
+                starts.push(s);
+                dests.push(d);
+            }
+        }
+        (starts.len() == agents).then_some((starts, dests))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,5 +192,25 @@ mod tests {
             assert!(covered <= 20);
             assert!(t.modules.iter().all(|m| !m.contains(t.start) && !m.contains(t.dest)));
         }
+    }
+
+    #[test]
+    fn games_keep_their_droplets_apart_and_off_the_modules() {
+        let grid = Grid::new(10, 10);
+        let mut g = TaskGenerator::new(grid, vec![false; 100], 7);
+        for _ in 0..200 {
+            let game = g.next_game(3).expect("a 10x10 chip has room for 3");
+            for set in [&game.starts, &game.dests] {
+                for (a, x) in set.iter().enumerate() {
+                    assert!(set[a + 1..].iter().all(|y| x.chebyshev(*y) > 1), "{game:?}");
+                    assert!(game.modules.iter().all(|m| !m.contains(*x)));
+                }
+            }
+        }
+        assert!(
+            TaskGenerator::new(Grid::new(2, 2), vec![false; 4], 1)
+                .next_game(3)
+                .is_none()
+        );
     }
 }

@@ -5,6 +5,7 @@ mod assay;
 mod bench;
 mod common;
 mod first_failure;
+mod games;
 mod golden;
 mod headless;
 mod hostile;

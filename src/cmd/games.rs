@@ -1,0 +1,116 @@
+//! Multi-droplet games for `dmfb eval --agents N`: N droplets placed at once on a simulated
+//! chip, each routed to its own destination, stepped until every one has arrived, been given up
+//! by the engine's stall handling, or the cycle cap. A game's figure is its makespan (cycles
+//! until the last droplet arrived); it completes when every droplet arrived.
+
+use super::sim::{RunConfig, RunError, RunResult, check_count, simulated_engine};
+use crate::board::SimChip;
+use crate::chip::{Coord, DropletId, rules};
+use crate::engine::Engine;
+use crate::profile::Profile;
+use crate::route::RouterKind;
+use crate::sim::stream_seed;
+use crate::sim::tasks::{RoutingGame, TaskGenerator};
+
+/// Most droplets in one game.
+pub const MAX_AGENTS: usize = 8;
+
+/// Runs `router` over `cfg.tasks` seeded games of `agents` droplets; `per_task` holds each
+/// game's makespan and `per_task_completed` whether every droplet arrived.
+pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents: usize) -> Result<RunResult, RunError> {
+    check_count("--tasks", cfg.tasks, super::sim::MAX_TASKS)?;
+    check_count("--agents", agents, MAX_AGENTS)?;
+    let (mut engine, chip, _) = simulated_engine(profile, router, cfg)?;
+    let fixed = engine.blocked().to_vec();
+    let mut games = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 5));
+    let mut out = RunResult::empty(router, cfg);
+    let mut shortest_total = 0u64;
+    for _ in 0..cfg.tasks {
+        let game = games
+            .next_game(agents)
+            .ok_or_else(|| RunError::NoGame(profile.label(), agents))?;
+        let ids = start_game(&mut engine, &chip, &game)?;
+        shortest_total += game_lower_bound(&engine, &game);
+        let (cycles, all) = play(&mut engine, &chip, &ids, cfg.cycle_cap * agents as u64, &mut out)?;
+        out.per_task.push(cycles);
+        out.per_task_completed.push(all);
+        out.cycles_total += cycles;
+        out.completed += usize::from(all);
+        cfg.progress.inc(1);
+    }
+    out.learning_updates = engine.learning().map(|l| l.updates);
+    out.failed_moves = engine.stats().failed_moves;
+    out.refusals = engine.stats().refusals;
+    out.mean_cycles = out.cycles_total as f64 / cfg.tasks.max(1) as f64;
+    out.mean_shortest_path = shortest_total as f64 / cfg.tasks.max(1) as f64;
+    Ok(out)
+}
+
+/// Places the game's droplets, blocks its modules and routes each; their ids in game order.
+fn start_game(engine: &mut Engine, chip: &SimChip, game: &RoutingGame) -> Result<Vec<DropletId>, RunError> {
+    chip.lock().clear_droplets();
+    for &s in &game.starts {
+        chip.lock().place(s)?;
+    }
+    engine.set_task_modules(game.modules.clone());
+    engine.resync()?;
+    let mut ids = Vec::with_capacity(game.starts.len());
+    for (&s, &d) in game.starts.iter().zip(&game.dests) {
+        let id = droplet_at(engine, s).ok_or(RunError::NotSeen(s))?;
+        engine.route(id, d)?;
+        ids.push(id);
+    }
+    Ok(ids)
+}
+
+fn droplet_at(engine: &Engine, c: Coord) -> Option<DropletId> {
+    engine.droplets().iter().find(|d| d.pos == c).map(|d| d.id)
+}
+
+/// The game's makespan if no droplet had to wait for another: its longest shortest path.
+fn game_lower_bound(engine: &Engine, game: &RoutingGame) -> u64 {
+    let grid = engine.grid();
+    game.starts
+        .iter()
+        .zip(&game.dests)
+        .map(|(&s, &d)| u64::from(crate::chip::paths::bfs_distances(grid, engine.blocked(), d)[grid.index(s)]))
+        .max()
+        .unwrap_or(0)
+}
+
+/// Steps until every droplet of `ids` has arrived or lost its task, or `cap` cycles; returns
+/// (cycles until the last arrival or the end, whether all arrived).
+fn play(
+    engine: &mut Engine,
+    chip: &SimChip,
+    ids: &[DropletId],
+    cap: u64,
+    out: &mut RunResult,
+) -> Result<(u64, bool), RunError> {
+    let mut before: Vec<Coord> = chip.lock().droplets().iter().map(|d| d.pos).collect();
+    let mut arrived = vec![false; ids.len()];
+    let mut cycles = 0;
+    while cycles < cap {
+        let routed = engine
+            .droplets()
+            .iter()
+            .any(|d| d.dest.is_some() && ids.contains(&d.id));
+        if !routed {
+            break;
+        }
+        let report = engine.step()?;
+        cycles += 1;
+        let now: Vec<Coord> = chip.lock().droplets().iter().map(|d| d.pos).collect();
+        if now.len() == before.len() && rules::check_joint(&before, &now).is_err() {
+            out.violations += 1;
+        }
+        before = now;
+        for (k, id) in ids.iter().enumerate() {
+            arrived[k] |= report.arrived.contains(id);
+        }
+        if arrived.iter().all(|a| *a) {
+            return Ok((cycles, true));
+        }
+    }
+    Ok((cycles, false))
+}
