@@ -17,6 +17,7 @@ fn exit_code(e: &CmdError) -> i32 {
         | CmdError::Assay(_)
         | CmdError::Store(_)
         | CmdError::Measure(_)
+        | CmdError::Import(_)
         | CmdError::Fit { .. }
         | CmdError::BadArg { .. }
         | CmdError::NotAnElectrode { .. }

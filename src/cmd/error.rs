@@ -44,6 +44,9 @@ pub enum CmdError {
     /// A degradation study could not run or be fitted.
     #[error(transparent)]
     Study(#[from] crate::study::droplet::ShuttleError),
+    /// A chip file cannot be imported.
+    #[error(transparent)]
+    Import(#[from] crate::profile::import::ImportError),
     /// A measurement file cannot be used.
     #[error(transparent)]
     Measure(#[from] crate::study::measure::MeasureError),

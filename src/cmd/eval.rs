@@ -89,6 +89,10 @@ pub struct RouterSummary {
     /// Mean lower bound of a game's makespan: its longest shortest path (games only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_lower_bound: Option<f64>,
+    /// Mean makespan of the games that completed (games only; an incomplete game ends early
+    /// when the engine gives a droplet up, so the plain mean flatters a router that deadlocks).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_completed_makespan: Option<f64>,
 }
 
 /// The result of `dmfb eval`.
@@ -160,6 +164,7 @@ fn summarise(runs: &[RunResult], buckets: &[[usize; 2]]) -> RouterSummary {
             .map(|u| u / n),
         refusals: None,
         mean_lower_bound: None,
+        mean_completed_makespan: None,
     }
 }
 
@@ -202,6 +207,14 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
             let n = runs.len() as f64;
             summary.refusals = Some(runs.iter().map(|r| r.refusals as f64).sum::<f64>() / n);
             summary.mean_lower_bound = Some(runs.iter().map(|r| r.mean_shortest_path).sum::<f64>() / n);
+            let done: Vec<u64> = runs
+                .iter()
+                .flat_map(|r| r.per_task.iter().zip(&r.per_task_completed))
+                .filter(|(_, ok)| **ok)
+                .map(|(c, _)| *c)
+                .collect();
+            summary.mean_completed_makespan =
+                (!done.is_empty()).then(|| done.iter().sum::<u64>() as f64 / done.len() as f64);
         }
         routers.insert(kind.to_string(), summary);
     }
@@ -247,8 +260,11 @@ pub fn render_table(r: &EvalReport) -> String {
         s.push('\n');
     }
     type Cell = fn(&RouterSummary) -> String;
-    let rows: [(&str, Cell); 7] = [
+    let rows: [(&str, Cell); 8] = [
         ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
+        ("mean if done", |x| {
+            x.mean_completed_makespan.map_or("-".into(), |b| format!("{b:.2}"))
+        }),
         ("lower bound", |x| {
             x.mean_lower_bound.map_or("-".into(), |b| format!("{b:.2}"))
         }),
@@ -261,7 +277,7 @@ pub fn render_table(r: &EvalReport) -> String {
         }),
     ];
     for (label, f) in rows {
-        if r.agents.is_none() && matches!(label, "lower bound" | "refusals") {
+        if r.agents.is_none() && matches!(label, "mean if done" | "lower bound" | "refusals") {
             continue;
         }
         let _ = write!(s, "{label:<14}");

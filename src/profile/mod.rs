@@ -2,6 +2,7 @@
 //! wiring, camera and simulator settings; loaded with serde and validated with clear errors.
 
 mod edit;
+pub mod import;
 mod validate;
 
 use crate::chip::{Coord, Grid, Rect};

@@ -9,6 +9,7 @@ mod games;
 mod golden;
 mod headless;
 mod hostile;
+mod import;
 mod interlock;
 mod interop;
 mod models;

@@ -1,0 +1,144 @@
+//! `dmfb profile import`: a PurpleDrop board definition and a BioViz `.bio` chip (test files
+//! written for dmfb from each format's documentation) become profiles that load, with what was
+//! not mapped listed; malformed and unmappable files exit 2 naming the place.
+
+use dmfb::profile::Profile;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/import")
+        .join(name)
+}
+
+fn out_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dmfb-import-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    dir
+}
+
+fn import(file: &Path, from: &str, out: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args([
+            "profile",
+            "import",
+            file.to_str().expect("utf-8"),
+            "--from",
+            from,
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("run dmfb")
+}
+
+#[test]
+fn a_purpledrop_board_becomes_a_profile_with_pins_a_reservoir_and_camera_corners() {
+    let dir = out_dir("pd");
+    let out = dir.join("board.toml");
+    let run = import(
+        &fixture("board-4x5.json"),
+        "purpledrop",
+        &out,
+        &["--resolution", "640x480"],
+    );
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(err.contains("heater") && err.contains("oversized_electrodes"), "{err}");
+    let p = Profile::load(&out).expect("the written profile loads");
+    assert_eq!((p.grid.rows, p.grid.cols), (4, 5));
+    assert_eq!(p.grid.missing, vec![[2, 2]]);
+    assert_eq!(p.reservoirs.len(), 1);
+    assert_eq!((p.reservoirs[0].port, p.reservoirs[0].relays), ([1, 0], 2));
+    let w = p.wiring.as_ref().expect("wiring");
+    assert!(w.electrode_bits.contains(&[2, 3, 12]) && w.electrode_bits.len() == 19);
+    assert_eq!(w.reservoir_bits["R1"], vec![20, 21]);
+    let corners = p.camera.as_ref().expect("camera").corners;
+    let want = [[75.0, 25.0], [325.0, 25.0], [325.0, 225.0], [75.0, 225.0]];
+    for (c, w) in corners.iter().zip(want) {
+        assert!((c[0] - w[0]).abs() < 1e-6 && (c[1] - w[1]).abs() < 1e-6, "{corners:?}");
+    }
+    let text = std::fs::read_to_string(&out).expect("read");
+    assert!(
+        text.starts_with("# Imported by `dmfb profile import --from purpledrop`"),
+        "{text}"
+    );
+    let again = import(&fixture("board-4x5.json"), "purpledrop", &out, &[]);
+    assert_eq!(
+        again.status.code(),
+        Some(2),
+        "an existing --out is kept without --force"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_bioviz_chip_becomes_a_profile_with_its_notch_reservoirs_and_modules() {
+    let dir = out_dir("bio");
+    let out = dir.join("chip.toml");
+    let run = import(&fixture("chip-8x6.bio"), "bioviz", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(
+        err.contains("holds only for a time") && err.contains("section `routes`"),
+        "{err}"
+    );
+    let p = Profile::load(&out).expect("loads");
+    assert_eq!((p.grid.rows, p.grid.cols), (6, 8));
+    assert_eq!(p.grid.missing.len(), 6);
+    let ports: Vec<([usize; 2], &str, bool)> = p
+        .reservoirs
+        .iter()
+        .map(|r| (r.port, r.reagent.as_str(), r.kind == dmfb::profile::ReservoirKind::Sink))
+        .collect();
+    assert_eq!(
+        ports,
+        vec![([1, 0], "sample", false), ([2, 7], "buffer", false), ([5, 2], "", true)]
+    );
+    let modules: Vec<([usize; 2], [usize; 2])> = p.modules.iter().map(|m| (m.origin, m.size)).collect();
+    assert!(
+        modules.contains(&([1, 6], [1, 1])) && modules.contains(&([1, 2], [2, 2])),
+        "{modules:?}"
+    );
+    assert!(p.wiring.is_none(), "no pin assignments: the row-major default");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
+    let dir = out_dir("bad");
+    let cases: [(&str, &str, &str); 7] = [
+        (
+            "purpledrop",
+            "{\"layout\": {\"grid\": [[1, 2], [3, \"x\"]]}}",
+            "layout.grid: [1][1]",
+        ),
+        ("purpledrop", "{\"layout\": {}}", "neither `grid` nor `grids`"),
+        ("purpledrop", "{\n\"layout\": [1,", "line 2"),
+        (
+            "purpledrop",
+            "{\"layout\": {\"grids\": [{\"pitch\": 1, \"pins\": [[1,2]]}, {\"pitch\": 2, \"origin\": [0, 2], \"pins\": [[3,4]]}]}}",
+            "not mapped",
+        ),
+        ("bioviz", "grid\n(1,1) (4,4)\n", "has no `end`"),
+        ("bioviz", "grid\n(1,1) (1000,4)\nend\n", "more than 64x64"),
+        (
+            "bioviz",
+            "grid\n(1,1) (4,4)\nend\ndispensers\n1 (9,9) W\nend\n",
+            "line 5: (9,9) is not an electrode",
+        ),
+    ];
+    for (k, (from, text, expect)) in cases.iter().enumerate() {
+        let file = dir.join(format!("bad{k}"));
+        std::fs::write(&file, text).expect("write");
+        let run = import(&file, from, &dir.join(format!("out{k}.toml")), &[]);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "case {k}: {err}");
+        assert!(err.contains(expect), "case {k}: {err}");
+        assert!(!dir.join(format!("out{k}.toml")).exists(), "case {k} wrote nothing");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
