@@ -482,23 +482,10 @@ impl Worker {
             }
             return;
         };
-        let grid = self.engine.grid().clone();
-        let targets: Vec<Coord> = grid
-            .coords()
-            .filter(|c| grid.is_electrode(*c) && !self.engine.blocked()[grid.index(*c)])
-            .filter(|c| {
-                self.engine
-                    .droplets()
-                    .iter()
-                    .all(|d| d.id == id || d.pos.chebyshev(*c) > 2)
-            })
-            .collect();
-        if targets.is_empty() {
-            self.log("random task: no free destination".into());
-            return;
+        match random_destination(&self.engine, id, &mut self.rng) {
+            Some(dest) => self.handle(Command::Route(id, dest)),
+            None => self.log("random task: no free destination".into()),
         }
-        let dest = targets[self.rng.random_range(0..targets.len())];
-        self.handle(Command::Route(id, dest));
     }
 
     fn publish(&mut self) {
@@ -515,6 +502,28 @@ impl Worker {
         snap.driver = self.driver.as_ref().map(|d| d.status(&self.engine));
         let _ = self.out.send(Telemetry::Snapshot(Box::new(snap)));
     }
+}
+
+/// A destination for droplet `id`'s random task: a free electrode it can reach, not where it
+/// stands, more than two electrodes from every other droplet and more than one from every other
+/// droplet's destination (so the tasks can all be done).
+pub fn random_destination(engine: &Engine, id: DropletId, rng: &mut impl Rng) -> Option<Coord> {
+    let grid = engine.grid();
+    let blocked = engine.blocked();
+    let me = engine.droplets().iter().find(|d| d.id == id)?;
+    let reach = crate::chip::paths::bfs_distances(grid, blocked, me.pos);
+    let others: Vec<_> = engine.droplets().iter().filter(|d| d.id != id).collect();
+    let targets: Vec<Coord> = grid
+        .coords()
+        .filter(|c| grid.is_electrode(*c) && !blocked[grid.index(*c)] && *c != me.pos)
+        .filter(|c| reach[grid.index(*c)] != crate::chip::paths::UNREACHABLE)
+        .filter(|c| {
+            others
+                .iter()
+                .all(|d| d.pos.chebyshev(*c) > 2 && d.dest.is_none_or(|g| g.chebyshev(*c) > 1))
+        })
+        .collect();
+    (!targets.is_empty()).then(|| targets[rng.random_range(0..targets.len())])
 }
 
 /// Copies what the console draws out of the engine.

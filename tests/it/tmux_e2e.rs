@@ -391,3 +391,24 @@ fn aborting_an_assay_leaves_the_board_all_off() {
     let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
     assert!(stderr.contains("board all-off"), "stderr: {stderr}");
 }
+
+#[test]
+fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("spacetime");
+    s.run_console_with("--router space-time --period-ms 30");
+    s.wait_for("console ready");
+    for (n, r) in ["1", "2", "3"].iter().enumerate() {
+        s.keys(&["d", r]);
+        s.wait_for(&format!("droplet #{} appeared", n + 1));
+    }
+    s.keys(&["t", "t", "t"]);
+    let screen = s.wait_for("tasks 3 ");
+    assert!(screen.contains("space-time"), "{screen}");
+    assert!(!screen.contains("given up 1"), "{screen}");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}

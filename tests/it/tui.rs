@@ -302,3 +302,24 @@ fn the_charts_show_the_chips_life_the_learning_and_the_cursor_electrode() {
     app.on_key(key(KeyCode::Char('C')));
     assert!(!app.charts);
 }
+
+#[test]
+fn a_random_task_never_goes_where_the_droplet_is_or_beside_another_destination() {
+    // The console case: three droplets dispensed, `t` three times gave one of them a task to
+    // the cell it stood on.
+    let mut e = engine(default_profile());
+    for r in [0, 1, 2] {
+        e.dispense(r).expect("dispense");
+    }
+    let ids: Vec<_> = e.droplets().iter().map(|d| d.id).collect();
+    e.route(ids[0], Coord::new(5, 5)).expect("route");
+    let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(3);
+    for _ in 0..500 {
+        for &id in &ids[1..] {
+            let dest = worker::random_destination(&e, id, &mut rng).expect("a destination");
+            let me = e.droplets().iter().find(|d| d.id == id).expect("droplet").pos;
+            assert_ne!(dest, me);
+            assert!(dest.chebyshev(Coord::new(5, 5)) > 1, "{dest} beside #1's destination");
+        }
+    }
+}
