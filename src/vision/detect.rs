@@ -2,12 +2,16 @@
 //! the same patch of a reference frame of the empty chip (or, in single-frame mode, with the
 //! median electrode of the frame itself). Lighting is divided out as a smooth field estimated
 //! from the neighbouring electrodes; a droplet shows as a colour shift (dyed) or a darkening
-//! (clear) against it. Cells near the decision threshold are reported as ambiguous.
+//! (clear) against it. Cells near the decision threshold are reported as ambiguous. Only the
+//! pixels the comparison reads are taken from a frame, through a map made once per registration
+//! and frame size (`vision::sample`), so no frame is rectified whole.
 
-use super::register::{CELL_PX, Registration};
+use super::register::Registration;
+use super::sample::{Part, SampleMap, cell_pattern};
 use crate::chip::Coord;
 use image::RgbImage;
 use serde::Serialize;
+use std::sync::OnceLock;
 
 /// Score above which an electrode is called occupied.
 pub const THRESHOLD: f32 = 1.0;
@@ -17,10 +21,6 @@ pub const AMBIGUITY: f32 = 1.6;
 const CHROMA_UNIT: f32 = 0.35;
 /// Darkening (log ratio of luminance) that scores 1.
 const DARK_UNIT: f32 = 0.16;
-/// Radius of the central patch, pixels of the rectified cell.
-const PATCH: u32 = 4;
-/// Inner and outer radius of the meniscus ring, pixels of the rectified cell.
-const RING: (f32, f32) = (5.2, 6.9);
 /// How much darker the ring is than the centre (log ratio) to score 1: a clear droplet's
 /// meniscus bends light away and shows as a dark ring; smooth lighting and glare do not.
 const RING_UNIT: f32 = 0.15;
@@ -53,105 +53,110 @@ pub struct Detection {
     pub ambiguous: Vec<Coord>,
 }
 
+/// What a frame's samples are compared with: the same samples of a reference frame, or (single
+/// frame) the median cell's sample at each pattern position.
+enum Base<'a> {
+    Reference(&'a [[u8; 3]]),
+    Template(&'a [[u8; 3]]),
+}
+
 /// Per-cell mean log ratios (R, G, B) of the live central patch over the base, and the mean
-/// luminance log ratio of the ring where a droplet's meniscus lies
-fn cell_ratios(
-    live: &RgbImage,
-    base: &RgbImage,
-    base_is_template: bool,
-    rows: usize,
-    cols: usize,
-) -> Vec<([f32; 3], f32)> {
-    let mut out = Vec::with_capacity(rows * cols);
-    let half = CELL_PX as f32 / 2.0;
-    for r in 0..rows as u32 {
-        for c in 0..cols as u32 {
-            let (x0, y0) = (c * CELL_PX, r * CELL_PX);
-            let mut centre = [0f32; 3];
-            let mut n_centre = 0f32;
-            let (mut ring, mut n_ring) = ([0f32; 4], [0f32; 4]);
-            for dy in 0..CELL_PX {
-                for dx in 0..CELL_PX {
-                    let d = ((dx as f32 + 0.5 - half).powi(2) + (dy as f32 + 0.5 - half).powi(2)).sqrt();
-                    let in_centre = d <= PATCH as f32;
-                    let in_ring = (RING.0..=RING.1).contains(&d);
-                    if !in_centre && !in_ring {
-                        continue;
-                    }
-                    let l = live.get_pixel(x0 + dx, y0 + dy).0;
-                    let b = if base_is_template {
-                        base.get_pixel(dx, dy).0
-                    } else {
-                        base.get_pixel(x0 + dx, y0 + dy).0
-                    };
-                    let lr = |k: usize| ((f32::from(l[k]) + 4.0) / (f32::from(b[k]) + 4.0)).ln();
-                    if in_centre {
+/// luminance log ratio of the ring where a droplet's meniscus lies.
+fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells: usize) -> Vec<([f32; 3], f32)> {
+    let ln: [f32; 256] = std::array::from_fn(|v| (v as f32 + 4.0).ln());
+    let n = pattern.len();
+    (0..cells)
+        .map(|cell| {
+            let (mut centre, mut n_centre) = ([0f32; 3], 0f32);
+            let (mut ring, mut n_ring) = (0f32, 0f32);
+            for (j, &(_, _, part)) in pattern.iter().enumerate() {
+                let l = live[cell * n + j];
+                let b = match base {
+                    Base::Reference(r) => r[cell * n + j],
+                    Base::Template(t) => t[j],
+                };
+                let lr = |k: usize| ln[usize::from(l[k])] - ln[usize::from(b[k])];
+                match part {
+                    Part::Centre => {
                         for (k, v) in centre.iter_mut().enumerate() {
                             *v += lr(k);
                         }
                         n_centre += 1.0;
-                    } else {
-                        let q = usize::from(dx as f32 + 0.5 >= half) + 2 * usize::from(dy as f32 + 0.5 >= half);
-                        ring[q] += (lr(0) + lr(1) + lr(2)) / 3.0;
-                        n_ring[q] += 1.0;
+                    }
+                    Part::Ring(_) => {
+                        ring += (lr(0) + lr(1) + lr(2)) / 3.0;
+                        n_ring += 1.0;
                     }
                 }
             }
-            let ring = ring.iter().sum::<f32>() / n_ring.iter().sum::<f32>();
-            out.push((centre.map(|v| v / n_centre), ring));
-        }
-    }
-    out
+            (centre.map(|v| v / n_centre), ring / n_ring)
+        })
+        .collect()
 }
 
 fn median(v: &mut [f32]) -> f32 {
     if v.is_empty() {
         return 0.0;
     }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
 }
 
-/// The per-pixel median electrode of a rectified frame (single-frame mode's reference).
-fn template(rect: &RgbImage, rows: usize, cols: usize) -> RgbImage {
-    let mut t = RgbImage::new(CELL_PX, CELL_PX);
-    let mut vals = Vec::with_capacity(rows * cols);
-    for y in 0..CELL_PX {
-        for x in 0..CELL_PX {
-            let mut px = [0u8; 3];
-            for (k, p) in px.iter_mut().enumerate() {
-                vals.clear();
-                for r in 0..rows as u32 {
-                    for c in 0..cols as u32 {
-                        vals.push(rect.get_pixel(c * CELL_PX + x, r * CELL_PX + y).0[k]);
-                    }
+/// The median cell of a frame's samples, per pattern position and channel (single-frame mode's
+/// reference), by counting: the value a sort would put in the middle.
+fn template(live: &[[u8; 3]], n: usize, cells: usize) -> Vec<[u8; 3]> {
+    (0..n)
+        .map(|j| {
+            std::array::from_fn(|k| {
+                let mut counts = [0u32; 256];
+                for cell in 0..cells {
+                    counts[usize::from(live[cell * n + j][k])] += 1;
                 }
-                vals.sort_unstable();
-                *p = vals[vals.len() / 2];
-            }
-            t.put_pixel(x, y, image::Rgb(px));
-        }
-    }
-    t
+                let mut seen = 0;
+                let mid = (cells / 2) as u32;
+                (0..=255u8)
+                    .find(|&v| {
+                        seen += counts[usize::from(v)];
+                        seen > mid
+                    })
+                    .unwrap_or(0)
+            })
+        })
+        .collect()
 }
 
 /// Detects droplets in camera frames of one registered array.
 #[derive(Debug, Clone)]
 pub struct Detector {
     reg: Registration,
-    reference: Option<RgbImage>,
+    pattern: Vec<(u32, u32, Part)>,
+    /// The sample map for the frame size seen first (or the reference's).
+    map: OnceLock<SampleMap>,
+    reference: Option<Vec<[u8; 3]>>,
 }
 
 impl Detector {
     /// A single-frame detector (no reference: each frame is compared with its own median cell).
     pub fn single_frame(reg: Registration) -> Self {
-        Self { reg, reference: None }
+        Self {
+            reg,
+            pattern: cell_pattern(),
+            map: OnceLock::new(),
+            reference: None,
+        }
     }
 
     /// A detector comparing against `empty`, a frame of the chip without droplets.
     pub fn with_reference(reg: Registration, empty: &RgbImage) -> Self {
-        let reference = Some(reg.rectify(empty));
-        Self { reg, reference }
+        let map = SampleMap::new(&reg, empty.dimensions());
+        let mut samples = Vec::new();
+        map.read_into(empty, &mut samples);
+        Self {
+            reg,
+            pattern: cell_pattern(),
+            map: OnceLock::from(map),
+            reference: Some(samples),
+        }
     }
 
     /// The registration in use.
@@ -159,13 +164,29 @@ impl Detector {
         &self.reg
     }
 
+    /// `frame`'s samples, through the kept map when the frame has its size.
+    fn samples(&self, frame: &RgbImage) -> Vec<[u8; 3]> {
+        let map = self.map.get_or_init(|| SampleMap::new(&self.reg, frame.dimensions()));
+        let mut out = Vec::new();
+        if map.size() == frame.dimensions() {
+            map.read_into(frame, &mut out);
+        } else {
+            SampleMap::new(&self.reg, frame.dimensions()).read_into(frame, &mut out);
+        }
+        out
+    }
+
     /// Detects droplets in one camera frame.
     pub fn detect(&self, frame: &RgbImage) -> Detection {
         let (rows, cols) = self.reg.size();
-        let rect = self.reg.rectify(frame);
+        let live = self.samples(frame);
+        let n = self.pattern.len();
         let ratios = match &self.reference {
-            Some(reference) => cell_ratios(&rect, reference, false, rows, cols),
-            None => cell_ratios(&rect, &template(&rect, rows, cols), true, rows, cols),
+            Some(reference) => cell_ratios(&live, Base::Reference(reference), &self.pattern, rows * cols),
+            None => {
+                let t = template(&live, n, rows * cols);
+                cell_ratios(&live, Base::Template(&t), &self.pattern, rows * cols)
+            }
         };
         let score = cell_scores(&ratios, rows, cols);
         let occupied: Vec<bool> = score.iter().map(|s| *s >= THRESHOLD).collect();

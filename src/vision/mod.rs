@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod detect;
 pub mod register;
+pub mod sample;
 pub mod sensor;
 pub mod source;
 pub mod synth;

@@ -52,6 +52,12 @@ impl Registration {
         self.to_image * (x, y)
     }
 
+    /// The projection from rectified pixels to camera pixels that [`Registration::rectify`] samples
+    /// through (the inverse of the camera → chip one, as imageproc's warp takes it).
+    pub fn chip_to_image_projection(&self) -> Projection {
+        self.to_chip.invert()
+    }
+
     /// The rectified view of `frame`: `cols·CELL_PX` × `rows·CELL_PX`, one square per electrode.
     pub fn rectify(&self, frame: &RgbImage) -> RgbImage {
         let mut out = RgbImage::new(self.cols as u32 * CELL_PX, self.rows as u32 * CELL_PX);
