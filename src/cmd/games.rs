@@ -38,11 +38,7 @@ pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents:
         out.completed += usize::from(all);
         cfg.progress.inc(1);
     }
-    out.learning_updates = engine.learning().map(|l| l.updates);
-    out.failed_moves = engine.stats().failed_moves;
-    out.refusals = engine.stats().refusals;
-    out.mean_cycles = out.cycles_total as f64 / cfg.tasks.max(1) as f64;
-    out.mean_shortest_path = shortest_total as f64 / cfg.tasks.max(1) as f64;
+    out.finish(&engine, shortest_total);
     Ok(out)
 }
 

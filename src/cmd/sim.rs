@@ -279,6 +279,17 @@ impl RunResult {
         }
     }
 
+    /// Fills in the run's totals from the engine once every task (or game) has run;
+    /// `shortest_total` is the sum of their lower bounds.
+    pub(super) fn finish(&mut self, engine: &Engine, shortest_total: u64) {
+        let n = self.tasks.max(1) as f64;
+        self.learning_updates = engine.learning().map(|l| l.updates);
+        self.failed_moves = engine.stats().failed_moves;
+        self.refusals = engine.stats().refusals;
+        self.mean_cycles = self.cycles_total as f64 / n;
+        self.mean_shortest_path = shortest_total as f64 / n;
+    }
+
     /// Notes the first failed move the lowered electrode governed.
     fn note_failure(&mut self, lowered: Option<Lowered>, moves: &[MoveOutcome], model: MoveModel) {
         let Some(l) = lowered else { return };
@@ -358,11 +369,7 @@ pub fn run_routing(profile: &Profile, router: RouterKind, cfg: &RunConfig) -> Re
         out.completed += usize::from(arrived);
         cfg.progress.inc(1);
     }
-    out.learning_updates = engine.learning().map(|l| l.updates);
-    out.failed_moves = engine.stats().failed_moves;
-    out.refusals = engine.stats().refusals;
-    out.mean_cycles = out.cycles_total as f64 / cfg.tasks.max(1) as f64;
-    out.mean_shortest_path = shortest_total as f64 / cfg.tasks.max(1) as f64;
+    out.finish(&engine, shortest_total);
     Ok(out)
 }
 

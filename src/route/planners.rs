@@ -60,14 +60,14 @@ pub enum HealthSource {
 }
 
 /// Lowest health a planner assumes, so a dead electrode costs a large but finite 1/d.
-const MIN_HEALTH: f64 = 1e-3;
+pub(super) const MIN_HEALTH: f64 = 1e-3;
 /// Extra expected cycles for passing next to another droplet (it may block the way).
 const CROWD_PENALTY: f64 = 4.0;
 /// Extra expected cycles `adaptive` charges for crossing a suspect electrode (one that failed
 /// more often than chance explains): enough to choose a route of the same length that avoids
 /// it over the small differences the counts make, far less than the two steps any detour on a
 /// grid costs, so a longer detour is still decided by the expected cycles alone.
-const SUSPECT_PREMIUM: f64 = 0.5;
+pub(super) const SUSPECT_PREMIUM: f64 = 0.5;
 
 /// Minimum expected cycles Σ 1/d̂ to the destination (plus [`SUSPECT_PREMIUM`] per suspect electrode), replanned every cycle.
 #[derive(Debug)]

@@ -8,16 +8,12 @@
 //! neighbourhood for good. A droplet that cannot be planned holds and goes first next cycle.
 //! The first step of each plan is taken; the shared coordinator checks the joint move once more.
 
+use super::planners::{MIN_HEALTH, SUSPECT_PREMIUM};
 use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::paths::cost_to_go;
 use crate::chip::{Coord, DropletId, Grid};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
-
-/// Lowest health the planner assumes (a dead electrode costs a large but finite 1/d).
-const MIN_HEALTH: f64 = 1e-3;
-/// Extra expected cycles for crossing a suspect electrode (as `adaptive`).
-const SUSPECT_PREMIUM: f64 = 0.5;
 
 /// Prioritized space-time planning (see the module text).
 #[derive(Debug, Default)]

@@ -91,17 +91,7 @@ impl TaskGenerator {
     pub fn next_task(&mut self) -> RoutingTask {
         loop {
             let modules = self.draw_modules();
-            let mut blocked = self.fixed.clone();
-            for m in &modules {
-                for c in m.cells() {
-                    blocked[self.grid.index(c)] = true;
-                }
-            }
-            let free: Vec<Coord> = self
-                .grid
-                .coords()
-                .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
-                .collect();
+            let (blocked, free) = self.free_cells(&modules);
             if free.len() < 2 {
                 continue;
             }
@@ -140,20 +130,26 @@ impl TaskGenerator {
     pub fn next_game(&mut self, agents: usize) -> Option<RoutingGame> {
         for _ in 0..50 {
             let modules = self.draw_modules();
-            let mut blocked = self.fixed.clone();
-            for c in modules.iter().flat_map(Rect::cells) {
-                blocked[self.grid.index(c)] = true;
-            }
-            let free: Vec<Coord> = self
-                .grid
-                .coords()
-                .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
-                .collect();
+            let (blocked, free) = self.free_cells(&modules);
             if let Some((starts, dests)) = self.draw_pairs(&free, &blocked, agents) {
                 return Some(RoutingGame { starts, dests, modules });
             }
         }
         None
+    }
+
+    /// The cells `modules` and the fixed blocks cover, and the free electrodes left.
+    fn free_cells(&self, modules: &[Rect]) -> (Vec<bool>, Vec<Coord>) {
+        let mut blocked = self.fixed.clone();
+        for c in modules.iter().flat_map(Rect::cells) {
+            blocked[self.grid.index(c)] = true;
+        }
+        let free = self
+            .grid
+            .coords()
+            .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
+            .collect();
+        (blocked, free)
     }
 
     fn draw_pairs(&mut self, free: &[Coord], blocked: &[bool], agents: usize) -> Option<(Vec<Coord>, Vec<Coord>)> {

@@ -15,105 +15,16 @@ type Section = Vec<(usize, String)>;
 
 pub(super) fn parse(text: &str, file: &str) -> Result<Draft, ImportError> {
     let sections = split(text, file)?;
-    let bad = |line: usize, reason: String| ImportError::Malformed {
-        path: file.into(),
-        at: format!("line {line}"),
-        reason,
-    };
-    let blocks = sections
-        .get("grid")
-        .ok_or_else(|| bad(1, "no `grid` section: not a BioViz chip".into()))?;
-    let rects: Vec<[(i64, i64); 2]> = blocks
-        .iter()
-        .map(|(n, l)| rect_of(l).ok_or_else(|| bad(*n, format!("a grid block is two positions, got `{l}`"))))
-        .collect::<Result<_, _>>()?;
-    let mut d = Draft::default();
-    let frame = Frame::of(&rects);
-    let side = crate::profile::validate::MAX_SIDE;
-    if frame.rows() > side || frame.cols() > side {
-        return Err(ImportError::NotMapped {
-            path: file.into(),
-            reason: format!(
-                "the grid spans {}x{} cells, more than {side}x{side}",
-                frame.rows(),
-                frame.cols()
-            ),
-        });
-    }
-    (d.rows, d.cols) = (frame.rows(), frame.cols());
-    d.missing = frame
-        .cells()
-        .filter(|c| !rects.iter().any(|r| frame.inside(r, *c)))
-        .collect();
-    let cell = |n: usize, (x, y): (i64, i64)| {
-        frame
-            .coord(x, y)
-            .filter(|c| !d.missing.contains(c))
-            .ok_or_else(|| bad(n, format!("({x},{y}) is not an electrode of the grid")))
-    };
-    let fluids: BTreeMap<i64, String> = sections
-        .get("fluids")
-        .into_iter()
-        .flatten()
-        .filter_map(|(_, l)| {
-            let mut w = l.split_whitespace();
-            Some((w.next()?.parse().ok()?, w.next()?.to_string()))
-        })
-        .collect();
-    for (k, (n, l)) in sections.get("dispensers").into_iter().flatten().enumerate() {
-        let at = cell(
-            *n,
-            first_position(l).ok_or_else(|| bad(*n, format!("a dispenser needs a position: `{l}`")))?,
-        )?;
-        let fluid = l.split('(').next().and_then(|f| f.trim().parse::<i64>().ok());
-        let reagent = fluid.and_then(|f| fluids.get(&f).cloned()).unwrap_or_default();
-        d.reservoirs
-            .push((format!("D{}", k + 1), reagent, at, Vec::new(), false));
-    }
-    for (k, (n, l)) in sections.get("sinks").into_iter().flatten().enumerate() {
-        let at = cell(
-            *n,
-            first_position(l).ok_or_else(|| bad(*n, format!("a sink needs a position: `{l}`")))?,
-        )?;
-        d.reservoirs
-            .push((format!("S{}", k + 1), String::new(), at, Vec::new(), true));
-    }
-    for (k, (n, l)) in sections.get("detectors").into_iter().flatten().enumerate() {
-        let at = cell(
-            *n,
-            first_position(l).ok_or_else(|| bad(*n, format!("a detector needs a position: `{l}`")))?,
-        )?;
-        d.modules
-            .push((format!("detector {}", k + 1), ModuleKind::Detector, at, [1, 1]));
-    }
-    for (n, l) in sections.get("blockages").into_iter().flatten() {
-        let r = rect_of(l).ok_or_else(|| bad(*n, format!("a blockage is two positions, got `{l}`")))?;
-        if !permanent(l) {
-            d.notes.push(format!(
-                "line {n}: blockage `{l}` holds only for a time: not mapped (profiles have no timed blockages)"
-            ));
-            continue;
-        }
-        let (a, b) = (cell(*n, r[0])?, cell(*n, r[1])?);
-        let origin = Coord::new(a.row.min(b.row), a.col.min(b.col));
-        let size = [a.row.abs_diff(b.row) + 1, a.col.abs_diff(b.col) + 1];
-        d.modules.push((
-            format!("blockage {}", d.modules.len() + 1),
-            ModuleKind::Obstacle,
-            origin,
-            size,
-        ));
-    }
-    for (n, l) in sections.get("pin assignments").into_iter().flatten() {
-        let at = cell(
-            *n,
-            first_position(l).ok_or_else(|| bad(*n, format!("a pin assignment needs a position: `{l}`")))?,
-        )?;
+    let (chip, mut d) = Chip::read(&sections, file)?;
+    reservoirs(&chip, &sections, &mut d)?;
+    modules(&chip, &sections, &mut d)?;
+    for (n, l) in lines(&sections, "pin assignments") {
+        let at = chip.at(n, l, "a pin assignment")?;
         let pin = l
             .rsplit(')')
             .next()
             .and_then(|p| p.trim().parse::<usize>().ok())
-            .ok_or_else(|| bad(*n, format!("a pin assignment ends with a pin number: `{l}`")))?;
+            .ok_or_else(|| chip.bad(n, format!("a pin assignment ends with a pin number: `{l}`")))?;
         d.pins.push((at, pin));
     }
     for name in sections.keys().filter(|k| !KNOWN.contains(&k.as_str())) {
@@ -124,6 +35,133 @@ pub(super) fn parse(text: &str, file: &str) -> Result<Draft, ImportError> {
     d.notes
         .push("x is read as the column and y as the row, both from the grid's smallest".into());
     Ok(d)
+}
+
+/// The lines of section `name` (none when the file has no such section).
+fn lines<'a>(sections: &'a BTreeMap<String, Section>, name: &str) -> impl Iterator<Item = (usize, &'a str)> {
+    sections.get(name).into_iter().flatten().map(|(n, l)| (*n, l.as_str()))
+}
+
+/// The chip the `grid` section draws: its frame and missing cells, for placing the rest.
+struct Chip<'a> {
+    file: &'a str,
+    frame: Frame,
+    missing: Vec<Coord>,
+}
+
+impl<'a> Chip<'a> {
+    /// The grid (the union of the grid blocks) and the draft holding it.
+    fn read(sections: &BTreeMap<String, Section>, file: &'a str) -> Result<(Self, Draft), ImportError> {
+        let mut chip = Chip {
+            file,
+            frame: Frame::of(&[]),
+            missing: Vec::new(),
+        };
+        let blocks = sections
+            .get("grid")
+            .ok_or_else(|| chip.bad(1, "no `grid` section: not a BioViz chip".into()))?;
+        let rects: Vec<[(i64, i64); 2]> = blocks
+            .iter()
+            .map(|(n, l)| rect_of(l).ok_or_else(|| chip.bad(*n, format!("a grid block is two positions, got `{l}`"))))
+            .collect::<Result<_, _>>()?;
+        let frame = Frame::of(&rects);
+        let side = crate::profile::validate::MAX_SIDE;
+        if frame.rows() > side || frame.cols() > side {
+            return Err(ImportError::NotMapped {
+                path: file.into(),
+                reason: format!(
+                    "the grid spans {}x{} cells, more than {side}x{side}",
+                    frame.rows(),
+                    frame.cols()
+                ),
+            });
+        }
+        chip.missing = frame
+            .cells()
+            .filter(|c| !rects.iter().any(|r| frame.inside(r, *c)))
+            .collect();
+        chip.frame = frame;
+        let d = Draft {
+            rows: chip.frame.rows(),
+            cols: chip.frame.cols(),
+            missing: chip.missing.clone(),
+            ..Draft::default()
+        };
+        Ok((chip, d))
+    }
+
+    fn bad(&self, line: usize, reason: String) -> ImportError {
+        ImportError::Malformed {
+            path: self.file.into(),
+            at: format!("line {line}"),
+            reason,
+        }
+    }
+
+    /// The electrode at BioViz position (x, y) of line `n`.
+    fn cell(&self, n: usize, (x, y): (i64, i64)) -> Result<Coord, ImportError> {
+        self.frame
+            .coord(x, y)
+            .filter(|c| !self.missing.contains(c))
+            .ok_or_else(|| self.bad(n, format!("({x},{y}) is not an electrode of the grid")))
+    }
+
+    /// The electrode at the first position of line `n`, which states `what`.
+    fn at(&self, n: usize, line: &str, what: &str) -> Result<Coord, ImportError> {
+        let pos = first_position(line).ok_or_else(|| self.bad(n, format!("{what} needs a position: `{line}`")))?;
+        self.cell(n, pos)
+    }
+}
+
+/// Dispensers (with their fluid's name) and sinks as reservoirs.
+fn reservoirs(chip: &Chip, sections: &BTreeMap<String, Section>, d: &mut Draft) -> Result<(), ImportError> {
+    let fluids: BTreeMap<i64, String> = lines(sections, "fluids")
+        .filter_map(|(_, l)| {
+            let mut w = l.split_whitespace();
+            Some((w.next()?.parse().ok()?, w.next()?.to_string()))
+        })
+        .collect();
+    for (k, (n, l)) in lines(sections, "dispensers").enumerate() {
+        let at = chip.at(n, l, "a dispenser")?;
+        let fluid = l.split('(').next().and_then(|f| f.trim().parse::<i64>().ok());
+        let reagent = fluid.and_then(|f| fluids.get(&f).cloned()).unwrap_or_default();
+        d.reservoirs
+            .push((format!("D{}", k + 1), reagent, at, Vec::new(), false));
+    }
+    for (k, (n, l)) in lines(sections, "sinks").enumerate() {
+        let at = chip.at(n, l, "a sink")?;
+        d.reservoirs
+            .push((format!("S{}", k + 1), String::new(), at, Vec::new(), true));
+    }
+    Ok(())
+}
+
+/// Detectors as 1×1 detector modules, permanent blockages as obstacles (timed ones noted).
+fn modules(chip: &Chip, sections: &BTreeMap<String, Section>, d: &mut Draft) -> Result<(), ImportError> {
+    for (k, (n, l)) in lines(sections, "detectors").enumerate() {
+        let at = chip.at(n, l, "a detector")?;
+        d.modules
+            .push((format!("detector {}", k + 1), ModuleKind::Detector, at, [1, 1]));
+    }
+    for (n, l) in lines(sections, "blockages") {
+        let r = rect_of(l).ok_or_else(|| chip.bad(n, format!("a blockage is two positions, got `{l}`")))?;
+        if !permanent(l) {
+            d.notes.push(format!(
+                "line {n}: blockage `{l}` holds only for a time: not mapped (profiles have no timed blockages)"
+            ));
+            continue;
+        }
+        let (a, b) = (chip.cell(n, r[0])?, chip.cell(n, r[1])?);
+        let origin = Coord::new(a.row.min(b.row), a.col.min(b.col));
+        let size = [a.row.abs_diff(b.row) + 1, a.col.abs_diff(b.col) + 1];
+        d.modules.push((
+            format!("blockage {}", d.modules.len() + 1),
+            ModuleKind::Obstacle,
+            origin,
+            size,
+        ));
+    }
+    Ok(())
 }
 
 /// The sections a profile takes something from.
