@@ -1,6 +1,7 @@
 //! Simulator throughput: single-droplet environment steps per second on one thread, random
 //! actions, observation encoding included, healthy and degrading, at 10×10 and 30×30.
-//! The authors' Python DMFB-Env does ~40 000 steps/s at 10×10 and ~13 600 at 30×30 here.
+//! `scripts/sim-vs-dmfb-env.sh CHECKOUT` runs it beside the authors' Python DMFB-Env on the same
+//! pinned core (about 64 000–72 000 steps/s at 10×10 and 29 000–32 000 at 30×30 here).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dmfb::profile::Profile;

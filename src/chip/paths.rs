@@ -3,31 +3,54 @@
 
 use crate::chip::{Coord, Grid};
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::BinaryHeap;
 
 /// Distance value of a cell that cannot be reached.
 pub const UNREACHABLE: u32 = u32::MAX;
 
 /// Steps from every cell to `goal` moving N/S/E/W over electrodes not marked in `blocked`.
 pub fn bfs_distances(grid: &Grid, blocked: &[bool], goal: Coord) -> Vec<u32> {
-    let mut dist = vec![UNREACHABLE; grid.len()];
+    let mut dist = Vec::new();
+    bfs_distances_into(grid, blocked, goal, &mut dist, &mut Vec::new());
+    dist
+}
+
+/// [`bfs_distances`] written into `dist` (resized to the grid) with `queue` as the work list of
+/// electrode indices: no allocation once both have grown to the grid, for callers that search
+/// every episode.
+pub fn bfs_distances_into(grid: &Grid, blocked: &[bool], goal: Coord, dist: &mut Vec<u32>, queue: &mut Vec<usize>) {
+    dist.clear();
+    dist.resize(grid.len(), UNREACHABLE);
+    queue.clear();
     if !grid.is_electrode(goal) {
-        return dist;
+        return;
     }
-    let mut queue = VecDeque::with_capacity(grid.len());
+    let (rows, cols, missing) = (grid.rows(), grid.cols(), grid.missing_mask());
     dist[grid.index(goal)] = 0;
-    queue.push_back(goal);
-    while let Some(c) = queue.pop_front() {
-        let dc = dist[grid.index(c)];
-        for (_, n) in grid.neighbours(c) {
-            let i = grid.index(n);
-            if !blocked[i] && dist[i] == UNREACHABLE {
-                dist[i] = dc + 1;
-                queue.push_back(n);
+    queue.push(grid.index(goal));
+    let mut head = 0;
+    while let Some(&i) = queue.get(head) {
+        head += 1;
+        let (r, c, next) = (i / cols, i % cols, dist[i] + 1);
+        let mut visit = |j: usize| {
+            if dist[j] == UNREACHABLE && !blocked[j] && !missing[j] {
+                dist[j] = next;
+                queue.push(j);
             }
+        };
+        if r > 0 {
+            visit(i - cols);
+        }
+        if r + 1 < rows {
+            visit(i + cols);
+        }
+        if c + 1 < cols {
+            visit(i + 1);
+        }
+        if c > 0 {
+            visit(i - 1);
         }
     }
-    dist
 }
 
 #[derive(PartialEq)]

@@ -70,17 +70,7 @@ pub fn encode(input: &ObsInput, shape: ObsShape, out: &mut [f32]) {
 /// only moves the droplet's cell with [`move_droplet`].
 pub fn encode_static(input: &ObsInput, shape: ObsShape, out: &mut [f32]) {
     let g = input.grid;
-    for r in 0..shape.height {
-        for c in 0..shape.width {
-            let cell = Coord::new(r, c);
-            let blocked = if g.in_bounds(cell) {
-                input.blocked[g.index(cell)] || !g.is_electrode(cell)
-            } else {
-                true
-            };
-            out[shape.at(CH_BLOCKED, cell)] = f32::from(u8::from(blocked));
-        }
-    }
+    encode_blocked(g, input.blocked, shape, out);
     for o in input.others {
         for r in o.row.saturating_sub(1)..=o.row + 1 {
             for c in o.col.saturating_sub(1)..=o.col + 1 {
@@ -95,6 +85,22 @@ pub fn encode_static(input: &ObsInput, shape: ObsShape, out: &mut [f32]) {
         for cell in g.coords() {
             let h = input.health.map_or(1.0, |h| h[g.index(cell)]);
             out[shape.at(CH_WEAR, cell)] = (1.0 - h).clamp(0.0, 1.0) as f32;
+        }
+    }
+}
+
+/// Writes the blocked channel alone: `blocked` electrodes, missing ones and the padding beyond
+/// the chip (what an environment keeps as its empty-chip observation).
+pub fn encode_blocked(g: &Grid, blocked: &[bool], shape: ObsShape, out: &mut [f32]) {
+    for r in 0..shape.height {
+        for c in 0..shape.width {
+            let cell = Coord::new(r, c);
+            let off = if g.in_bounds(cell) {
+                blocked[g.index(cell)] || !g.is_electrode(cell)
+            } else {
+                true
+            };
+            out[shape.at(CH_BLOCKED, cell)] = f32::from(u8::from(off));
         }
     }
 }

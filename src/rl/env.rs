@@ -2,13 +2,13 @@
 //! arrival, else +0.5 closer / −0.3 same / −0.8 farther (distance around blocked cells), an
 //! episode cap of 2·(H+W) steps, a random task and modules per episode, healthy or degrading.
 
-use super::encode::{ObsInput, ObsShape, encode, move_droplet};
-use crate::chip::paths::{bfs_distances, cost_to_go};
+use super::encode::{CH_BLOCKED, CH_DEST, CH_DROPLET, CH_WEAR, ObsShape, encode_blocked, move_droplet};
+use crate::chip::paths::{bfs_distances_into, cost_to_go};
 use crate::chip::{Coord, Dir, Grid};
 use crate::profile::Profile;
 use crate::sim::degradation::Wear;
 use crate::sim::stream_seed;
-use crate::sim::tasks::TaskGenerator;
+use crate::sim::tasks::{RoutingTask, TaskGenerator};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
@@ -56,8 +56,9 @@ pub struct Step {
 #[derive(Debug, Clone)]
 pub struct RoutingEnv {
     grid: Grid,
-    fixed: Vec<bool>,
     tasks: TaskGenerator,
+    /// The episode's task (its module list reused from episode to episode).
+    task: RoutingTask,
     wear: Option<Wear>,
     mode: WearMode,
     /// Per-episode move success per electrode (randomised mode).
@@ -66,14 +67,19 @@ pub struct RoutingEnv {
     shape: ObsShape,
     blocked: Vec<bool>,
     dist: Vec<u32>,
+    queue: Vec<usize>,
     /// Expected cycles to the destination under the episode's health (Σ 1/h of the electrodes
-    /// left), the teacher's cost when the health is visible.
+    /// left), the teacher's cost when the health is visible (unused without the health channel:
+    /// the teacher then reads `dist`).
     expected: Vec<f64>,
     pos: Coord,
     dest: Coord,
     steps: usize,
     cap: usize,
     obs: Vec<f32>,
+    /// The observation of the empty chip (padding, missing and fixed blocked electrodes), which
+    /// each episode starts from.
+    empty_obs: Vec<f32>,
 }
 
 impl RoutingEnv {
@@ -111,6 +117,13 @@ impl RoutingEnv {
         self.reset();
     }
 
+    /// Sets the largest share of the chip that a task's concurrent modules may cover (0: tasks
+    /// without modules) and starts a new episode.
+    pub fn set_module_share(&mut self, share: f64) {
+        self.tasks.module_share = share.clamp(0.0, 1.0);
+        self.reset();
+    }
+
     fn build(
         grid: Grid,
         fixed: Vec<bool>,
@@ -126,11 +139,20 @@ impl RoutingEnv {
             width: size.max(grid.cols()),
         };
         let cap = 2 * (grid.rows() + grid.cols());
+        let mut empty_obs = vec![0.0; shape.len()];
+        encode_blocked(&grid, &fixed, shape, &mut empty_obs);
         let mut env = Self {
             tasks: TaskGenerator::new(grid.clone(), fixed.clone(), stream_seed(seed, 3)),
+            task: RoutingTask {
+                start: Coord::new(0, 0),
+                dest: Coord::new(0, 0),
+                modules: Vec::new(),
+            },
+            empty_obs,
+            queue: Vec::with_capacity(grid.len()),
             rng: Pcg64Mcg::seed_from_u64(stream_seed(seed, 2)),
             obs: vec![0.0; shape.len()],
-            blocked: fixed.clone(),
+            blocked: fixed,
             dist: vec![0; grid.len()],
             expected: vec![0.0; grid.len()],
             pos: Coord::new(0, 0),
@@ -138,7 +160,6 @@ impl RoutingEnv {
             steps: 0,
             cap,
             health: vec![1.0; grid.len()],
-            fixed,
             grid,
             wear,
             mode,
@@ -158,41 +179,43 @@ impl RoutingEnv {
         &self.obs
     }
 
-    /// Starts a new episode with a fresh random task and modules.
+    /// Starts a new episode with a fresh random task and modules. Allocates nothing without the
+    /// health channel (the observation is rewritten in place from the empty chip's).
     pub fn reset(&mut self) -> &[f32] {
-        let task = self.tasks.next_task();
-        self.blocked.copy_from_slice(&self.fixed);
-        for m in &task.modules {
-            for c in m.cells() {
-                self.blocked[self.grid.index(c)] = true;
-            }
-        }
-        self.pos = task.start;
-        self.dest = task.dest;
+        self.tasks.next_task_into(&mut self.task);
+        self.blocked.copy_from_slice(self.tasks.blocked());
+        self.pos = self.task.start;
+        self.dest = self.task.dest;
         self.steps = 0;
-        self.dist = bfs_distances(&self.grid, &self.blocked, self.dest);
+        bfs_distances_into(&self.grid, &self.blocked, self.dest, &mut self.dist, &mut self.queue);
         if self.mode == WearMode::Randomised {
             self.randomise_health();
         }
-        self.expected = if self.shape.channels > 3 {
+        if self.shape.channels > 3 {
             let health = &self.health;
-            cost_to_go(&self.grid, &self.blocked, self.dest, |from, _| {
+            self.expected = cost_to_go(&self.grid, &self.blocked, self.dest, |from, _| {
                 1.0 / health[from].max(TEACHER_MIN_HEALTH)
-            })
-        } else {
-            self.dist.iter().map(|d| f64::from(*d)).collect()
-        };
-        let health = (self.shape.channels > 3).then_some(self.health.as_slice());
-        let input = ObsInput {
-            grid: &self.grid,
-            blocked: &self.blocked,
-            droplet: self.pos,
-            dest: self.dest,
-            others: &[],
-            health,
-        };
-        encode(&input, self.shape, &mut self.obs);
+            });
+        }
+        self.write_observation();
         &self.obs
+    }
+
+    /// The episode's observation: the empty chip's, the modules blocked, the destination, the
+    /// droplet and (with the health channel) the wear — what [`super::encode::encode`] gives.
+    fn write_observation(&mut self) {
+        let (shape, obs) = (self.shape, &mut self.obs);
+        obs.copy_from_slice(&self.empty_obs);
+        for c in self.task.modules.iter().flat_map(|m| m.cells()) {
+            obs[shape.at(CH_BLOCKED, c)] = 1.0;
+        }
+        obs[shape.at(CH_DEST, self.dest)] = 1.0;
+        obs[shape.at(CH_DROPLET, self.pos)] = 1.0;
+        if shape.channels > CH_WEAR {
+            for (i, h) in self.health.iter().enumerate() {
+                obs[shape.at(CH_WEAR, self.grid.coord(i))] = (1.0 - h).clamp(0.0, 1.0) as f32;
+            }
+        }
     }
 
     /// Half the episodes stay healthy; the others get a random share (up to 40%) of worn
@@ -232,7 +255,7 @@ impl RoutingEnv {
             .map(|d| {
                 let t = self.pos.step(*d)?;
                 (self.grid.is_electrode(t) && !self.blocked[self.grid.index(t)])
-                    .then(|| step + self.expected[self.grid.index(t)])
+                    .then(|| step + self.cost_left(self.grid.index(t)))
                     .filter(|q| q.is_finite())
             })
             .collect();
@@ -249,6 +272,16 @@ impl RoutingEnv {
         }
         let total: f32 = out.iter().sum();
         out.map(|v| v / total)
+    }
+
+    /// The teacher's cost from electrode `i` to the destination: expected cycles with the
+    /// health channel, steps without.
+    fn cost_left(&self, i: usize) -> f64 {
+        if self.shape.channels > 3 {
+            self.expected[i]
+        } else {
+            f64::from(self.dist[i])
+        }
     }
 
     fn health_for_teacher(&self, i: usize) -> f64 {
@@ -308,6 +341,41 @@ impl RoutingEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::chip::paths::bfs_distances;
+    use crate::rl::encode::{ObsInput, encode};
+
+    #[test]
+    fn the_observation_kept_in_place_equals_a_fresh_encoding() {
+        let mut profile = Profile::minimal(7, 9);
+        profile.grid.missing = vec![[0, 3], [5, 5]];
+        for (mode, channels) in [
+            (WearMode::Healthy, 3),
+            (WearMode::Randomised, 4),
+            (WearMode::Degrading, 3),
+        ] {
+            let mut env = RoutingEnv::new(&profile, 10, mode, channels, 4);
+            for episode in 0..200 {
+                env.reset();
+                for a in 0..episode % 7 {
+                    env.step(a);
+                }
+                let health = (channels > 3).then_some(env.health.as_slice());
+                let input = ObsInput {
+                    grid: &env.grid,
+                    blocked: &env.blocked,
+                    droplet: env.pos,
+                    dest: env.dest,
+                    others: &[],
+                    health,
+                };
+                let mut fresh = vec![0.0; env.shape.len()];
+                encode(&input, env.shape, &mut fresh);
+                assert_eq!(env.observation(), fresh.as_slice(), "{mode:?}, episode {episode}");
+                let want = bfs_distances(&env.grid, &env.blocked, env.dest);
+                assert_eq!(env.dist, want, "{mode:?}, episode {episode}");
+            }
+        }
+    }
 
     #[test]
     fn the_teacher_follows_shortest_paths_and_avoids_worn_electrodes() {

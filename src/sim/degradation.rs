@@ -65,10 +65,13 @@ impl Wear {
         &self.counts
     }
 
-    /// Records one actuation of electrode `i` and updates its d.
+    /// Records one actuation of electrode `i` and updates its d (under the discrete law only
+    /// when the count reaches a new step: d is unchanged in between).
     pub fn actuate(&mut self, i: usize) {
         self.counts[i] += 1;
-        self.refresh(i);
+        if self.model == DegradationModel::Continuous || self.counts[i].is_multiple_of(self.step) {
+            self.refresh(i);
+        }
     }
 
     /// Sets electrode `i`'s count to `n` (a chip reopened from the store) and its d to match.

@@ -1,7 +1,7 @@
 //! Random routing tasks as in the paper: a start, a destination and a few concurrent 2×2/3×3
 //! modules that are off limits while the task runs.
 
-use crate::chip::paths::{UNREACHABLE, bfs_distances};
+use crate::chip::paths::{UNREACHABLE, bfs_distances, bfs_distances_into};
 use crate::chip::{Coord, Dir, Grid, Rect};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -25,6 +25,18 @@ pub struct TaskGenerator {
     rng: Pcg64Mcg,
     /// Largest share of the array that concurrent modules may cover.
     pub module_share: f64,
+    scratch: Scratch,
+}
+
+/// The buffers a draw reuses, so drawing a task allocates nothing once they have grown.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Fixed blocks and the last draw's modules.
+    blocked: Vec<bool>,
+    /// The free electrodes left (row-major indices).
+    free: Vec<usize>,
+    dist: Vec<u32>,
+    queue: Vec<usize>,
 }
 
 impl TaskGenerator {
@@ -47,16 +59,24 @@ impl TaskGenerator {
             fixed,
             rng: Pcg64Mcg::seed_from_u64(seed),
             module_share: 0.2,
+            scratch: Scratch::default(),
         }
     }
 
     /// Draws concurrent modules: 2×2 or 3×3 blocks, not overlapping, covering at most
     /// `module_share` of the array, at most one module per 25 electrodes.
     pub fn draw_modules(&mut self) -> Vec<Rect> {
+        let mut modules = Vec::new();
+        self.draw_modules_into(&mut modules);
+        modules
+    }
+
+    /// [`TaskGenerator::draw_modules`] into `modules` (cleared first).
+    pub fn draw_modules_into(&mut self, modules: &mut Vec<Rect>) {
+        modules.clear();
         let (rows, cols) = (self.grid.rows(), self.grid.cols());
         let budget = (self.module_share * self.grid.len() as f64) as usize;
         let wanted = self.rng.random_range(0..=(self.grid.len() / 25).max(1));
-        let mut modules: Vec<Rect> = Vec::new();
         let mut covered = 0;
         for _ in 0..wanted * 4 {
             if modules.len() >= wanted {
@@ -84,30 +104,68 @@ impl TaskGenerator {
                 modules.push(m);
             }
         }
-        modules
     }
 
     /// Draws a task: modules, then a start and a reachable destination outside them.
     pub fn next_task(&mut self) -> RoutingTask {
+        let mut task = RoutingTask {
+            start: Coord::new(0, 0),
+            dest: Coord::new(0, 0),
+            modules: Vec::new(),
+        };
+        self.next_task_into(&mut task);
+        task
+    }
+
+    /// [`TaskGenerator::next_task`] into `task`, reusing its module list: the same draws, and no
+    /// allocation once the buffers have grown (what an RL environment calls every episode).
+    pub fn next_task_into(&mut self, task: &mut RoutingTask) {
         loop {
-            let modules = self.draw_modules();
-            let (blocked, free) = self.free_cells(&modules);
+            self.draw_modules_into(&mut task.modules);
+            self.mark_free(&task.modules);
+            let free = &self.scratch.free;
             if free.len() < 2 {
                 continue;
             }
             let start = free[self.rng.random_range(0..free.len())];
-            let dist = bfs_distances(&self.grid, &blocked, start);
-            let reachable: Vec<Coord> = free
-                .iter()
-                .copied()
-                .filter(|c| *c != start && dist[self.grid.index(*c)] != UNREACHABLE)
-                .collect();
-            if reachable.is_empty() {
+            let s = &mut self.scratch;
+            bfs_distances_into(
+                &self.grid,
+                &s.blocked,
+                self.grid.coord(start),
+                &mut s.dist,
+                &mut s.queue,
+            );
+            let dist = &s.dist;
+            let reachable = |i: &&usize| **i != start && dist[**i] != UNREACHABLE;
+            let count = s.free.iter().filter(reachable).count();
+            if count == 0 {
                 continue;
             }
-            let dest = reachable[self.rng.random_range(0..reachable.len())];
-            return RoutingTask { start, dest, modules };
+            let k = self.rng.random_range(0..count);
+            if let Some(dest) = s.free.iter().filter(reachable).nth(k) {
+                (task.start, task.dest) = (self.grid.coord(start), self.grid.coord(*dest));
+                return;
+            }
         }
+    }
+
+    /// Cells off limits in the last draw: the fixed blocks and the modules of the last task.
+    pub fn blocked(&self) -> &[bool] {
+        &self.scratch.blocked
+    }
+
+    /// Marks the fixed blocks and `modules` in the scratch mask and lists the free electrodes.
+    fn mark_free(&mut self, modules: &[Rect]) {
+        let (grid, s) = (&self.grid, &mut self.scratch);
+        s.blocked.clear();
+        s.blocked.extend_from_slice(&self.fixed);
+        for c in modules.iter().flat_map(Rect::cells) {
+            s.blocked[grid.index(c)] = true;
+        }
+        s.free.clear();
+        let (blocked, missing) = (&s.blocked, grid.missing_mask());
+        s.free.extend((0..grid.len()).filter(|&i| !missing[i] && !blocked[i]));
     }
 }
 
@@ -139,17 +197,10 @@ impl TaskGenerator {
     }
 
     /// The cells `modules` and the fixed blocks cover, and the free electrodes left.
-    fn free_cells(&self, modules: &[Rect]) -> (Vec<bool>, Vec<Coord>) {
-        let mut blocked = self.fixed.clone();
-        for c in modules.iter().flat_map(Rect::cells) {
-            blocked[self.grid.index(c)] = true;
-        }
-        let free = self
-            .grid
-            .coords()
-            .filter(|c| self.grid.is_electrode(*c) && !blocked[self.grid.index(*c)])
-            .collect();
-        (blocked, free)
+    fn free_cells(&mut self, modules: &[Rect]) -> (Vec<bool>, Vec<Coord>) {
+        self.mark_free(modules);
+        let free = self.scratch.free.iter().map(|&i| self.grid.coord(i)).collect();
+        (self.scratch.blocked.clone(), free)
     }
 
     fn draw_pairs(&mut self, free: &[Coord], blocked: &[bool], agents: usize) -> Option<(Vec<Coord>, Vec<Coord>)> {

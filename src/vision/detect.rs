@@ -15,6 +15,8 @@ use std::sync::OnceLock;
 
 /// Score above which an electrode is called occupied.
 pub const THRESHOLD: f32 = 1.0;
+/// Most cells the single-frame template is counted over (an even spread of them).
+const TEMPLATE_CELLS: usize = 400;
 /// Scores within this factor of the threshold are ambiguous.
 pub const AMBIGUITY: f32 = 1.6;
 /// Colour shift (difference of blue and red log ratios) that scores 1.
@@ -103,25 +105,33 @@ fn median(v: &mut [f32]) -> f32 {
 }
 
 /// The median cell of a frame's samples, per pattern position and channel (single-frame mode's
-/// reference), by counting: the value a sort would put in the middle.
+/// reference), by counting: the value a sort would put in the middle. One pass over the samples
+/// in memory order fills every position's histograms; past [`TEMPLATE_CELLS`] cells, an even
+/// spread of that many stands for the chip (the median of hundreds of cells moves by less than
+/// a grey level, and counting every cell of a 35×35 chip cost more than the rest of detection).
 fn template(live: &[[u8; 3]], n: usize, cells: usize) -> Vec<[u8; 3]> {
-    (0..n)
-        .map(|j| {
-            std::array::from_fn(|k| {
-                let mut counts = [0u32; 256];
-                for cell in 0..cells {
-                    counts[usize::from(live[cell * n + j][k])] += 1;
-                }
-                let mut seen = 0;
-                let mid = (cells / 2) as u32;
-                (0..=255u8)
-                    .find(|&v| {
-                        seen += counts[usize::from(v)];
-                        seen > mid
-                    })
-                    .unwrap_or(0)
+    let stride = cells.div_ceil(TEMPLATE_CELLS).max(1);
+    let cells = cells.div_ceil(stride);
+    let mut counts = vec![0u16; n * 3 * 256];
+    for cell in live.chunks_exact(n).step_by(stride).take(cells) {
+        for (j, v) in cell.iter().enumerate() {
+            for (k, &x) in v.iter().enumerate() {
+                counts[(j * 3 + k) * 256 + usize::from(x)] += 1;
+            }
+        }
+    }
+    let mid = cells / 2;
+    let median = |histogram: &[u16]| {
+        let mut seen = 0;
+        (0..=255u8)
+            .find(|&v| {
+                seen += usize::from(histogram[usize::from(v)]);
+                seen > mid
             })
-        })
+            .unwrap_or(0)
+    };
+    (0..n)
+        .map(|j| std::array::from_fn(|k| median(&counts[(j * 3 + k) * 256..][..256])))
         .collect()
 }
 

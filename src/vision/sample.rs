@@ -1,9 +1,9 @@
 //! The pixels detection reads, mapped once per registration and frame size: for every electrode,
-//! the rectified pixels of its central patch and its meniscus ring, each with the four camera
-//! pixels and weights of its bilinear pre-image. A frame is then read at those pixels only, with
-//! the same arithmetic as imageproc's bilinear warp (two truncating blends), so the values equal
-//! those of the fully rectified frame at a fraction of the cost and independent of how the
-//! electrodes divide the image.
+//! the rectified pixels of its central patch and its meniscus ring, each with the byte offset of
+//! the 2×2 camera pixels around its pre-image and their bilinear weights in fixed point. A frame
+//! is then read at those pixels only — four loads and an integer weighted sum per channel — so
+//! the values match the fully rectified frame (within two levels of imageproc's float warp) at a
+//! fraction of the cost, independent of how the electrodes divide the image.
 
 use super::register::{CELL_PX, Registration};
 use image::RgbImage;
@@ -41,14 +41,45 @@ pub fn cell_pattern() -> Vec<(u32, u32, Part)> {
     out
 }
 
-/// One sampled pixel's bilinear pre-image: its top-left camera pixel and the right and bottom
-/// weights (pixels outside the frame read as black).
+/// Fixed-point steps per pixel of a pre-image's position (its weights are products of two
+/// such fractions and sum to `WEIGHT_STEPS²`).
+const WEIGHT_STEPS: u32 = 64;
+/// log₂ of the weights' sum.
+const WEIGHT_SHIFT: u32 = 12;
+
+/// One sampled pixel's bilinear pre-image: the byte offset of the 2×2 block of camera pixels
+/// around it and the weights of its top-left, top-right, bottom-left and bottom-right pixels
+/// (pixels outside the frame weigh nothing: they read as black).
 #[derive(Debug, Clone, Copy)]
 struct Tap {
-    left: i32,
-    top: i32,
-    right: f32,
-    bottom: f32,
+    offset: u32,
+    weights: [u16; 4],
+}
+
+impl Tap {
+    /// The tap of camera position (`px`, `py`) in a frame of `size` (at least 2×2).
+    fn at(px: f32, py: f32, size: (u32, u32)) -> Self {
+        let (w, h) = (size.0 as i64, size.1 as i64);
+        let axis = |p: f32, len: i64| -> (i64, [u32; 2]) {
+            let left = p.floor().clamp(-2.0, 1e9) as i64;
+            let frac = (((p - p.floor()) * WEIGHT_STEPS as f32).round() as u32).min(WEIGHT_STEPS);
+            let origin = left.clamp(0, (len - 2).max(0));
+            let mut out = [0u32; 2];
+            for (k, weight) in [WEIGHT_STEPS - frac, frac].into_iter().enumerate() {
+                let (x, slot) = (left + k as i64, left + k as i64 - origin);
+                if (0..len).contains(&x) && (0..2).contains(&slot) {
+                    out[slot as usize] += weight;
+                }
+            }
+            (origin, out)
+        };
+        let ((x0, wx), (y0, wy)) = (axis(px, w), axis(py, h));
+        let weights = [wx[0] * wy[0], wx[1] * wy[0], wx[0] * wy[1], wx[1] * wy[1]].map(|v| v as u16);
+        Self {
+            offset: (3 * (y0 * w + x0)) as u32,
+            weights,
+        }
+    }
 }
 
 /// Every cell's sampled pixels in a camera frame of one size.
@@ -69,13 +100,7 @@ impl SampleMap {
             for c in 0..cols as u32 {
                 for &(dx, dy, _) in &pattern {
                     let (px, py) = to_image * ((c * CELL_PX + dx) as f32, (r * CELL_PX + dy) as f32);
-                    let (left, top) = (px.floor(), py.floor());
-                    taps.push(Tap {
-                        left: left.clamp(-2.0, 1e6) as i32,
-                        top: top.clamp(-2.0, 1e6) as i32,
-                        right: px - left,
-                        bottom: py - top,
-                    });
+                    taps.push(Tap::at(px, py, size));
                 }
             }
         }
@@ -90,54 +115,24 @@ impl SampleMap {
     /// The sampled pixels of `frame` (of the map's size), in the map's order, into `out`.
     pub fn read_into(&self, frame: &RgbImage, out: &mut Vec<[u8; 3]>) {
         let raw = frame.as_raw();
-        let (w, h) = (frame.width() as i32, frame.height() as i32);
-        let row = 3 * w as usize;
-        let px = |x: i32, y: i32| -> [u8; 3] {
-            if (0..w).contains(&x) && (0..h).contains(&y) {
-                let i = 3 * (y as usize * w as usize + x as usize);
-                [raw[i], raw[i + 1], raw[i + 2]]
-            } else {
-                [0; 3]
-            }
-        };
+        let row = 3 * frame.width() as usize;
         out.clear();
         out.extend(self.taps.iter().map(|t| {
-            let quad = if t.left >= 0 && t.top >= 0 && t.left + 1 < w && t.top + 1 < h {
-                let i = 3 * (t.top as usize * w as usize + t.left as usize);
-                let (a, b) = (&raw[i..i + 6], &raw[i + row..i + row + 6]);
-                [
-                    [a[0], a[1], a[2]],
-                    [a[3], a[4], a[5]],
-                    [b[0], b[1], b[2]],
-                    [b[3], b[4], b[5]],
-                ]
-            } else {
-                [
-                    px(t.left, t.top),
-                    px(t.left + 1, t.top),
-                    px(t.left, t.top + 1),
-                    px(t.left + 1, t.top + 1),
-                ]
+            let i = t.offset as usize;
+            let (Some(a), Some(b)) = (raw.get(i..i + 6), raw.get(i + row..i + row + 6)) else {
+                return [0; 3];
             };
-            let [tl, tr, bl, br] = quad;
-            let blend = |a: u8, b: u8, w: f32| truncate((1.0 - w) * f32::from(a) + w * f32::from(b));
-            std::array::from_fn(|k| {
-                let top = blend(tl[k], tr[k], t.right);
-                let bottom = blend(bl[k], br[k], t.right);
-                blend(top, bottom, t.bottom)
-            })
+            let w = t.weights.map(u32::from);
+            let channel = |k: usize| {
+                let sum = u32::from(a[k]) * w[0]
+                    + u32::from(a[k + 3]) * w[1]
+                    + u32::from(b[k]) * w[2]
+                    + u32::from(b[k + 3]) * w[3];
+                ((sum + (1 << (WEIGHT_SHIFT - 1))) >> WEIGHT_SHIFT) as u8
+            };
+            // Spelled out: `array::from_fn` was not inlined here and cost a call per channel.
+            [channel(0), channel(1), channel(2)]
         }));
-    }
-}
-
-/// imageproc's clamp of a blended value to a byte (truncating).
-fn truncate(v: f32) -> u8 {
-    if v >= 255.0 {
-        255
-    } else if v > 0.0 {
-        v as u8
-    } else {
-        0
     }
 }
 
@@ -146,7 +141,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sampled_pixels_equal_the_rectified_frame_there() {
+    fn sampled_pixels_match_the_rectified_frame_there() {
         let reg = Registration::from_corners([[101.3, 52.7], [530.2, 61.9], [548.8, 441.4], [88.1, 430.6]], 7, 9)
             .expect("registration");
         let frame = RgbImage::from_fn(640, 480, |x, y| {
@@ -157,18 +152,25 @@ mod tests {
         let mut got = Vec::new();
         map.read_into(&frame, &mut got);
         let pattern = cell_pattern();
-        let mut k = 0;
+        let (mut k, mut worst, mut total) = (0, 0u8, 0u64);
         for r in 0..7u32 {
             for c in 0..9u32 {
                 for &(dx, dy, _) in &pattern {
-                    assert_eq!(
-                        got[k],
-                        rect.get_pixel(c * CELL_PX + dx, r * CELL_PX + dy).0,
-                        "cell ({r},{c}) +({dx},{dy})"
-                    );
+                    let want = rect.get_pixel(c * CELL_PX + dx, r * CELL_PX + dy).0;
+                    for i in 0..3 {
+                        let off = got[k][i].abs_diff(want[i]);
+                        worst = worst.max(off);
+                        total += u64::from(off);
+                    }
                     k += 1;
                 }
             }
         }
+        // imageproc truncates after each of its two float blends; the map rounds one integer
+        // sum of weights quantised to 1/64 px. On this frame's steep ramps and wrap-around edges
+        // that differs by a few levels at most, and by well under one on average.
+        let mean = total as f64 / (3 * k) as f64;
+        eprintln!("worst {worst}, mean {mean:.3} levels over {k} samples");
+        assert!(worst <= 4 && mean < 1.0, "worst {worst}, mean {mean:.3}");
     }
 }
