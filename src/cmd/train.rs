@@ -3,7 +3,7 @@
 
 use super::CmdError;
 use crate::rl::env::WearMode;
-use crate::rl::ppo::{PpoConfig, TrainSpec};
+use crate::rl::ppo::{GradClip, PpoConfig, TrainSpec};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -52,6 +52,14 @@ pub struct TrainArgs {
     /// the model serves smaller chips too; default: --size only.
     #[arg(long)]
     min_chip: Option<usize>,
+    /// Train (and evaluate) on tasks without concurrent modules: the problem of the authors'
+    /// DMFB-Env and of `scripts/sb3_reference.py --no-modules`.
+    #[arg(long)]
+    no_modules: bool,
+    /// How gradients are clipped to norm 0.5: per parameter tensor, or by their global norm
+    /// (stable-baselines3's `max_grad_norm`).
+    #[arg(long, value_enum, default_value_t = GradClip::PerTensor)]
+    grad_clip: GradClip,
 }
 
 impl TrainArgs {
@@ -85,6 +93,7 @@ impl TrainArgs {
             eval_every: self.eval_every.max(1),
             imitate_steps: self.imitate_steps,
             min_chip,
+            modules: !self.no_modules,
         })
     }
 }
@@ -99,6 +108,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         lr: args.lr,
         imitate_lr: args.imitate_lr,
         target_kl: args.target_kl,
+        grad_clip: args.grad_clip,
         ..Default::default()
     };
     let last = crate::rl::train::train(spec, cfg, &args.out, args.resume, &command.join(" "))?;

@@ -1,6 +1,7 @@
 //! Reinforcement-learning side of routing: the observation encoder shared by the environment,
 //! the trainer and the ONNX router, and the single-droplet routing environment.
 
+mod clip;
 pub mod encode;
 pub mod env;
 mod error;

@@ -14,6 +14,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 /// PPO hyper-parameters.
 #[derive(Debug, Clone)]
@@ -45,7 +46,22 @@ pub struct PpoConfig {
     /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
     /// (stable-baselines' `target_kl`); `None` runs every epoch.
     pub target_kl: Option<f32>,
+    /// How gradients are clipped to norm 0.5 before each step.
+    pub grad_clip: GradClip,
 }
+
+/// How a step's gradients are clipped to [`MAX_GRAD_NORM`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GradClip {
+    /// Each parameter tensor on its own (burn's `GradientClipping::Norm`).
+    PerTensor,
+    /// All of them by one factor, to a global norm (PyTorch's `clip_grad_norm_`, as
+    /// stable-baselines3).
+    Global,
+}
+
+/// The gradient norm PPO clips to (stable-baselines' `max_grad_norm`).
+pub const MAX_GRAD_NORM: f32 = 0.5;
 
 impl Default for PpoConfig {
     fn default() -> Self {
@@ -63,6 +79,7 @@ impl Default for PpoConfig {
             imitate_lr: 1e-3,
             teacher_share: 0.5,
             target_kl: None,
+            grad_clip: GradClip::PerTensor,
         }
     }
 }
@@ -88,6 +105,9 @@ pub struct TrainSpec {
     /// Smallest chip trained on: half the environments run `size`×`size` chips, the others
     /// smaller ones down to this side, padded with blocked cells as the router pads them.
     pub min_chip: usize,
+    /// Whether tasks draw concurrent modules (the paper's setting); without, every electrode
+    /// of the chip is free, as in the authors' DMFB-Env.
+    pub modules: bool,
 }
 
 impl TrainSpec {
@@ -150,6 +170,16 @@ impl Rollout {
     }
 }
 
+/// Wall time of one [`Trainer::iterate`]: stepping the environments with the policy's
+/// inference, and the advantages and updates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationTimes {
+    /// The rollout: batched inference and environment steps.
+    pub rollout: Duration,
+    /// Advantages and the epochs of minibatch updates.
+    pub update: Duration,
+}
+
 /// A training run's state (resumable from a checkpoint).
 pub struct Trainer {
     /// Hyper-parameters.
@@ -193,19 +223,25 @@ impl Trainer {
             .into_iter()
             .enumerate()
             .map(|(k, side)| {
-                RoutingEnv::new(
+                let mut env = RoutingEnv::new(
                     &Profile::minimal(side, side),
                     spec.size,
                     spec.wear,
                     spec.channels,
                     stream_seed(spec.seed, 1000 + k as u64),
-                )
+                );
+                if !spec.modules {
+                    env.set_module_share(0.0);
+                }
+                env
             })
             .collect();
         let model = PolicyNet::new(spec.channels, spec.size, stream_seed(spec.seed, 5), &device);
+        let per_tensor = (cfg.grad_clip == GradClip::PerTensor)
+            .then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM));
         let optim = AdamWConfig::new()
             .with_weight_decay(0.0)
-            .with_grad_clipping(Some(burn::grad_clipping::GradientClippingConfig::Norm(0.5)))
+            .with_grad_clipping(per_tensor)
             .init();
         Self {
             rng: Pcg64Mcg::seed_from_u64(stream_seed(spec.seed, 7)),
@@ -304,13 +340,19 @@ impl Trainer {
     }
 
     /// One rollout of `n_steps` × `envs` transitions and `epochs` passes of updates (PPO, or
-    /// cross-entropy to the teacher during the imitation phase).
-    pub fn iterate(&mut self) {
+    /// cross-entropy to the teacher during the imitation phase); returns where the time went.
+    pub fn iterate(&mut self) -> IterationTimes {
+        let start = Instant::now();
         let imitate = self.imitating();
         let collected = self.collect(imitate);
+        let rollout = start.elapsed();
         let (adv, ret) = self.advantages(&collected);
         self.optimise(imitate, &collected, &adv, &ret);
         self.steps_done += collected.actions.len() as u64;
+        IterationTimes {
+            rollout,
+            update: start.elapsed() - rollout,
+        }
     }
 
     /// Steps every environment `n_steps` times with the current policy (mixing in the
@@ -447,8 +489,18 @@ impl Trainer {
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let entropy = (softmax(logits, 1) * logp_all).sum_dim(1).mean().neg();
         let loss = policy_loss + value_loss.mul_scalar(self.cfg.value_coef) - entropy.mul_scalar(self.cfg.entropy);
-        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let grads = self.gradients(loss);
         self.model = self.optim.step(self.cfg.lr, self.model.clone(), grads);
+    }
+
+    /// The loss's gradients for the model, clipped globally when so configured (per tensor,
+    /// the optimiser clips them).
+    fn gradients(&self, loss: Tensor<1>) -> GradientsParams {
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        if self.cfg.grad_clip == GradClip::Global {
+            super::clip::clip_global_norm(&mut grads, &self.model, MAX_GRAD_NORM);
+        }
+        grads
     }
 
     /// Shuffles minibatch indices in place (Fisher–Yates on the trainer's seeded RNG).
@@ -537,7 +589,7 @@ impl Trainer {
             .neg();
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
-        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let grads = self.gradients(loss);
         self.model = self.optim.step(self.cfg.imitate_lr, self.model.clone(), grads);
     }
 
@@ -561,19 +613,42 @@ impl Trainer {
     pub fn evaluate(&self, tasks: usize) -> (f64, f64) {
         evaluate_greedy(
             &self.model.valid(),
-            self.spec.size,
-            self.spec.channels,
+            Held {
+                size: self.spec.size,
+                channels: self.spec.channels,
+                modules: self.spec.modules,
+            },
             tasks,
             stream_seed(self.spec.seed, 99),
         )
     }
 }
 
-/// Runs a network greedily on `tasks` healthy tasks on a `size`×`size` chip: (success share,
-/// mean policy-steps / shortest-path over the successes).
-pub fn evaluate_greedy(model: &PolicyNet, size: usize, channels: usize, tasks: usize, seed: u64) -> (f64, f64) {
+/// The held-out tasks a network is evaluated on: its input side and channels, and whether the
+/// tasks draw modules.
+#[derive(Debug, Clone, Copy)]
+pub struct Held {
+    /// Chip and input side.
+    pub size: usize,
+    /// Observation channels.
+    pub channels: usize,
+    /// Whether tasks draw concurrent modules.
+    pub modules: bool,
+}
+
+/// Runs a network greedily on `tasks` healthy held-out tasks: (success share, mean policy-steps
+/// / shortest-path over the successes).
+pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -> (f64, f64) {
+    let Held {
+        size,
+        channels,
+        modules,
+    } = held;
     let profile = Profile::minimal(size, size);
     let mut env = RoutingEnv::new(&profile, size, WearMode::Healthy, channels, seed);
+    if !modules {
+        env.set_module_share(0.0);
+    }
     let shape = env.shape();
     let plain = Device::flex();
     let (mut ok, mut ratio) = (0usize, 0f64);

@@ -316,6 +316,7 @@ fn learn(
         eval_every: u64::MAX,
         imitate_steps: 0,
         min_chip: size,
+        modules: true,
     };
     let cfg = PpoConfig {
         envs: 1,

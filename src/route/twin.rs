@@ -166,6 +166,7 @@ pub fn twin_trainer(grid: &Grid, health: &[f64], size: usize) -> Trainer {
         eval_every: u64::MAX,
         imitate_steps: u64::MAX,
         min_chip: size,
+        modules: true,
     };
     let cfg = PpoConfig {
         envs: TWIN_ENVS,

@@ -1,5 +1,5 @@
-//! `dmfb profile import`: a PurpleDrop board definition and a BioViz `.bio` chip (test files
-//! written for dmfb from each format's documentation) become profiles that load, with what was
+//! `dmfb profile import`: a PurpleDrop board definition, Puddle architecture files (YAML and
+//! JSON) and a BioViz `.bio` chip (test files written for dmfb from each format's documentation) become profiles that load, with what was
 //! not mapped listed; malformed and unmappable files exit 2 naming the place.
 
 use dmfb::profile::Profile;
@@ -108,9 +108,43 @@ fn a_bioviz_chip_becomes_a_profile_with_its_notch_reservoirs_and_modules() {
 }
 
 #[test]
+fn a_puddle_board_becomes_a_profile_with_its_pins_holes_reservoirs_and_heater() {
+    let dir = out_dir("puddle");
+    let out = dir.join("board.toml");
+    let run = import(&fixture("board-5x6.yaml"), "puddle", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(err.contains("type Magnet: not mapped") && err.contains("pi ("), "{err}");
+    let p = Profile::load(&out).expect("the written profile loads");
+    assert_eq!((p.grid.rows, p.grid.cols), (5, 6));
+    assert_eq!(p.grid.missing, vec![[1, 2], [4, 3], [4, 4], [4, 5]]);
+    let ports: Vec<([usize; 2], &str, bool)> = p
+        .reservoirs
+        .iter()
+        .map(|r| (r.port, r.reagent.as_str(), r.kind == dmfb::profile::ReservoirKind::Sink))
+        .collect();
+    // (1, 3) is inside the array, beside the hole at (1, 2): a port there is allowed.
+    assert_eq!(ports, vec![([0, 0], "sample", false), ([1, 3], "", true)]);
+    assert_eq!(p.modules.len(), 1);
+    assert_eq!((p.modules[0].origin, p.modules[0].size), ([3, 2], [1, 1]));
+    assert_eq!(p.modules[0].kind, dmfb::profile::ModuleKind::Heater);
+    let w = p.wiring.as_ref().expect("every electrode has a pin: wiring");
+    assert!(w.electrode_bits.contains(&[1, 3, 8]) && w.electrode_bits.len() == 26);
+    // The JSON form, electrodes named "a" without pins, a short row.
+    let out = dir.join("json.toml");
+    let run = import(&fixture("board-3x4.json"), "puddle", &out, &[]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let p = Profile::load(&out).expect("loads");
+    assert_eq!(p.grid.missing, vec![[1, 0], [2, 3]]);
+    assert_eq!(p.reservoirs[0].port, [2, 0]);
+    assert!(p.wiring.is_none(), "no pins: the row-major default");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
     let dir = out_dir("bad");
-    let cases: [(&str, &str, &str); 7] = [
+    let cases: [(&str, &str, &str); 12] = [
         (
             "purpledrop",
             "{\"layout\": {\"grid\": [[1, 2], [3, \"x\"]]}}",
@@ -129,6 +163,19 @@ fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
             "bioviz",
             "grid\n(1,1) (4,4)\nend\ndispensers\n1 (9,9) W\nend\n",
             "line 5: (9,9) is not an electrode",
+        ),
+        ("puddle", "board: [[1, 2], [3, 4.5]]\n", "board[1][1]"),
+        ("puddle", "board: [[1, 2]\n  oops: [\n", "line"),
+        ("puddle", "peripherals: {}\n", "not a Puddle architecture file"),
+        (
+            "puddle",
+            "{\"board\": [[1, 2], [3, 4]], \"peripherals\": {\"1; 0\": {\"type\": \"Input\"}}}",
+            "\"y, x\"",
+        ),
+        (
+            "puddle",
+            "{\"board\": [[1, 2], [3, 4]], \"peripherals\": {\"5, 0\": {\"type\": \"Input\"}}}",
+            "(5, 0) is not an electrode",
         ),
     ];
     for (k, (from, text, expect)) in cases.iter().enumerate() {

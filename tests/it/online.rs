@@ -37,6 +37,7 @@ fn spec(size: usize, steps: u64, imitate_steps: u64) -> TrainSpec {
         eval_every: steps.max(1),
         imitate_steps,
         min_chip: size,
+        modules: true,
     }
 }
 

@@ -113,6 +113,7 @@ fn ppo_updates_change_the_policy() {
         eval_every: 512,
         imitate_steps: 0,
         min_chip: 5,
+        modules: true,
     };
     let cfg = PpoConfig {
         n_steps: 32,
@@ -159,6 +160,7 @@ fn a_training_run_is_fixed_by_its_seed() {
             eval_every: 256,
             imitate_steps: 0,
             min_chip: 5,
+            modules: true,
         };
         let cfg = PpoConfig {
             n_steps: 32,

@@ -1,8 +1,9 @@
 //! Chip files from other tools turned into profiles (`dmfb profile import`): PurpleDrop board
-//! definitions (JSON) and BioViz `.bio` grids, each written from the format's public
-//! documentation. What a format says that a profile cannot hold is reported, never guessed.
+//! definitions (JSON), Puddle architecture files (JSON or YAML) and BioViz `.bio` grids, each
+//! written from the format's public documentation. What a format says that a profile cannot hold is reported, never guessed.
 
 mod bioviz;
+mod puddle;
 mod purpledrop;
 
 use super::{Profile, ProfileError, Wiring};
@@ -15,6 +16,9 @@ pub enum Format {
     /// A PurpleDrop board definition (JSON: `layout.grid` or `layout.grids`, peripherals,
     /// registration control points).
     Purpledrop,
+    /// A Puddle architecture file (JSON or YAML: `board` rows of pin numbers with holes,
+    /// `peripherals` keyed by "y, x").
+    Puddle,
     /// A BioViz/BioGram `.bio` file (grid, blockages, dispensers, sinks, detectors, pin
     /// assignments).
     Bioviz,
@@ -25,6 +29,7 @@ impl Format {
     pub fn name(self) -> &'static str {
         match self {
             Format::Purpledrop => "purpledrop",
+            Format::Puddle => "puddle",
             Format::Bioviz => "bioviz",
         }
     }
@@ -83,6 +88,7 @@ pub fn import(path: &Path, format: Format, name: &str, resolution: Option<[u32; 
     let text = read_text(path, &file)?;
     let draft = match format {
         Format::Purpledrop => purpledrop::parse(&text, &file, resolution)?,
+        Format::Puddle => puddle::parse(&text, &file)?,
         Format::Bioviz => bioviz::parse(&text, &file)?,
     };
     draft.finish(name, &file)

@@ -1,0 +1,50 @@
+//! PPO training throughput at the paper's settings (8 environments × 128 steps, minibatch 256,
+//! 4 epochs, the Table 1 network) at 10×10 and 30×30: env steps per second over whole
+//! iterations, and the share spent in the rollout (batched inference and environment steps)
+//! against the updates. `python3 scripts/sb3_reference.py --size N --steps S --eval-every 0`
+//! times stable-baselines3 on the same problem; `scripts/train-vs-sb3.sh` runs both.
+//! A plain timing harness (not criterion): one 30×30 iteration takes tens of seconds.
+
+use dmfb::rl::env::WearMode;
+use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use std::time::Duration;
+
+fn main() {
+    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    for (size, iterations) in [(10usize, 3u32), (30, 1)] {
+        let name = format!("train/{size}x{size}");
+        if !filter.is_empty() && !filter.iter().any(|f| name.contains(f.as_str())) {
+            continue;
+        }
+        let spec = TrainSpec {
+            size,
+            channels: 3,
+            wear: WearMode::Healthy,
+            steps: u64::MAX,
+            seed: 1,
+            eval_every: u64::MAX,
+            imitate_steps: 0,
+            min_chip: size,
+            modules: true,
+        };
+        let mut trainer = Trainer::new(spec, PpoConfig::default());
+        trainer.iterate(); // warm-up: first allocations and kernel selection
+        let (mut rollout, mut update) = (Duration::ZERO, Duration::ZERO);
+        let before = trainer.steps_done;
+        for _ in 0..iterations {
+            let t = trainer.iterate();
+            rollout += t.rollout;
+            update += t.update;
+        }
+        let steps = (trainer.steps_done - before) as f64;
+        let total = (rollout + update).as_secs_f64();
+        println!(
+            "{name}: {:.0} env steps/s over {iterations} iteration(s) of {} steps; rollout {:.1} s ({:.0}%), updates {:.1} s",
+            steps / total,
+            steps as u64 / u64::from(iterations),
+            rollout.as_secs_f64(),
+            100.0 * rollout.as_secs_f64() / total,
+            update.as_secs_f64()
+        );
+    }
+}

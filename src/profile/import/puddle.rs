@@ -1,0 +1,168 @@
+//! Puddle architecture files (JSON, or YAML). `board` is a list of rows of cells: a pin number,
+//! a string naming an electrode without a pin (`"a"`), or a hole (`" "`, `"_"`, `null`); rows
+//! may be shorter than the widest (holes beyond). `peripherals` are keyed by `"y, x"` (row,
+//! column): `Input` and `Output` become source and sink reservoirs at that electrode, `Heater` a
+//! heater module on it; other types and the `pi` section (the high-voltage driver's pins and PWM)
+//! are reported, not mapped.
+
+use super::{Draft, ImportError};
+use crate::chip::Coord;
+use crate::profile::ModuleKind;
+use serde_json::Value;
+
+/// One cell of a Puddle board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cell {
+    /// An electrode driven by this pin.
+    Pin(usize),
+    /// An electrode without a pin number.
+    Electrode,
+    /// No electrode.
+    Hole,
+}
+
+pub(super) fn parse(text: &str, file: &str) -> Result<Draft, ImportError> {
+    let doc = document(text, file)?;
+    let cells = board(&doc, file)?;
+    let mut d = Draft {
+        rows: cells.len(),
+        cols: cells.iter().map(Vec::len).max().unwrap_or(0),
+        ..Draft::default()
+    };
+    let side = crate::profile::validate::MAX_SIDE;
+    if d.rows == 0 || d.cols == 0 || d.rows > side || d.cols > side {
+        return Err(ImportError::NotMapped {
+            path: file.into(),
+            reason: format!(
+                "the board is {}x{}; a profile holds 1x1 to {side}x{side}",
+                d.rows, d.cols
+            ),
+        });
+    }
+    for (r, row) in cells.iter().enumerate() {
+        for c in 0..d.cols {
+            let at = Coord::new(r, c);
+            match row.get(c).copied().unwrap_or(Cell::Hole) {
+                Cell::Pin(pin) => d.pins.push((at, pin)),
+                Cell::Electrode => {}
+                Cell::Hole => d.missing.push(at),
+            }
+        }
+    }
+    peripherals(&doc, &mut d, file)?;
+    if doc.get("pi").is_some() {
+        d.notes
+            .push("pi (the high-voltage driver's pins, frequency and polarity): not mapped".into());
+    }
+    Ok(d)
+}
+
+/// The file as a JSON value: JSON when it starts with `{`, else YAML.
+fn document(text: &str, file: &str) -> Result<Value, ImportError> {
+    let bad = |at: String, reason: String| ImportError::Malformed {
+        path: file.into(),
+        at,
+        reason,
+    };
+    let doc: Value = if text.trim_start().starts_with('{') {
+        serde_json::from_str(text).map_err(|e| bad(format!("line {}", e.line()), e.to_string()))?
+    } else {
+        serde_norway::from_str(text).map_err(|e| {
+            let at = e.location().map_or("YAML".into(), |l| format!("line {}", l.line()));
+            bad(at, e.to_string())
+        })?
+    };
+    if doc.get("board").is_none() {
+        return Err(bad("board".into(), "missing: not a Puddle architecture file".into()));
+    }
+    Ok(doc)
+}
+
+/// The board's rows of cells.
+fn board(doc: &Value, file: &str) -> Result<Vec<Vec<Cell>>, ImportError> {
+    let bad = |at: String, reason: &str| ImportError::Malformed {
+        path: file.into(),
+        at,
+        reason: reason.into(),
+    };
+    let rows = doc
+        .get("board")
+        .and_then(Value::as_array)
+        .ok_or_else(|| bad("board".into(), "must be a list of rows"))?;
+    rows.iter()
+        .enumerate()
+        .map(|(r, row)| {
+            let row = row
+                .as_array()
+                .ok_or_else(|| bad(format!("board[{r}]"), "must be a list of cells"))?;
+            row.iter()
+                .enumerate()
+                .map(|(c, v)| {
+                    cell(v).ok_or_else(|| bad(format!("board[{r}][{c}]"), "must be a pin number, a name or a hole"))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// A cell's meaning, `None` when it is neither a whole number, a string nor null.
+fn cell(v: &Value) -> Option<Cell> {
+    match v {
+        Value::Null => Some(Cell::Hole),
+        Value::Number(n) => n.as_u64().map(|p| Cell::Pin(p as usize)),
+        Value::String(s) if s.trim().is_empty() || s.trim() == "_" => Some(Cell::Hole),
+        Value::String(_) => Some(Cell::Electrode),
+        _ => None,
+    }
+}
+
+/// Inputs, outputs and heaters; other peripherals are noted.
+fn peripherals(doc: &Value, d: &mut Draft, file: &str) -> Result<(), ImportError> {
+    let Some(map) = doc.get("peripherals").and_then(Value::as_object) else {
+        return Ok(());
+    };
+    for (key, p) in map {
+        let at = location(key, d, file)?;
+        let kind = p.get("type").and_then(Value::as_str).unwrap_or("?");
+        let name = p.get("name").and_then(Value::as_str);
+        let id = name.map_or_else(|| format!("{kind}-{}-{}", at.row, at.col), str::to_string);
+        match kind {
+            "Input" | "Output" => {
+                let reagent = if kind == "Input" {
+                    name.unwrap_or("").to_string()
+                } else {
+                    String::new()
+                };
+                d.reservoirs.push((id, reagent, at, Vec::new(), kind == "Output"));
+            }
+            "Heater" => d.modules.push((id, ModuleKind::Heater, at, [1, 1])),
+            other => d
+                .notes
+                .push(format!("peripheral \"{key}\" of type {other}: not mapped")),
+        }
+        if p.get("pwm_channel").is_some() || p.get("spi_channel").is_some() {
+            d.notes.push(format!(
+                "peripheral \"{key}\": its PWM/SPI channels are not mapped (a reservoir's relays are chain bits)"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A peripheral key `"y, x"` as an electrode of the board.
+fn location(key: &str, d: &Draft, file: &str) -> Result<Coord, ImportError> {
+    let bad = |reason: String| ImportError::Malformed {
+        path: file.into(),
+        at: format!("peripherals.\"{key}\""),
+        reason,
+    };
+    let parts: Vec<Option<usize>> = key.split(',').map(|p| p.trim().parse().ok()).collect();
+    let [Some(y), Some(x)] = parts[..] else {
+        return Err(bad("the key must be \"y, x\" (row, column)".into()));
+    };
+    let at = Coord::new(y, x);
+    if y >= d.rows || x >= d.cols || d.missing.contains(&at) {
+        return Err(bad(format!("({y}, {x}) is not an electrode of the board")));
+    }
+    Ok(at)
+}
