@@ -140,6 +140,8 @@ pub struct EvalPoint {
     pub path_ratio: f64,
     /// Mean episode reward over the last rollouts.
     pub mean_reward: f64,
+    /// Wall seconds since this process started the run (a resumed run counts afresh).
+    pub wall_s: f64,
 }
 
 /// Transitions gathered elsewhere (on a chip, by `rl-online`) with their advantages and returns,

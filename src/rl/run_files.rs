@@ -35,11 +35,11 @@ pub fn append_curve(path: &Path, p: &EvalPoint) -> std::io::Result<()> {
     let new = !path.exists();
     let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
     if new {
-        writeln!(f, "steps,mean_episode_reward,success,path_ratio")?;
+        writeln!(f, "steps,mean_episode_reward,success,path_ratio,wall_s")?;
     }
     writeln!(
         f,
-        "{},{:.4},{:.4},{:.4}",
-        p.steps, p.mean_reward, p.success, p.path_ratio
+        "{},{:.4},{:.4},{:.4},{:.1}",
+        p.steps, p.mean_reward, p.success, p.path_ratio, p.wall_s
     )
 }

@@ -38,30 +38,26 @@ pub fn train(
     );
     bar.set_position(trainer.steps_done);
     let mut next_eval = trainer.steps_done + spec.eval_every;
+    let started = std::time::Instant::now();
     let mut last = EvalPoint {
         steps: trainer.steps_done,
         success: 0.0,
         path_ratio: f64::NAN,
         mean_reward: f64::NAN,
+        wall_s: 0.0,
     };
     while trainer.steps_done < spec.steps {
         trainer.iterate();
         bar.set_position(trainer.steps_done);
         if trainer.steps_done >= next_eval || trainer.steps_done >= spec.steps {
             next_eval += spec.eval_every;
-            let (success, path_ratio) = trainer.evaluate(EVAL_TASKS);
-            last = EvalPoint {
-                steps: trainer.steps_done,
-                success,
-                path_ratio,
-                mean_reward: trainer.take_mean_reward(),
-            };
+            last = score(&mut trainer, started, true);
             append_curve(&files.curve, &last).map_err(TrainError::io(&files.curve))?;
             trainer.checkpoint(&files.checkpoint)?;
             bar.set_message(format!(
                 "success {:.1}% path x{:.3} reward {:.2}",
-                success * 100.0,
-                path_ratio,
+                last.success * 100.0,
+                last.path_ratio,
                 last.mean_reward
             ));
         }
@@ -70,13 +66,7 @@ pub fn train(
     if last.path_ratio.is_nan() && last.success == 0.0 {
         // Nothing was trained in this call (e.g. `--resume` with `--steps` already reached, to
         // export a run stopped early): score the loaded weights.
-        let (success, path_ratio) = trainer.evaluate(EVAL_TASKS);
-        last = EvalPoint {
-            steps: trainer.steps_done,
-            success,
-            path_ratio,
-            mean_reward: f64::NAN,
-        };
+        last = score(&mut trainer, started, false);
     }
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
     let sidecar = Sidecar {
@@ -91,4 +81,21 @@ pub fn train(
     };
     write_sidecar(&files.sidecar, &sidecar)?;
     Ok(last)
+}
+
+/// The greedy score of the trainer's network now, with the mean episode reward since the last
+/// score when `with_reward`.
+fn score(trainer: &mut Trainer, started: std::time::Instant, with_reward: bool) -> EvalPoint {
+    let (success, path_ratio) = trainer.evaluate(EVAL_TASKS);
+    EvalPoint {
+        steps: trainer.steps_done,
+        success,
+        path_ratio,
+        mean_reward: if with_reward {
+            trainer.take_mean_reward()
+        } else {
+            f64::NAN
+        },
+        wall_s: started.elapsed().as_secs_f64(),
+    }
 }

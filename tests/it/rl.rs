@@ -205,3 +205,35 @@ fn the_revisit_guard_ranks_fresh_electrodes_first_and_forgets_on_a_new_task() {
     assert_eq!(g.order(1, vec![b, c]), vec![b, c]);
     assert_eq!(g.overrules, 1);
 }
+
+#[test]
+fn ppo_from_scratch_routes_every_5x5_task_within_80_000_steps() {
+    // The paper's settings, no imitation, tasks without modules (the problem stable-baselines3
+    // solves in 51 200–61 440 steps on the Python port, scripts/sb3_reference.py --no-modules;
+    // dmfb's seeds 1–3 reached 100% at 56 320, 40 960 and 46 080 steps).
+    let spec = TrainSpec {
+        size: 5,
+        channels: 3,
+        wear: WearMode::Healthy,
+        steps: 80_000,
+        seed: 1,
+        eval_every: 5_120,
+        imitate_steps: 0,
+        min_chip: 5,
+        modules: false,
+    };
+    let mut t = Trainer::new(spec, PpoConfig::default());
+    let mut curve = Vec::new();
+    while t.steps_done < 80_000 {
+        t.iterate();
+        if t.steps_done.is_multiple_of(5_120) {
+            let (success, path) = t.evaluate(200);
+            curve.push((t.steps_done, success));
+            if success >= 0.99 {
+                assert!(path <= 1.01, "{path}");
+                return;
+            }
+        }
+    }
+    panic!("greedy success below 99% after 80 000 steps: {curve:?}");
+}
