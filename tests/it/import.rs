@@ -115,6 +115,11 @@ fn a_puddle_board_becomes_a_profile_with_its_pins_holes_reservoirs_and_heater() 
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{err}");
     assert!(err.contains("type Magnet: not mapped") && err.contains("pi ("), "{err}");
+    // A heater's channels are reported as a peripheral's, not as a reservoir's relays.
+    assert!(
+        err.contains("\"3, 2\": its PWM/SPI channels are not mapped") && !err.contains("relays"),
+        "{err}"
+    );
     let p = Profile::load(&out).expect("the written profile loads");
     assert_eq!((p.grid.rows, p.grid.cols), (5, 6));
     assert_eq!(p.grid.missing, vec![[1, 2], [4, 3], [4, 4], [4, 5]]);

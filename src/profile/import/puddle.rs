@@ -142,7 +142,7 @@ fn peripherals(doc: &Value, d: &mut Draft, file: &str) -> Result<(), ImportError
         }
         if p.get("pwm_channel").is_some() || p.get("spi_channel").is_some() {
             d.notes.push(format!(
-                "peripheral \"{key}\": its PWM/SPI channels are not mapped (a reservoir's relays are chain bits)"
+                "peripheral \"{key}\": its PWM/SPI channels are not mapped (dmfb drives electrodes and reservoirs through chain bits only)"
             ));
         }
     }
