@@ -1,5 +1,6 @@
-//! Detection time per 640×480 frame (registration, patch comparison, grouping), with a
-//! reference frame and in single-frame mode, on the 10×10 and 35×35 chips.
+//! Detection time per frame (registration, patch comparison, grouping), with a reference frame
+//! and in single-frame mode, on the 10×10 and 35×35 chips, at 640×480 and 1024×768 (the same
+//! array corners scaled with the frame).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use dmfb::chip::Coord;
@@ -11,32 +12,36 @@ use dmfb::vision::synth::{Conditions, DropletLook, render};
 use std::hint::black_box;
 
 fn detect(c: &mut Criterion) {
-    let mut group = c.benchmark_group("detect_640x480");
-    for size in [10usize, 35] {
-        let profile = Profile::minimal(size, size);
-        let cam = camera_or_default(&profile);
-        let reg = Registration::from_corners(cam.corners, size, size).expect("registration");
-        let cond = Conditions {
-            noise: 4.0,
-            gradient: (0.1, -0.1),
-            ..Conditions::default()
-        };
-        let droplets = [
-            (Coord::new(1, 1), DropletLook::Dyed),
-            (Coord::new(4, 6), DropletLook::Clear),
-        ];
-        let frame = render(&reg, cam.resolution, &droplets, &cond);
-        let empty = render(&reg, cam.resolution, &[], &cond);
-        let with_ref = Detector::with_reference(reg, &empty);
-        let single = Detector::single_frame(reg);
-        group.bench_function(format!("{size}x{size}/reference"), |b| {
-            b.iter(|| black_box(with_ref.detect(&frame)))
-        });
-        group.bench_function(format!("{size}x{size}/single-frame"), |b| {
-            b.iter(|| black_box(single.detect(&frame)))
-        });
+    for (w, h) in [(640u32, 480u32), (1024, 768)] {
+        let mut group = c.benchmark_group(format!("detect_{w}x{h}"));
+        for size in [10usize, 35] {
+            let profile = Profile::minimal(size, size);
+            let cam = camera_or_default(&profile);
+            let scale = f64::from(w) / f64::from(cam.resolution[0]);
+            let corners = cam.corners.map(|[x, y]| [x * scale, y * scale]);
+            let reg = Registration::from_corners(corners, size, size).expect("registration");
+            let cond = Conditions {
+                noise: 4.0,
+                gradient: (0.1, -0.1),
+                ..Conditions::default()
+            };
+            let droplets = [
+                (Coord::new(1, 1), DropletLook::Dyed),
+                (Coord::new(4, 6), DropletLook::Clear),
+            ];
+            let frame = render(&reg, [w, h], &droplets, &cond);
+            let empty = render(&reg, [w, h], &[], &cond);
+            let with_ref = Detector::with_reference(reg, &empty);
+            let single = Detector::single_frame(reg);
+            group.bench_function(format!("{size}x{size}/reference"), |b| {
+                b.iter(|| black_box(with_ref.detect(&frame)))
+            });
+            group.bench_function(format!("{size}x{size}/single-frame"), |b| {
+                b.iter(|| black_box(single.detect(&frame)))
+            });
+        }
+        group.finish();
     }
-    group.finish();
 }
 
 criterion_group!(benches, detect);
