@@ -121,7 +121,10 @@ fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Resu
             return Err(ck.fail(format!("reservoirs[{i}].port"), show(r.port), "is a missing electrode"));
         }
         let on_edge = port.row == 0 || port.col == 0 || port.row == rows - 1 || port.col == cols - 1;
-        let beside_hole = grid_dirs(port).any(|n| grid.in_bounds(n) && !grid.is_electrode(n));
+        let beside_hole = crate::chip::Dir::ALL
+            .into_iter()
+            .filter_map(|d| port.step(d))
+            .any(|n| grid.in_bounds(n) && !grid.is_electrode(n));
         if !on_edge && !beside_hole {
             return Err(ck.fail(
                 format!("reservoirs[{i}].port"),
@@ -441,9 +444,4 @@ fn check_simulator(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
         return Err(ck.fail("simulator.degrade_frac", s.degrade_frac, "must be between 0 and 1"));
     }
     Ok(())
-}
-
-/// The in-bounds-or-not 4-neighbours of `c` (those a step can name).
-fn grid_dirs(c: Coord) -> impl Iterator<Item = Coord> {
-    crate::chip::Dir::ALL.into_iter().filter_map(move |d| c.step(d))
 }

@@ -143,11 +143,7 @@ impl RoutingEnv {
         encode_blocked(&grid, &fixed, shape, &mut empty_obs);
         let mut env = Self {
             tasks: TaskGenerator::new(grid.clone(), fixed.clone(), stream_seed(seed, 3)),
-            task: RoutingTask {
-                start: Coord::new(0, 0),
-                dest: Coord::new(0, 0),
-                modules: Vec::new(),
-            },
+            task: RoutingTask::placeholder(),
             empty_obs,
             queue: Vec::with_capacity(grid.len()),
             rng: Pcg64Mcg::seed_from_u64(stream_seed(seed, 2)),

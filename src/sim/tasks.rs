@@ -17,6 +17,17 @@ pub struct RoutingTask {
     pub modules: Vec<Rect>,
 }
 
+impl RoutingTask {
+    /// A task to draw into ([`TaskGenerator::next_task_into`]): both ends at (0, 0), no modules.
+    pub fn placeholder() -> Self {
+        Self {
+            start: Coord::new(0, 0),
+            dest: Coord::new(0, 0),
+            modules: Vec::new(),
+        }
+    }
+}
+
 /// Seeded generator of routing tasks for one chip.
 #[derive(Debug, Clone)]
 pub struct TaskGenerator {
@@ -108,11 +119,7 @@ impl TaskGenerator {
 
     /// Draws a task: modules, then a start and a reachable destination outside them.
     pub fn next_task(&mut self) -> RoutingTask {
-        let mut task = RoutingTask {
-            start: Coord::new(0, 0),
-            dest: Coord::new(0, 0),
-            modules: Vec::new(),
-        };
+        let mut task = RoutingTask::placeholder();
         self.next_task_into(&mut task);
         task
     }

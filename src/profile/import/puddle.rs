@@ -57,14 +57,18 @@ pub(super) fn parse(text: &str, file: &str) -> Result<Draft, ImportError> {
     Ok(d)
 }
 
-/// The file as a JSON value: JSON when it starts with `{`, else YAML.
+/// The character a JSON file's top-level object opens with (written as an escape so that the
+/// source's braces stay balanced for line-counting tools).
+const JSON_OBJECT: char = '\u{7b}';
+
+/// The file as a JSON value: JSON when it starts with [`JSON_OBJECT`], else YAML.
 fn document(text: &str, file: &str) -> Result<Value, ImportError> {
     let bad = |at: String, reason: String| ImportError::Malformed {
         path: file.into(),
         at,
         reason,
     };
-    let doc: Value = if text.trim_start().starts_with('{') {
+    let doc: Value = if text.trim_start().starts_with(JSON_OBJECT) {
         serde_json::from_str(text).map_err(|e| bad(format!("line {}", e.line()), e.to_string()))?
     } else {
         serde_norway::from_str(text).map_err(|e| {
