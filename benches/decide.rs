@@ -1,11 +1,12 @@
 //! Policy decision latency per cycle through tract (batch 1, the Table 1 network) at 10×10,
-//! 20×20, 30×30 and 35×35. The models are written to target/bench-models/ so that
+//! 20×20, 30×30 and 35×35, and a team's for 3 droplets at 10×10 and 30×30 (three calls, or one
+//! batched call). The models are written to target/bench-models/ so that
 //! `python3 scripts/bench_ort.py target/bench-models/*.onnx` times onnxruntime on the same files
 //! in the same session.
 
 use burn::prelude::*;
 use criterion::{Criterion, criterion_group, criterion_main};
-use dmfb::rl::export::export_onnx;
+use dmfb::rl::export::{export_onnx, export_onnx_batch};
 use dmfb::rl::policy::PolicyNet;
 use dmfb::route::rl::Policy;
 use std::hint::black_box;
@@ -29,5 +30,40 @@ fn decide(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, decide);
+/// A team's decision for 3 droplets: one call of a shared policy exported for a batch of 3,
+/// against three calls of batch 1 (what the `marl` router makes: one per droplet).
+fn decide_team(c: &mut Criterion) {
+    use tract_onnx::prelude::*;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-models");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let mut group = c.benchmark_group("decide_team_tract");
+    for size in [10usize, 30] {
+        let net = PolicyNet::new(5, size, 1, &Device::flex());
+        let one = dir.join(format!("team-{size}x{size}-b1.onnx"));
+        let three = dir.join(format!("team-{size}x{size}-b3.onnx"));
+        export_onnx(&net, 5, size, &one).expect("export");
+        export_onnx_batch(&net, 3, 5, size, &three).expect("export");
+        let policy = Policy::load(&one).expect("load");
+        let batched = tract_onnx::onnx()
+            .model_for_path(&three)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .expect("batched model");
+        let obs = vec![0.0f32; policy.shape.len()];
+        group.bench_function(format!("{size}x{size}_3_calls"), |b| {
+            b.iter(|| {
+                for _ in 0..3 {
+                    black_box(policy.logits(&obs).expect("run"));
+                }
+            })
+        });
+        let input: Tensor = tract_ndarray::Array4::<f32>::zeros((3, 5, size, size)).into();
+        group.bench_function(format!("{size}x{size}_1_batched_call"), |b| {
+            b.iter(|| black_box(batched.run(tvec!(input.clone().into())).expect("run")))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, decide, decide_team);
 criterion_main!(benches);

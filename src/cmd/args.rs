@@ -33,6 +33,10 @@ pub struct ModelArgs {
     /// needs the checkpoint beside it).
     #[arg(long)]
     pub health_model: Option<PathBuf>,
+    /// Team manifest for marl (default: every models/marl-NxN-K.json of the smallest fitting
+    /// size; the team with room for the droplets routed at once acts).
+    #[arg(long)]
+    pub team_model: Option<PathBuf>,
 }
 
 impl ModelArgs {
@@ -41,6 +45,7 @@ impl ModelArgs {
         match family {
             ModelFamily::Rl => self.model.as_deref(),
             ModelFamily::RlHealth => self.health_model.as_deref(),
+            ModelFamily::Marl => self.team_model.as_deref(),
         }
     }
 
@@ -51,7 +56,7 @@ impl ModelArgs {
 
     /// An error when a model flag is given that none of `routers` uses (it would be ignored).
     pub fn check_used_by(&self, routers: &[RouterKind]) -> Result<(), CmdError> {
-        for family in [ModelFamily::Rl, ModelFamily::RlHealth] {
+        for family in [ModelFamily::Rl, ModelFamily::RlHealth, ModelFamily::Marl] {
             let used = routers.iter().any(|r| r.model_family() == Some(family));
             if self.for_family(family).is_some() && !used {
                 let names: Vec<&str> = routers.iter().map(|r| r.name()).collect();

@@ -4,6 +4,10 @@
 use super::CmdError;
 use crate::rl::env::WearMode;
 use crate::rl::ppo::{GradClip, PpoConfig, TrainSpec};
+use crate::rl::team::env::TeamTeacher;
+use crate::rl::team::run::{TeamRun, train_team};
+use crate::rl::team::train::Scheme;
+use crate::route::marl::PlannerTeacher;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -19,9 +23,11 @@ pub struct TrainArgs {
     /// Output model, e.g. models/rl-10x10.onnx (sidecar, curve and checkpoint beside it).
     #[arg(long)]
     out: PathBuf,
-    /// Observation channels: 3 (rl) or 4 with the health channel (rl-health).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 3)]
-    channels: usize,
+    /// Observation channels: 3 (rl) or 4 with the health channel (rl-health); with --agents, 5
+    /// (marl: droplet, destination, blocked, other droplets, their destinations) or 6 with wear.
+    /// Default 3, or 5 with --agents.
+    #[arg(long, allow_negative_numbers = true)]
+    channels: Option<usize>,
     /// Wear while training.
     #[arg(long, value_enum, default_value_t = WearMode::Healthy)]
     wear: WearMode,
@@ -38,7 +44,8 @@ pub struct TrainArgs {
     #[arg(long, allow_negative_numbers = true, default_value_t = 2.5e-4)]
     lr: f64,
     /// Imitate the expected-cost teacher (shortest paths; with 4 channels, around worn
-    /// electrodes) for the first this many steps, then PPO (0: PPO from the start).
+    /// electrodes; with --agents, the space-time planner) for the first this many steps, then
+    /// PPO (0: PPO from the start).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0)]
     imitate_steps: u64,
     /// Learning rate while imitating.
@@ -60,9 +67,65 @@ pub struct TrainArgs {
     /// (stable-baselines3's `max_grad_norm`).
     #[arg(long, value_enum, default_value_t = GradClip::PerTensor)]
     grad_clip: GradClip,
+    /// Train a team of this many droplets routed at once (multi-agent RL, 2 to 8); --out then
+    /// names the team's manifest, e.g. models/marl-10x10-2.json.
+    #[arg(long, allow_negative_numbers = true)]
+    agents: Option<usize>,
+    /// How a team's agents share policies: one each (concurrent, the paper's) or one for all.
+    #[arg(long, value_enum, default_value_t = Scheme::Concurrent)]
+    scheme: Scheme,
+    /// Start every policy of a team from this single-droplet checkpoint of the same size (3
+    /// channels for a 5-channel team, 4 for 6), e.g. models/rl-10x10.ckpt.safetensors.
+    #[arg(long)]
+    warm_start: Option<PathBuf>,
 }
 
 impl TrainArgs {
+    /// The observation channels asked for, or the default for a single policy or a team.
+    fn channels(&self) -> usize {
+        self.channels.unwrap_or(if self.agents.is_some() { 5 } else { 3 })
+    }
+
+    /// The team part of the run, checked, when --agents is given.
+    fn team(&self) -> Result<Option<(usize, Scheme)>, CmdError> {
+        let Some(agents) = self.agents else {
+            if self.warm_start.is_some() {
+                return Err(CmdError::BadArg {
+                    flag: "--warm-start",
+                    value: self
+                        .warm_start
+                        .as_ref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or_default(),
+                    reason: "starts a team's policies; give --agents too".into(),
+                });
+            }
+            return Ok(None);
+        };
+        if !(2..=crate::cmd::games::MAX_AGENTS).contains(&agents) {
+            return Err(CmdError::BadArg {
+                flag: "--agents",
+                value: agents.to_string(),
+                reason: format!("must be between 2 and {}", crate::cmd::games::MAX_AGENTS),
+            });
+        }
+        if self.out.extension().is_none_or(|e| e != "json") {
+            return Err(CmdError::BadArg {
+                flag: "--out",
+                value: self.out.display().to_string(),
+                reason: "with --agents, names the team's manifest, e.g. models/marl-10x10-2.json".into(),
+            });
+        }
+        if let Some(m) = self.min_chip {
+            return Err(CmdError::BadArg {
+                flag: "--min-chip",
+                value: m.to_string(),
+                reason: "is for single-droplet policies, not teams (--agents)".into(),
+            });
+        }
+        Ok(Some((agents, self.scheme)))
+    }
+
     /// The run's specification, after checking the sizes.
     fn spec(&self) -> Result<TrainSpec, CmdError> {
         let bad = |flag: &'static str, value: usize, reason: String| CmdError::BadArg {
@@ -73,8 +136,17 @@ impl TrainArgs {
         if !(5..=64).contains(&self.size) {
             return Err(bad("--size", self.size, "must be between 5 and 64".into()));
         }
-        if self.channels != 3 && self.channels != 4 {
-            return Err(bad("--channels", self.channels, "must be 3 or 4".into()));
+        let channels = self.channels();
+        if self.agents.is_some() {
+            if channels != 5 && channels != 6 {
+                return Err(bad("--channels", channels, "must be 5 or 6 with --agents".into()));
+            }
+        } else if channels != 3 && channels != 4 {
+            return Err(bad(
+                "--channels",
+                channels,
+                "must be 3 or 4 (5 or 6 with --agents)".into(),
+            ));
         }
         let min_chip = self.min_chip.unwrap_or(self.size);
         if !(3..=self.size).contains(&min_chip) {
@@ -86,7 +158,7 @@ impl TrainArgs {
         }
         Ok(TrainSpec {
             size: self.size,
-            channels: self.channels,
+            channels,
             wear: self.wear,
             steps: self.steps,
             seed: self.seed,
@@ -111,7 +183,30 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         grad_clip: args.grad_clip,
         ..Default::default()
     };
-    let last = crate::rl::train::train(spec, cfg, &args.out, args.resume, &command.join(" "))?;
+    let command = command.join(" ");
+    if let Some((agents, scheme)) = args.team()? {
+        let cells = spec.size * spec.size;
+        let make = move || -> Box<dyn TeamTeacher> { Box::new(PlannerTeacher::new(cells)) };
+        let run = TeamRun {
+            teacher: (spec.imitate_steps > 0).then_some(&make as &dyn Fn() -> Box<dyn TeamTeacher>),
+            agents,
+            scheme,
+            out: &args.out,
+            warm_start: args.warm_start.as_deref(),
+            resume: args.resume,
+            command: &command,
+        };
+        let last = train_team(spec, cfg, &run)?;
+        println!(
+            "{}: {} joint steps, every droplet arrived in {:.1}% of held-out games, makespan x{:.3} of the lower bound",
+            args.out.display(),
+            last.steps,
+            last.success * 100.0,
+            last.path_ratio
+        );
+        return Ok(());
+    }
+    let last = crate::rl::train::train(spec, cfg, &args.out, args.resume, &command)?;
     println!(
         "{}: {} steps, greedy success {:.1}%, path length x{:.3} of shortest",
         args.out.display(),

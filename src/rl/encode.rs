@@ -105,6 +105,70 @@ pub fn encode_blocked(g: &Grid, blocked: &[bool], shape: ObsShape, out: &mut [f3
     }
 }
 
+/// Channel of the other droplets' cells in a team observation.
+pub const CH_OTHERS: usize = 3;
+/// Channel of the other routed droplets' destinations in a team observation.
+pub const CH_OTHER_DESTS: usize = 4;
+/// Channel of wear in a 6-channel team observation.
+pub const CH_TEAM_WEAR: usize = 5;
+/// Channels of a team observation without wear (droplet, destination, blocked, others,
+/// others' destinations).
+pub const TEAM_CHANNELS: usize = 5;
+
+/// What one droplet of a team sees: every droplet's cell and destination (`None` for an idle or
+/// arrived droplet) and which of them it is.
+#[derive(Debug, Clone, Copy)]
+pub struct TeamInput<'a> {
+    /// The chip.
+    pub grid: &'a Grid,
+    /// Electrodes off limits (modules, missing), row-major over the chip.
+    pub blocked: &'a [bool],
+    /// Every droplet on the chip.
+    pub droplets: &'a [Coord],
+    /// Each droplet's destination while it is routed.
+    pub dests: &'a [Option<Coord>],
+    /// Index of the observing droplet in `droplets`.
+    pub me: usize,
+    /// Estimated health per electrode (used when the shape has 6 channels).
+    pub health: Option<&'a [f64]>,
+}
+
+/// Writes droplet `input.me`'s team observation into `out`: the first three channels exactly as
+/// [`encode`] writes them for a droplet with the others' keep-out blocked (so a single-droplet
+/// policy's weights carry over), then the other droplets' cells, their destinations and, with 6
+/// channels, the wear.
+pub fn encode_team(input: &TeamInput, shape: ObsShape, out: &mut [f32]) {
+    let me = input.me;
+    let others: Vec<Coord> = (0..input.droplets.len())
+        .filter(|&j| j != me)
+        .map(|j| input.droplets[j])
+        .collect();
+    let single = ObsInput {
+        grid: input.grid,
+        blocked: input.blocked,
+        droplet: input.droplets[me],
+        dest: input.dests[me].unwrap_or(input.droplets[me]),
+        others: &others,
+        health: None,
+    };
+    let three = ObsShape { channels: 3, ..shape };
+    encode(&single, three, &mut out[..three.len()]);
+    out[three.len()..].fill(0.0);
+    for j in (0..input.droplets.len()).filter(|&j| j != me) {
+        out[shape.at(CH_OTHERS, input.droplets[j])] = 1.0;
+        if let Some(d) = input.dests[j] {
+            out[shape.at(CH_OTHER_DESTS, d)] = 1.0;
+        }
+    }
+    if shape.channels > CH_TEAM_WEAR {
+        let g = input.grid;
+        for cell in g.coords() {
+            let h = input.health.map_or(1.0, |h| h[g.index(cell)]);
+            out[shape.at(CH_TEAM_WEAR, cell)] = (1.0 - h).clamp(0.0, 1.0) as f32;
+        }
+    }
+}
+
 /// Moves the droplet's mark from `from` to `to` in an encoded observation.
 pub fn move_droplet(shape: ObsShape, out: &mut [f32], from: Coord, to: Coord) {
     out[shape.at(CH_DROPLET, from)] = 0.0;
@@ -140,5 +204,50 @@ mod tests {
         assert_eq!(out[shape.at(CH_BLOCKED, Coord::new(3, 0))], 1.0);
         assert_eq!(out[shape.at(CH_BLOCKED, Coord::new(0, 4))], 1.0);
         assert_eq!(out.iter().filter(|v| **v == 1.0).count(), 2 + 16);
+    }
+
+    #[test]
+    fn a_team_observation_starts_with_the_single_droplet_one_and_marks_the_others() {
+        let grid = Grid::new(6, 6);
+        let blocked = vec![false; 36];
+        let droplets = [Coord::new(0, 0), Coord::new(3, 3), Coord::new(5, 0)];
+        let dests = [Some(Coord::new(5, 5)), Some(Coord::new(0, 5)), None];
+        let shape = ObsShape {
+            channels: TEAM_CHANNELS,
+            height: 8,
+            width: 8,
+        };
+        let mut team = vec![0.0; shape.len()];
+        let input = TeamInput {
+            grid: &grid,
+            blocked: &blocked,
+            droplets: &droplets,
+            dests: &dests,
+            me: 0,
+            health: None,
+        };
+        encode_team(&input, shape, &mut team);
+        let three = ObsShape { channels: 3, ..shape };
+        let mut single = vec![0.0; three.len()];
+        let others = [droplets[1], droplets[2]];
+        let one = ObsInput {
+            grid: &grid,
+            blocked: &blocked,
+            droplet: droplets[0],
+            dest: Coord::new(5, 5),
+            others: &others,
+            health: None,
+        };
+        encode(&one, three, &mut single);
+        assert_eq!(&team[..three.len()], single.as_slice());
+        let marked = |ch: usize| -> Vec<Coord> {
+            (0..8)
+                .flat_map(|r| (0..8).map(move |c| Coord::new(r, c)))
+                .filter(|c| team[shape.at(ch, *c)] == 1.0)
+                .collect()
+        };
+        assert_eq!(marked(CH_OTHERS), vec![Coord::new(3, 3), Coord::new(5, 0)]);
+        // The idle droplet has no destination to show.
+        assert_eq!(marked(CH_OTHER_DESTS), vec![Coord::new(0, 5)]);
     }
 }

@@ -40,6 +40,14 @@ pub enum TrainError {
         /// burn-onnx's reason.
         reason: String,
     },
+    /// A team manifest could not be read or is not one.
+    #[error("{}: {reason}", path.display())]
+    Manifest {
+        /// The manifest.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// The sidecar could not be encoded.
     #[error("cannot encode the sidecar: {0}")]
     Encode(#[from] serde_json::Error),

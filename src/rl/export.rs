@@ -41,9 +41,20 @@ pub fn channel_names(channels: usize) -> Vec<String> {
 
 /// Exports `model` (validation copy) for a `[1, channels, size, size]` input.
 pub fn export_onnx(model: &PolicyNet, channels: usize, size: usize, path: &Path) -> Result<(), TrainError> {
+    export_onnx_batch(model, 1, channels, size, path)
+}
+
+/// Exports `model` for a `[batch, channels, size, size]` input (several droplets in one call).
+pub fn export_onnx_batch(
+    model: &PolicyNet,
+    batch: usize,
+    channels: usize,
+    size: usize,
+    path: &Path,
+) -> Result<(), TrainError> {
     let device = Device::flex();
     let model = model.valid();
-    let sample = Tensor::<4>::zeros([1, channels, size, size], &device);
+    let sample = Tensor::<4>::zeros([batch, channels, size, size], &device);
     let onnx = OnnxExporter::new()
         .export(&model, sample, |m: &PolicyNet, x: Tensor<4>| m.forward(x))
         .map_err(|e| TrainError::Export(e.to_string()))?;

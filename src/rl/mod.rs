@@ -9,6 +9,7 @@ pub mod export;
 pub mod policy;
 pub mod ppo;
 pub mod run_files;
+pub mod team;
 pub mod train;
 
 pub use error::TrainError;

@@ -94,6 +94,12 @@ impl PolicyNet {
     /// A freshly initialised network for `channels`×`size`×`size` observations, its weights drawn
     /// from `seed`.
     pub fn new(channels: usize, size: usize, seed: u64, device: &Device) -> Self {
+        Self::with_action_count(channels, size, ACTIONS, seed, device)
+    }
+
+    /// A freshly initialised network with `actions` action logits (a team's policies have a
+    /// fifth, stay).
+    pub fn with_action_count(channels: usize, size: usize, actions: usize, seed: u64, device: &Device) -> Self {
         let flat = 128 * pooled_side(size) * pooled_side(size);
         let mut draws = Draws(Pcg64Mcg::seed_from_u64(seed));
         let c1 = conv(channels, 32, &mut draws, device);
@@ -104,7 +110,7 @@ impl PolicyNet {
         let c6 = conv(128, 128, &mut draws, device);
         // As stable-baselines: a policy head with tiny weights, so the first policy is near
         // uniform and explores (normal weights and bias rather than SB3's orthogonal ones).
-        let logits = linear(flat, ACTIONS, |n| draws.normal(n, 0.01), device);
+        let logits = linear(flat, actions, |n| draws.normal(n, 0.01), device);
         // The value head as PyTorch's default: uniform on ±1/√fan-in.
         let bound = 1.0 / (flat as f64).sqrt();
         let value = linear(flat, 1, |n| draws.uniform(n, bound), device);
@@ -132,5 +138,94 @@ impl PolicyNet {
         let [b, c, h, w] = x.dims();
         let x = x.reshape([b, c * h * w]);
         (self.logits.forward(x.clone()), self.value.forward(x))
+    }
+
+    /// Action logits the network gives.
+    pub fn actions(&self) -> usize {
+        self.logits.weight.val().dims()[1]
+    }
+
+    /// The same network with `actions` action logits: the logits it had, and new ones with zero
+    /// weights and bias (how a team's policies gain the stay action on a warm start).
+    pub fn with_more_actions(mut self, actions: usize) -> Self {
+        let [d_in, old] = self.logits.weight.val().dims();
+        let device = self.logits.weight.val().device();
+        let w: Vec<f32> = self
+            .logits
+            .weight
+            .val()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        let mut new = vec![0f32; d_in * actions];
+        for r in 0..d_in {
+            for c in 0..old.min(actions) {
+                new[r * actions + c] = w[r * old + c];
+            }
+        }
+        self.logits.weight = param(new, [d_in, actions], &device);
+        if let Some(b) = self.logits.bias.take() {
+            let mut bias: Vec<f32> = b.val().into_data().try_into_vec::<f32>().unwrap_or_default();
+            bias.resize(actions, 0.0);
+            self.logits.bias = Some(param(bias, [actions], &device));
+        }
+        self
+    }
+
+    /// The same network taking `channels` input channels: input channel `k` of this network
+    /// becomes channel `map[k]`, the new channels start with zero weights, so the widened network
+    /// computes exactly what this one did until training moves those weights (how a team's
+    /// policies start from a single-droplet policy).
+    pub fn widened(mut self, channels: usize, map: &[usize]) -> Self {
+        let [cout, cin, kh, kw] = self.c1.weight.val().dims();
+        let device = self.c1.weight.val().device();
+        let old: Vec<f32> = self
+            .c1
+            .weight
+            .val()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        let taps = kh * kw;
+        let mut new = vec![0f32; cout * channels * taps];
+        for o in 0..cout {
+            for (k, &to) in map.iter().enumerate().take(cin) {
+                if to < channels {
+                    let src = (o * cin + k) * taps;
+                    let dst = (o * channels + to) * taps;
+                    new[dst..dst + taps].copy_from_slice(&old[src..src + taps]);
+                }
+            }
+        }
+        self.c1.weight = param(new, [cout, channels, kh, kw], &device);
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_widened_network_computes_what_the_original_did() {
+        let device = Device::flex();
+        let net = PolicyNet::new(3, 6, 4, &device);
+        let obs: Vec<f32> = (0..3 * 36).map(|i| ((i * 7) % 5) as f32 / 4.0).collect();
+        let x = Tensor::<4>::from_data(TensorData::new(obs.clone(), [1, 3, 6, 6]), &device);
+        let (want, _) = net.forward(x);
+        let wide = net.widened(5, &[0, 1, 2]);
+        // The new channels hold anything: their weights start at zero.
+        let mut obs5 = obs;
+        obs5.extend((0..2 * 36).map(|i| (i % 3) as f32));
+        let x = Tensor::<4>::from_data(TensorData::new(obs5, [1, 5, 6, 6]), &device);
+        let (got, _) = wide.forward(x);
+        let (want, got): (Vec<f32>, Vec<f32>) = (
+            want.into_data().try_into_vec().unwrap_or_default(),
+            got.into_data().try_into_vec().unwrap_or_default(),
+        );
+        assert_eq!(want.len(), 4);
+        for (a, b) in want.iter().zip(&got) {
+            assert!((a - b).abs() < 1e-5, "{want:?} vs {got:?}");
+        }
     }
 }

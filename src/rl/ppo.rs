@@ -199,7 +199,7 @@ pub struct Trainer {
     running: Vec<f64>,
 }
 
-fn tensor4(data: Vec<f32>, shape: [usize; 4], device: &Device) -> Tensor<4> {
+pub(crate) fn tensor4(data: Vec<f32>, shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
@@ -207,7 +207,7 @@ fn tensor2(data: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().unwrap_or_default()
 }
 
@@ -269,6 +269,33 @@ impl Trainer {
         t
     }
 
+    /// A learner without environments of its own: it updates its network on rollouts gathered
+    /// elsewhere ([`Trainer::learn`]), as each policy of a team does.
+    pub fn learner(spec: TrainSpec, cfg: PpoConfig) -> Self {
+        Self::with_envs(spec, cfg, Vec::new())
+    }
+
+    /// Replaces the network (a warm start); the optimiser's moments start afresh.
+    pub fn set_model(&mut self, model: PolicyNet) {
+        self.model = model;
+        self.optim = AdamWConfig::new()
+            .with_weight_decay(0.0)
+            .with_grad_clipping(
+                (self.cfg.grad_clip == GradClip::PerTensor)
+                    .then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM)),
+            )
+            .init();
+    }
+
+    /// The observation shape the network takes.
+    pub fn obs_shape(&self) -> super::encode::ObsShape {
+        super::encode::ObsShape {
+            channels: self.spec.channels,
+            height: self.spec.size,
+            width: self.spec.size,
+        }
+    }
+
     /// Sets every environment's health map (digital twins: see [`RoutingEnv::set_health`]).
     pub fn set_health(&mut self, health: &[f64]) {
         for e in &mut self.envs {
@@ -320,12 +347,12 @@ impl Trainer {
     }
 
     /// Samples an action from logits; returns (action, log-probability).
-    fn sample(rng: &mut Pcg64Mcg, logits: &[f32]) -> (usize, f32) {
+    pub(crate) fn sample(rng: &mut Pcg64Mcg, logits: &[f32]) -> (usize, f32) {
         let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let exps: Vec<f32> = logits.iter().map(|l| (l - max).exp()).collect();
         let total: f32 = exps.iter().sum();
         let mut u = rng.random::<f32>() * total;
-        let mut a = ACTIONS - 1;
+        let mut a = logits.len().saturating_sub(1);
         for (k, e) in exps.iter().enumerate() {
             if u < *e {
                 a = k;
@@ -378,7 +405,7 @@ impl Trainer {
                     if self.rng.random_bool(self.cfg.teacher_share) {
                         a = Self::sample(&mut self.rng, &teacher.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
                     }
-                    c.targets.push(teacher);
+                    c.targets.extend_from_slice(&teacher);
                 }
                 let s = self.envs[k].step(a);
                 self.record_reward(k, s.reward, s.done);
@@ -466,12 +493,13 @@ impl Trainer {
     ) {
         let b = idx.len();
         let d = &self.device;
+        let na = self.model.actions();
         let mut o = Vec::with_capacity(b * obs_len);
-        let mut onehot = vec![0f32; b * ACTIONS];
+        let mut onehot = vec![0f32; b * na];
         let (mut old, mut a, mut r) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
         for (k, &i) in idx.iter().enumerate() {
             o.extend_from_slice(&obs[i * obs_len..(i + 1) * obs_len]);
-            onehot[k * ACTIONS + actions[i]] = 1.0;
+            onehot[k * na + actions[i]] = 1.0;
             old.push(logps[i]);
             a.push(adv[i]);
             r.push(ret[i]);
@@ -482,7 +510,7 @@ impl Trainer {
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
         let (logits, value) = self.model.forward(x);
         let logp_all = log_softmax(logits.clone(), 1);
-        let logp = (logp_all.clone() * tensor2(onehot, [b, ACTIONS], d)).sum_dim(1);
+        let logp = (logp_all.clone() * tensor2(onehot, [b, na], d)).sum_dim(1);
         let ratio = (logp - tensor2(old, [b, 1], d)).exp();
         let adv = tensor2(a, [b, 1], d);
         let s1 = ratio.clone() * adv.clone();
@@ -516,7 +544,7 @@ impl Trainer {
     /// `epochs` passes of PPO updates over transitions gathered outside the trainer's own
     /// environments (their observations must have the trainer's shape).
     pub fn learn(&mut self, r: &Rollout) {
-        let shape = self.envs[0].shape();
+        let shape = self.obs_shape();
         let n = r.len();
         if n == 0 || r.obs.len() != n * shape.len() {
             return;
@@ -538,6 +566,25 @@ impl Trainer {
         self.steps_done += n as u64;
     }
 
+    /// `epochs` passes of imitation over transitions gathered elsewhere: cross-entropy to
+    /// `targets` (one teacher distribution over the network's actions per transition, flat) and
+    /// the value loss on `r.ret`.
+    pub fn learn_imitation(&mut self, r: &Rollout, targets: &[f32]) {
+        let shape = self.obs_shape();
+        let n = r.len();
+        if n == 0 || r.obs.len() != n * shape.len() || targets.len() != n * self.model.actions() {
+            return;
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        for _ in 0..self.cfg.epochs {
+            self.shuffle(&mut order);
+            for chunk in order.chunks(self.cfg.batch) {
+                self.imitate(chunk, &r.obs, shape.len(), shape, targets, &r.ret);
+            }
+        }
+        self.steps_done += n as u64;
+    }
+
     /// Mean of (old − new) log-probability of the taken actions (approximate KL from the
     /// policy that acted), evaluated in chunks of 256.
     pub fn approx_kl(&self, obs: &[f32], actions: &[usize], logps: &[f32], shape: super::encode::ObsShape) -> f32 {
@@ -554,7 +601,8 @@ impl Trainer {
             ));
             let l = to_vec(logits);
             for (k, i) in (start..end).enumerate() {
-                let row = &l[k * ACTIONS..(k + 1) * ACTIONS];
+                let na = l.len() / (end - start);
+                let row = &l[k * na..(k + 1) * na];
                 let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 let z: f32 = row.iter().map(|x| (x - max).exp()).sum();
                 total += logps[i] - (row[actions[i]] - max - z.ln());
@@ -571,21 +619,22 @@ impl Trainer {
         obs: &[f32],
         obs_len: usize,
         shape: super::encode::ObsShape,
-        targets: &[[f32; ACTIONS]],
+        targets: &[f32],
         ret: &[f32],
     ) {
         let b = idx.len();
         let d = &self.device;
         let mut o = Vec::with_capacity(b * obs_len);
-        let (mut t, mut r) = (Vec::with_capacity(b * ACTIONS), Vec::with_capacity(b));
+        let na = self.model.actions();
+        let (mut t, mut r) = (Vec::with_capacity(b * na), Vec::with_capacity(b));
         for &i in idx {
             o.extend_from_slice(&obs[i * obs_len..(i + 1) * obs_len]);
-            t.extend_from_slice(&targets[i]);
+            t.extend_from_slice(&targets[i * na..(i + 1) * na]);
             r.push(ret[i]);
         }
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
         let (logits, value) = self.model.forward(x);
-        let ce = (log_softmax(logits, 1) * tensor2(t, [b, ACTIONS], d))
+        let ce = (log_softmax(logits, 1) * tensor2(t, [b, na], d))
             .sum_dim(1)
             .mean()
             .neg();
@@ -688,7 +737,7 @@ pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -
 /// reward and whether the episode ended; and each environment's value after the last step.
 struct Collected {
     obs: Vec<f32>,
-    targets: Vec<[f32; ACTIONS]>,
+    targets: Vec<f32>,
     actions: Vec<usize>,
     logps: Vec<f32>,
     values: Vec<f32>,
@@ -701,7 +750,7 @@ impl Collected {
     fn with_capacity(n: usize, obs_len: usize, imitate: bool) -> Self {
         Self {
             obs: Vec::with_capacity(n * obs_len),
-            targets: Vec::with_capacity(if imitate { n } else { 0 }),
+            targets: Vec::with_capacity(if imitate { n * ACTIONS } else { 0 }),
             actions: Vec::with_capacity(n),
             logps: Vec::with_capacity(n),
             values: Vec::with_capacity(n),

@@ -29,6 +29,8 @@ pub enum RouterKind {
     /// Prioritized space-time planning of all routed droplets at once (the multi-droplet
     /// baseline) on the health estimate's expected cycles.
     SpaceTime,
+    /// Multi-agent policies trained on games of several droplets (`dmfb train --agents`).
+    Marl,
 }
 
 /// The two families of shipped policies (`models/FAMILY-NxN.onnx`).
@@ -38,6 +40,8 @@ pub enum ModelFamily {
     Rl,
     /// 4-channel policies that see the health estimate (`--health-model`).
     RlHealth,
+    /// Multi-agent teams: a manifest naming 5- or 6-channel policies (`--team-model`).
+    Marl,
 }
 
 impl ModelFamily {
@@ -46,6 +50,7 @@ impl ModelFamily {
         match self {
             ModelFamily::Rl => "rl",
             ModelFamily::RlHealth => "rl-health",
+            ModelFamily::Marl => "marl",
         }
     }
 
@@ -54,13 +59,14 @@ impl ModelFamily {
         match self {
             ModelFamily::Rl => "--model",
             ModelFamily::RlHealth => "--health-model",
+            ModelFamily::Marl => "--team-model",
         }
     }
 }
 
 impl RouterKind {
     /// Every kind, in the order the console cycles through them.
-    pub const ALL: [RouterKind; 9] = [
+    pub const ALL: [RouterKind; 10] = [
         RouterKind::Static,
         RouterKind::Adaptive,
         RouterKind::Oracle,
@@ -70,6 +76,7 @@ impl RouterKind {
         RouterKind::RlHealth,
         RouterKind::RlTwin,
         RouterKind::SpaceTime,
+        RouterKind::Marl,
     ];
 
     /// The name on the command line and in reports.
@@ -84,6 +91,7 @@ impl RouterKind {
             RouterKind::RlHealth => "rl-health",
             RouterKind::RlTwin => "rl-twin",
             RouterKind::SpaceTime => "space-time",
+            RouterKind::Marl => "marl",
         }
     }
 
@@ -98,6 +106,7 @@ impl RouterKind {
             RouterKind::Static | RouterKind::Adaptive | RouterKind::Oracle | RouterKind::SpaceTime => None,
             RouterKind::Rl | RouterKind::RlRaw | RouterKind::RlOnline => Some(ModelFamily::Rl),
             RouterKind::RlHealth | RouterKind::RlTwin => Some(ModelFamily::RlHealth),
+            RouterKind::Marl => Some(ModelFamily::Marl),
         }
     }
 
@@ -130,6 +139,9 @@ impl RouterKind {
                 _ => Box::new(CostRouter::new(HealthSource::Estimate)),
             });
         };
+        if family == ModelFamily::Marl {
+            return Ok(Box::new(super::marl::build(model, rows, cols)?));
+        }
         let path = match model {
             Some(p) => p.to_path_buf(),
             None => default_model(family, rows, cols)?,
@@ -153,6 +165,15 @@ impl fmt::Display for RouterKind {
 /// Loads the policy at `path` and checks that it serves a `rows`×`cols` chip.
 fn load_fitting(path: &Path, rows: usize, cols: usize) -> Result<rl::Policy, RouteError> {
     let policy = rl::Policy::load(path)?;
+    if policy.shape.channels > 4 {
+        return Err(RouteError::Model {
+            path: path.display().to_string(),
+            reason: format!(
+                "has {} input channels, a team policy (run it with --router marl --team-model MANIFEST); rl takes 3, rl-health 4",
+                policy.shape.channels
+            ),
+        });
+    }
     if policy.shape.height < rows || policy.shape.width < cols {
         return Err(RouteError::Model {
             path: path.display().to_string(),

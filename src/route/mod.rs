@@ -3,6 +3,7 @@
 
 mod kind;
 mod learner;
+pub mod marl;
 pub mod online;
 mod planners;
 pub mod rl;

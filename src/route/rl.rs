@@ -8,7 +8,7 @@
 //! destination is reached); `rl-health` and `rl-twin` also take an equally short route that
 //! keeps off electrodes that failed more often than chance explains (`suspect`, the suspect
 //! guard); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
-//! `[1, C, H, W]` (C = 3, or 4 with the wear channel), first output `[1, 4]` logits N, S, E, W.
+//! `[1, C, H, W]` (C = 3, or 4 with the wear channel; 5 or 6 for the `marl` router's team policies), first output `[1, 4]` logits N, S, E, W (`[1, 5]` with stay for a team's policy).
 
 use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::{Coord, Dir, DropletId};
@@ -77,10 +77,12 @@ impl Policy {
         let (Some(c), Some(h), Some(w)) = (c, h, w) else {
             return Err(bad(path, "input channels, height and width must be fixed"));
         };
-        if c != 3 && c != 4 {
+        if !(3..=6).contains(&c) {
             return Err(bad(
                 path,
-                format!("input has {c} channels; the contract is 3 (droplet, destination, blocked) or 4 (+ wear)"),
+                format!(
+                    "input has {c} channels; the contract is 3 (droplet, destination, blocked) or 4 (+ wear), 5 or 6 for a team's policy"
+                ),
             ));
         }
         let plan = model
@@ -98,12 +100,14 @@ impl Policy {
             path: path.to_path_buf(),
         };
         let logits = policy.logits(&vec![0.0; policy.shape.len()])?;
-        if logits.len() != 4 {
+        let want = if c > 4 { 5 } else { 4 };
+        if logits.len() != want {
             return Err(bad(
                 path,
                 format!(
-                    "first output has {} values; the contract is 4 action logits",
-                    logits.len()
+                    "first output has {} values; the contract is {want} action logits (N, S, E, W{})",
+                    logits.len(),
+                    if want == 5 { ", stay" } else { "" }
                 ),
             ));
         }

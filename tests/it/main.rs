@@ -12,6 +12,7 @@ mod hostile;
 mod import;
 mod interlock;
 mod interop;
+mod marl;
 mod models;
 mod online;
 mod profiles;

@@ -412,3 +412,24 @@ fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
     assert_eq!(s.wait_file("rc").trim(), "0");
     restored(&s);
 }
+
+#[test]
+fn three_droplets_routed_at_once_with_the_marl_team_all_arrive() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("marl");
+    s.run_console_with("--router marl --period-ms 30");
+    s.wait_for("console ready");
+    for (n, r) in ["1", "2", "3"].iter().enumerate() {
+        s.keys(&["d", r]);
+        s.wait_for(&format!("droplet #{} appeared", n + 1));
+    }
+    s.keys(&["t", "t", "t"]);
+    let screen = s.wait_for("tasks 3 ");
+    assert!(screen.contains("marl"), "{screen}");
+    assert!(!screen.contains("given up 1"), "{screen}");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}
