@@ -1,11 +1,15 @@
 //! The shipped models keep the promises of their sidecars: the input shape and channels match,
 //! and the greedy score on the same 200 held-out tasks, re-measured through tract, matches the
 //! score the trainer measured through burn; the shipped `rl` router routes healthy 10×10 tasks
-//! (≥ 99% completed, ≤ 1.05× the shortest paths of `static`).
+//! (≥ 99% completed, ≤ 1.05× the shortest paths of `static`). Every shipped team's greedy score on
+//! its 100 held-out games, re-measured through tract, matches its manifest.
 
 use dmfb::profile::Profile;
 use dmfb::rl::env::{RoutingEnv, WearMode};
 use dmfb::rl::export::Sidecar;
+use dmfb::rl::team::env::TeamEnv;
+use dmfb::rl::team::manifest::TeamManifest;
+use dmfb::route::marl::Team;
 use dmfb::route::rl::Policy;
 use dmfb::sim::stream_seed;
 use std::path::Path;
@@ -20,6 +24,70 @@ fn seed_of(command: &str) -> u64 {
         .unwrap_or(1)
 }
 
+/// The greedy share of `games` held-out healthy games in which every droplet of `team` arrived,
+/// through tract (the trainer's evaluation: the bare policies, the same seeded games).
+fn team_success(team: &Team, size: usize, seed: u64, games: usize) -> f64 {
+    let profile = Profile::minimal(size, size);
+    let channels = team.policies[0].shape.channels;
+    let mut env = TeamEnv::new(
+        &profile,
+        size,
+        team.agents,
+        WearMode::Healthy,
+        channels,
+        stream_seed(seed, 99),
+    )
+    .expect("room for the team");
+    let mut obs = vec![0.0; env.shape().len()];
+    let (mut out, mut ok) = (Vec::new(), 0);
+    for _ in 0..games {
+        env.reset();
+        loop {
+            let mut actions = vec![0; team.agents];
+            for (a, act) in actions.iter_mut().enumerate().filter(|(a, _)| env.live(*a)) {
+                env.observe(a, &mut obs);
+                let policy = &team.policies[team.scheme.policy_of(a)];
+                let l = policy.logits(&obs).expect("run");
+                *act = (0..l.len()).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
+            }
+            if env.step(&actions, &mut out) {
+                ok += usize::from((0..team.agents).all(|a| !env.live(a)));
+                break;
+            }
+        }
+    }
+    ok as f64 / games as f64
+}
+
+#[test]
+fn every_shipped_team_matches_its_manifest() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let Ok(entries) = std::fs::read_dir(&dir) else { return };
+    let manifests: Vec<_> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            name.starts_with("marl-") && name.ends_with(".json") && name.matches('.').count() == 1
+        })
+        .collect();
+    for path in &manifests {
+        let m = TeamManifest::load(path).expect("manifest");
+        assert!(m.command.starts_with("dmfb train "), "{}", path.display());
+        let team = Team::load(path, m.board_size, m.board_size).expect("team loads");
+        assert_eq!(team.agents, m.agents);
+        let got = team_success(&team, m.board_size, seed_of(&m.command), 100);
+        assert!(
+            (got - m.success).abs() <= 0.011,
+            "{}: {got} through tract, {} in the manifest",
+            path.display(),
+            m.success
+        );
+    }
+}
+
 #[test]
 fn every_shipped_model_matches_its_sidecar() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
@@ -28,6 +96,7 @@ fn every_shipped_model_matches_its_sidecar() {
     for model in entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
+        .filter(|p| !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("marl-")))
     {
         let sidecar: Sidecar =
             serde_json::from_str(&std::fs::read_to_string(model.with_extension("json")).expect("sidecar"))
