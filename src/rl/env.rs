@@ -217,16 +217,7 @@ impl RoutingEnv {
     /// Half the episodes stay healthy; the others get a random share (up to 40%) of worn
     /// electrodes with success rates between 0.05 and 0.9.
     fn randomise_health(&mut self) {
-        self.health.fill(1.0);
-        if self.rng.random_bool(0.5) {
-            return;
-        }
-        let share = self.rng.random_range(0.05..0.4);
-        for h in self.health.iter_mut() {
-            if self.rng.random_bool(share) {
-                *h = self.rng.random_range(0.05..0.9);
-            }
-        }
+        randomise_health(&mut self.rng, &mut self.health);
     }
 
     /// Current droplet position and destination.
@@ -330,6 +321,21 @@ impl RoutingEnv {
             reward,
             arrived: false,
             done: self.steps >= self.cap,
+        }
+    }
+}
+
+/// A randomised-mode episode's health map: half the episodes healthy, the others with a random
+/// share (up to 40 %) of electrodes whose moves succeed with 0.05 to 0.9.
+pub(crate) fn randomise_health(rng: &mut Pcg64Mcg, health: &mut [f64]) {
+    health.fill(1.0);
+    if rng.random_bool(0.5) {
+        return;
+    }
+    let share = rng.random_range(0.05..0.4);
+    for h in health.iter_mut() {
+        if rng.random_bool(share) {
+            *h = rng.random_range(0.05..0.9);
         }
     }
 }

@@ -392,13 +392,14 @@ fn aborting_an_assay_leaves_the_board_all_off() {
     assert!(stderr.contains("board all-off"), "stderr: {stderr}");
 }
 
-#[test]
-fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
+/// Three droplets dispensed and given tasks at once in the console with `router`: all arrive and
+/// none is given up.
+fn three_droplets_routed_at_once_all_arrive(router: &str) {
     if !have_tmux() {
         return;
     }
-    let s = Session::start("spacetime");
-    s.run_console_with("--router space-time --period-ms 30");
+    let s = Session::start(router);
+    s.run_console_with(&format!("--router {router} --period-ms 30"));
     s.wait_for("console ready");
     for (n, r) in ["1", "2", "3"].iter().enumerate() {
         s.keys(&["d", r]);
@@ -406,7 +407,7 @@ fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
     }
     s.keys(&["t", "t", "t"]);
     let screen = s.wait_for("tasks 3 ");
-    assert!(screen.contains("space-time"), "{screen}");
+    assert!(screen.contains(router), "{screen}");
     assert!(!screen.contains("given up 1"), "{screen}");
     s.keys(&["q"]);
     assert_eq!(s.wait_file("rc").trim(), "0");
@@ -414,22 +415,11 @@ fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
 }
 
 #[test]
+fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
+    three_droplets_routed_at_once_all_arrive("space-time");
+}
+
+#[test]
 fn three_droplets_routed_at_once_with_the_marl_team_all_arrive() {
-    if !have_tmux() {
-        return;
-    }
-    let s = Session::start("marl");
-    s.run_console_with("--router marl --period-ms 30");
-    s.wait_for("console ready");
-    for (n, r) in ["1", "2", "3"].iter().enumerate() {
-        s.keys(&["d", r]);
-        s.wait_for(&format!("droplet #{} appeared", n + 1));
-    }
-    s.keys(&["t", "t", "t"]);
-    let screen = s.wait_for("tasks 3 ");
-    assert!(screen.contains("marl"), "{screen}");
-    assert!(!screen.contains("given up 1"), "{screen}");
-    s.keys(&["q"]);
-    assert_eq!(s.wait_file("rc").trim(), "0");
-    restored(&s);
+    three_droplets_routed_at_once_all_arrive("marl");
 }

@@ -170,21 +170,7 @@ impl TeamEnv {
         }
         self.steps = 0;
         if self.mode == WearMode::Randomised {
-            self.randomise_health();
-        }
-    }
-
-    /// Half the episodes healthy, the others with a random share (up to 40 %) of weak electrodes.
-    fn randomise_health(&mut self) {
-        self.health.fill(1.0);
-        if self.rng.random_bool(0.5) {
-            return;
-        }
-        let share = self.rng.random_range(0.05..0.4);
-        for h in self.health.iter_mut() {
-            if self.rng.random_bool(share) {
-                *h = self.rng.random_range(0.05..0.9);
-            }
+            crate::rl::env::randomise_health(&mut self.rng, &mut self.health);
         }
     }
 

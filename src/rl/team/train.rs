@@ -172,7 +172,6 @@ impl TeamTrainer {
         let nets: Vec<PolicyNet> = self.learners.iter().map(|l| l.model().valid()).collect();
         let mut columns: Vec<Column> = (0..self.envs.len() * n).map(|_| Column::default()).collect();
         let mut outcome: Vec<AgentStep> = Vec::with_capacity(n);
-        let mut obs = vec![0f32; shape.len()];
         for _ in 0..self.cfg.n_steps {
             let labels: Vec<Vec<[f32; TEAM_ACTIONS]>> = if imitate {
                 let (envs, teachers) = (&self.envs, &mut self.teachers);
@@ -189,11 +188,7 @@ impl TeamTrainer {
                 if members.is_empty() {
                     continue;
                 }
-                let mut batch = Vec::with_capacity(members.len() * shape.len());
-                for &(k, a) in &members {
-                    self.envs[k].observe(a, &mut obs);
-                    batch.extend_from_slice(&obs);
-                }
+                let batch = self.observe_all(&members);
                 let dims = [members.len(), shape.channels, shape.height, shape.width];
                 let (logits, values) = net.forward(tensor4(batch.clone(), dims, &Device::flex()));
                 let (logits, values) = (to_vec(logits), to_vec(values));
@@ -247,11 +242,20 @@ impl TeamTrainer {
         out
     }
 
+    /// The observations of `members` ((environment, agent) pairs), one after another.
+    fn observe_all(&self, members: &[(usize, usize)]) -> Vec<f32> {
+        let len = self.envs[0].shape().len();
+        let mut batch = vec![0f32; members.len() * len];
+        for (chunk, &(k, a)) in batch.chunks_mut(len).zip(members) {
+            self.envs[k].observe(a, chunk);
+        }
+        batch
+    }
+
     /// The value of each agent still routing at the rollout's end, to bootstrap its column.
     fn bootstrap(&self, columns: &mut [Column]) {
         let n = self.agents;
         let shape = self.envs[0].shape();
-        let mut obs = vec![0f32; shape.len()];
         for (p, l) in self.learners.iter().enumerate() {
             let members: Vec<(usize, usize)> = self
                 .live_members(p)
@@ -261,11 +265,7 @@ impl TeamTrainer {
             if members.is_empty() {
                 continue;
             }
-            let mut batch = Vec::with_capacity(members.len() * shape.len());
-            for &(k, a) in &members {
-                self.envs[k].observe(a, &mut obs);
-                batch.extend_from_slice(&obs);
-            }
+            let batch = self.observe_all(&members);
             let dims = [members.len(), shape.channels, shape.height, shape.width];
             let (_, values) = l.model().valid().forward(tensor4(batch, dims, &Device::flex()));
             for (m, v) in to_vec(values).into_iter().enumerate() {
