@@ -38,7 +38,7 @@ fn decide_team(c: &mut Criterion) {
     std::fs::create_dir_all(&dir).expect("dir");
     let mut group = c.benchmark_group("decide_team_tract");
     for size in [10usize, 30] {
-        let net = PolicyNet::new(5, size, 1, &Device::flex());
+        let net = PolicyNet::with_action_count(5, size, 5, 1, &Device::flex());
         let one = dir.join(format!("team-{size}x{size}-b1.onnx"));
         let three = dir.join(format!("team-{size}x{size}-b3.onnx"));
         export_onnx(&net, 5, size, &one).expect("export");
