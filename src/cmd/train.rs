@@ -116,6 +116,15 @@ impl TrainArgs {
                 reason: "with --agents, names the team's manifest, e.g. models/marl-10x10-2.json".into(),
             });
         }
+        let profile = crate::profile::Profile::minimal(self.size, self.size);
+        let mode = crate::rl::env::WearMode::Healthy;
+        if crate::rl::team::env::TeamEnv::new(&profile, self.size, agents, mode, 5, 1).is_none() {
+            return Err(CmdError::BadArg {
+                flag: "--agents",
+                value: agents.to_string(),
+                reason: format!("a {0}x{0} chip has no room for {agents} droplets kept apart", self.size),
+            });
+        }
         if let Some(m) = self.min_chip {
             return Err(CmdError::BadArg {
                 flag: "--min-chip",

@@ -40,6 +40,14 @@ pub enum TrainError {
         /// burn-onnx's reason.
         reason: String,
     },
+    /// The chip has no room for a team's droplets kept apart.
+    #[error("a {size}x{size} chip has no room for {agents} droplets kept apart")]
+    NoRoom {
+        /// Chip side.
+        size: usize,
+        /// Droplets asked for.
+        agents: usize,
+    },
     /// A team manifest could not be read or is not one.
     #[error("{}: {reason}", path.display())]
     Manifest {

@@ -191,6 +191,11 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
             ],
             "--min-chip",
         ),
+        // Found trying it as a user: this said "ONNX export failed" and exited 1.
+        (
+            vec!["train", "--size", "5", "--agents", "8", "--out", out_s],
+            "no room for 8 droplets",
+        ),
     ];
     for (args, needle) in cases {
         let o = dmfb(&args);

@@ -38,15 +38,13 @@ pub struct TeamRun<'a> {
 /// Trains a team per `spec` and `run`; returns the last greedy score.
 pub fn train_team(spec: TrainSpec, cfg: PpoConfig, run: &TeamRun) -> Result<EvalPoint, TrainError> {
     let files = TeamFiles::beside(run.out);
+    let mut trainer = TeamTrainer::new(spec.clone(), cfg, run.agents, run.scheme).ok_or(TrainError::NoRoom {
+        size: spec.size,
+        agents: run.agents,
+    })?;
     if let Some(dir) = run.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(TrainError::io(dir))?;
     }
-    let mut trainer = TeamTrainer::new(spec.clone(), cfg, run.agents, run.scheme).ok_or_else(|| {
-        TrainError::Export(format!(
-            "a {0}x{0} chip has no room for {1} droplets",
-            spec.size, run.agents
-        ))
-    })?;
     start(&mut trainer, run, &files)?;
     if let Some(make) = run.teacher {
         trainer.set_teachers(|_| make());
