@@ -207,7 +207,13 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
     let missing = d.join("missing.json");
     let bad = d.join("bad.json");
     std::fs::write(&bad, r#"{"kind":"marl","agents":3,"scheme":"concurrent","board_size":10,"input_shape":[1,5,10,10],"channels":[],"outputs":"","policies":["a.onnx"],"steps":0,"success":0,"makespan_ratio":1,"command":""}"#).expect("write");
-    for (file, needle) in [(&missing, "missing.json"), (&bad, "1 policies listed")] {
+    let onnx = d.join("policy.onnx");
+    std::fs::write(&onnx, [0x08u8, 0xff, 0xfe, 0x00]).expect("write");
+    for (file, needle) in [
+        (&missing, "missing.json"),
+        (&bad, "1 policies listed"),
+        (&onnx, "pass the team's .json manifest"),
+    ] {
         let o = dmfb(&[
             "eval",
             "--agents",

@@ -104,7 +104,15 @@ impl TeamManifest {
             path: path.to_path_buf(),
             reason,
         };
-        let text = std::fs::read_to_string(path).map_err(TrainError::io(path))?;
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                return Err(bad(
+                    "not a team manifest: not a text file (an ONNX policy? pass the team's .json manifest)".into(),
+                ));
+            }
+            Err(e) => return Err(TrainError::io(path)(e)),
+        };
         let m: Self = serde_json::from_str(&text).map_err(|e| bad(format!("not a team manifest: {e}")))?;
         if m.kind != "marl" {
             return Err(bad(format!("kind is {:?}, expected \"marl\"", m.kind)));
