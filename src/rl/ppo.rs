@@ -211,6 +211,17 @@ pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().unwrap_or_default()
 }
 
+/// Adam without weight decay, clipping each tensor's gradient to norm 0.5 unless `clip` is global
+/// (then [`Trainer`] clips before the step).
+fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
+    let per_tensor =
+        (clip == GradClip::PerTensor).then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM));
+    AdamWConfig::new()
+        .with_weight_decay(0.0)
+        .with_grad_clipping(per_tensor)
+        .init()
+}
+
 /// The device training runs on (flex CPU with autodiff).
 pub fn train_device() -> Device {
     Device::flex().autodiff()
@@ -239,12 +250,7 @@ impl Trainer {
             })
             .collect();
         let model = PolicyNet::new(spec.channels, spec.size, stream_seed(spec.seed, 5), &device);
-        let per_tensor = (cfg.grad_clip == GradClip::PerTensor)
-            .then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM));
-        let optim = AdamWConfig::new()
-            .with_weight_decay(0.0)
-            .with_grad_clipping(per_tensor)
-            .init();
+        let optim = optimiser(cfg.grad_clip);
         Self {
             rng: Pcg64Mcg::seed_from_u64(stream_seed(spec.seed, 7)),
             running: vec![0.0; cfg.envs],
@@ -278,13 +284,7 @@ impl Trainer {
     /// Replaces the network (a warm start); the optimiser's moments start afresh.
     pub fn set_model(&mut self, model: PolicyNet) {
         self.model = model;
-        self.optim = AdamWConfig::new()
-            .with_weight_decay(0.0)
-            .with_grad_clipping(
-                (self.cfg.grad_clip == GradClip::PerTensor)
-                    .then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM)),
-            )
-            .init();
+        self.optim = optimiser(self.cfg.grad_clip);
     }
 
     /// The observation shape the network takes.
