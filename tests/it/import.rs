@@ -1,5 +1,5 @@
 //! `dmfb profile import`: a PurpleDrop board definition, Puddle architecture files (YAML and
-//! JSON) and a BioViz `.bio` chip (test files written for dmfb from each format's documentation) become profiles that load, with what was
+//! JSON), an OpenDrop `hardware_def.h`, a MicroDrop device SVG and a BioViz `.bio` chip (test files written for dmfb from each format's documentation) become profiles that load, with what was
 //! not mapped listed; malformed and unmappable files exit 2 naming the place.
 
 use dmfb::profile::Profile;
@@ -149,7 +149,7 @@ fn a_puddle_board_becomes_a_profile_with_its_pins_holes_reservoirs_and_heater() 
 #[test]
 fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
     let dir = out_dir("bad");
-    let cases: [(&str, &str, &str); 12] = [
+    let cases: [(&str, &str, &str); 22] = [
         (
             "purpledrop",
             "{\"layout\": {\"grid\": [[1, 2], [3, \"x\"]]}}",
@@ -182,6 +182,48 @@ fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
             "{\"board\": [[1, 2], [3, 4]], \"peripherals\": {\"5, 0\": {\"type\": \"Input\"}}}",
             "(5, 0) is not an electrode",
         ),
+        ("opendrop", "#define FluxlPad_width 2\n", "no fluxel table"),
+        (
+            "opendrop",
+            "#define FluxlPad_width 3\nconst byte FluxelID[2][2] = {{0,1},{2,3}};",
+            "line 1: FluxlPad_width is 3 but FluxelID has 2",
+        ),
+        (
+            "opendrop",
+            "const byte FluxelID[2][2] = {{0,1},{2}};",
+            "FluxelID[1] has 1 entries, not 2",
+        ),
+        (
+            "opendrop",
+            "const byte FluxelID[2][2] = {{0,1},{2,-3}};",
+            "FluxelID[1][1] is `-3`",
+        ),
+        (
+            "opendrop",
+            "const byte FluxelID[2][2] = {{0,1},{2,1}};",
+            "FluxelID[1][1]: output 1 is also FluxelID[0][1]",
+        ),
+        (
+            "opendrop",
+            "const byte FluxelID[2][2] = {{0,1},{2,3}",
+            "expected `,` or `}`",
+        ),
+        (
+            "microdrop",
+            "<svg><g id=\"layer1\"/></svg>",
+            "no layer labelled `Device`",
+        ),
+        ("microdrop", "<svg><g id=\"Device\"><path d=\"M 0 0 L\"/>", "line 1"),
+        (
+            "microdrop",
+            "<svg><g id=\"Device\"><rect x=\"0\" y=\"0\" width=\"2\" height=\"1\"/><rect x=\"3\" y=\"0\" width=\"2\" height=\"1\"/></g></svg>",
+            "not square",
+        ),
+        (
+            "microdrop",
+            "<svg><g id=\"Device\"><rect x=\"0\" y=\"0\" width=\"1\" height=\"1\"/><rect x=\"1\" y=\"0\" width=\"1\" height=\"1\"/><rect x=\"0\" y=\"1.5\" width=\"1\" height=\"1\"/></g></svg>",
+            "several pitches",
+        ),
     ];
     for (k, (from, text, expect)) in cases.iter().enumerate() {
         let file = dir.join(format!("bad{k}"));
@@ -191,6 +233,110 @@ fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
         assert_eq!(run.status.code(), Some(2), "case {k}: {err}");
         assert!(err.contains(expect), "case {k}: {err}");
         assert!(!dir.join(format!("out{k}.toml")).exists(), "case {k} wrote nothing");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_opendrop_fluxel_table_becomes_a_full_array_wired_to_its_outputs() {
+    let dir = out_dir("opendrop");
+    let out = dir.join("opendrop.toml");
+    let run = import(&fixture("hardware_def-6x4.h"), "opendrop", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(
+        err.contains("3 control pins (LE_pin, CLK_pin, DI_pin)")
+            && err.contains("pad_lookup_x")
+            && err.contains("no reservoirs"),
+        "{err}"
+    );
+    let p = Profile::load(&out).expect("loads");
+    // FluxelID[x][y]: x is the column (6 of them), y the row (4).
+    assert_eq!((p.grid.rows, p.grid.cols), (4, 6));
+    assert!(p.grid.missing.is_empty() && p.reservoirs.is_empty());
+    let w = p.wiring.as_ref().expect("every pad has an output: wiring");
+    assert_eq!(w.electrode_bits.len(), 24);
+    for bit in [[0, 0, 0], [3, 1, 4], [0, 2, 8], [2, 3, 13], [0, 5, 23]] {
+        assert!(w.electrode_bits.contains(&bit), "{bit:?} in {:?}", w.electrode_bits);
+    }
+    assert_eq!(w.registers, 3);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_microdrop_device_becomes_its_square_grid_with_the_hole_and_the_pad_reported() {
+    let dir = out_dir("microdrop");
+    let out = dir.join("device.toml");
+    let run = import(&fixture("device-5x4.svg"), "microdrop", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(
+        err.contains("1 electrodes of another size or shape (reservoir pads?): not mapped: reservoir-a")
+            && err.contains("Connections layer")
+            && err.contains("1 other elements"),
+        "{err}"
+    );
+    let p = Profile::load(&out).expect("loads");
+    assert_eq!((p.grid.rows, p.grid.cols), (4, 5));
+    assert_eq!(p.grid.missing, vec![[1, 2]]);
+    let w = p.wiring.as_ref().expect("one channel each: wiring");
+    assert_eq!(w.electrode_bits.len(), 19);
+    for bit in [[0, 0, 0], [1, 3, 8], [2, 3, 13], [3, 4, 19]] {
+        assert!(w.electrode_bits.contains(&bit), "{bit:?} in {:?}", w.electrode_bits);
+    }
+    // Two electrodes on one channel: the profile cannot say so; wiring left out, said why.
+    let text = std::fs::read_to_string(fixture("device-5x4.svg")).expect("read");
+    let shared = dir.join("shared.svg");
+    std::fs::write(&shared, text.replace("data-channels=\"13\"", "data-channels=\"12\"")).expect("write");
+    let run = import(&shared, "microdrop", &dir.join("shared.toml"), &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(
+        err.contains("channel 12 drives electrode011 and electrode012") && err.contains("17 of 19"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_imported_fixture_passes_profile_check_and_runs_a_simulation() {
+    let dir = out_dir("sim");
+    let files = [
+        ("board-4x5.json", "purpledrop"),
+        ("board-5x6.yaml", "puddle"),
+        ("hardware_def-6x4.h", "opendrop"),
+        ("device-5x4.svg", "microdrop"),
+        ("chip-8x6.bio", "bioviz"),
+    ];
+    for (name, from) in files {
+        let out = dir.join(format!("{from}.toml"));
+        let run = import(&fixture(name), from, &out, &[]);
+        assert!(run.status.success(), "{name}: {}", String::from_utf8_lossy(&run.stderr));
+        let path = out.to_str().expect("utf-8");
+        for args in [
+            vec!["profile", "check", path],
+            vec!["sim", "--profile", path, "--tasks", "5", "--seed", "3", "--json"],
+        ] {
+            let run = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+                .args(&args)
+                .output()
+                .expect("run dmfb");
+            let stdout = String::from_utf8_lossy(&run.stdout);
+            assert!(
+                run.status.success(),
+                "{name}: {args:?}: {}{stdout}",
+                String::from_utf8_lossy(&run.stderr)
+            );
+            if args[0] == "sim" {
+                let v: serde_json::Value = serde_json::from_str(&stdout).expect("sim --json");
+                assert_eq!(
+                    (v["tasks"].as_u64(), v["completed"].as_u64()),
+                    (Some(5), Some(5)),
+                    "{name}: {stdout}"
+                );
+                assert_eq!(v["violations"].as_u64(), Some(0), "{name}: {stdout}");
+            }
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

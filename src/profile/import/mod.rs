@@ -1,8 +1,11 @@
 //! Chip files from other tools turned into profiles (`dmfb profile import`): PurpleDrop board
-//! definitions (JSON), Puddle architecture files (JSON or YAML) and BioViz `.bio` grids, each
-//! written from the format's public documentation. What a format says that a profile cannot hold is reported, never guessed.
+//! definitions (JSON), Puddle architecture files (JSON or YAML), OpenDrop `hardware_def.h` fluxel
+//! tables, MicroDrop device SVGs and BioViz `.bio` grids, each read as the format's public
+//! documentation and sources describe it. What a format says that a profile cannot hold is reported, never guessed.
 
 mod bioviz;
+mod microdrop;
+mod opendrop;
 mod puddle;
 mod purpledrop;
 
@@ -19,6 +22,11 @@ pub enum Format {
     /// A Puddle architecture file (JSON or YAML: `board` rows of pin numbers with holes,
     /// `peripherals` keyed by "y, x").
     Puddle,
+    /// An OpenDrop firmware `hardware_def.h` (the `FluxelID[width][height]` table of driver
+    /// outputs).
+    Opendrop,
+    /// A MicroDrop device SVG (the `Device` layer's electrode shapes with `data-channels`).
+    Microdrop,
     /// A BioViz/BioGram `.bio` file (grid, blockages, dispensers, sinks, detectors, pin
     /// assignments).
     Bioviz,
@@ -30,6 +38,8 @@ impl Format {
         match self {
             Format::Purpledrop => "purpledrop",
             Format::Puddle => "puddle",
+            Format::Opendrop => "opendrop",
+            Format::Microdrop => "microdrop",
             Format::Bioviz => "bioviz",
         }
     }
@@ -89,6 +99,8 @@ pub fn import(path: &Path, format: Format, name: &str, resolution: Option<[u32; 
     let draft = match format {
         Format::Purpledrop => purpledrop::parse(&text, &file, resolution)?,
         Format::Puddle => puddle::parse(&text, &file)?,
+        Format::Opendrop => opendrop::parse(&text, &file)?,
+        Format::Microdrop => microdrop::parse(&text, &file)?,
         Format::Bioviz => bioviz::parse(&text, &file)?,
     };
     draft.finish(name, &file)
