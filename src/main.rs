@@ -1,5 +1,6 @@
 //! The `dmfb` binary: parses the command line, runs it, and maps failures to exit codes:
-//! 2 bad input (profile, arguments, files, models), 1 runtime failure, 128 + N for signal N.
+//! 2 bad input (profile, arguments, files, models), 1 runtime failure, 128 + N for signal N
+//! (141 when stdout is closed under it).
 
 use clap::Parser;
 use dmfb::cmd::CmdError;
@@ -60,10 +61,37 @@ fn console_code(e: &ConsoleError) -> i32 {
     }
 }
 
+/// Whether a panic's message is the standard library refusing to print to a closed stdout (as
+/// in `dmfb detect --json | head`).
+fn is_broken_pipe(message: Option<&str>) -> bool {
+    message.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe"))
+}
+
 fn main() {
     let cli = dmfb::cmd::Cli::parse();
-    if let Err(e) = dmfb::cmd::run(cli) {
-        eprintln!("dmfb: {e}");
-        std::process::exit(exit_code(&e));
+    // A closed stdout ends the command as the shell expects of a filter (quietly, 128 + SIGPIPE)
+    // after unwinding, so whatever holds the board still de-energises it on the way out.
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_broken_pipe(info.payload_as_str()) {
+            report(info);
+        }
+    }));
+    match std::panic::catch_unwind(|| dmfb::cmd::run(cli)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            eprintln!("dmfb: {e}");
+            std::process::exit(exit_code(&e));
+        }
+        Err(payload) => {
+            let message = payload
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| payload.downcast_ref::<&str>().copied());
+            if is_broken_pipe(message) {
+                std::process::exit(128 + 13);
+            }
+            std::panic::resume_unwind(payload);
+        }
     }
 }

@@ -1,9 +1,12 @@
-//! `dmfb calibrate`: find (or set) the array's four corners in a camera frame and write them
-//! into the profile, keeping everything else as written.
+//! `dmfb calibrate`: find (or set) the array's four corners in a camera frame and, given a
+//! second frame with a droplet at a known electrode, learn the board's occupancy threshold;
+//! write them into the profile, keeping everything else as written.
 
 use super::CmdError;
+use crate::chip::Coord;
 use crate::profile::Profile;
-use crate::vision::calibrate::{find_corners, overlay};
+use crate::vision::calibrate::{learn_threshold, overlay};
+use crate::vision::corners::find_array;
 use crate::vision::register::Registration;
 use crate::vision::source::load_image;
 use clap::Args;
@@ -15,9 +18,15 @@ pub struct CalibrateArgs {
     /// Chip profile to update.
     #[arg(long)]
     profile: PathBuf,
-    /// A camera frame of the chip.
+    /// A camera frame of the chip (of the empty chip when --droplet is given).
     #[arg(long)]
     image: PathBuf,
+    /// A frame with one droplet centred on --at, to learn the board's occupancy threshold.
+    #[arg(long, requires = "at")]
+    droplet: Option<PathBuf>,
+    /// ROW,COL: the electrode the --droplet frame's droplet is centred on.
+    #[arg(long, requires = "droplet")]
+    at: Option<Coord>,
     /// Corners "x,y;x,y;x,y;x,y" (TL, TR, BR, BL) instead of finding them.
     #[arg(long)]
     corners: Option<Corners>,
@@ -87,6 +96,17 @@ pub enum EditError {
 /// Rewrites `[camera].corners` (creating `[camera]` if needed) in the profile text, keeping
 /// everything else as written.
 pub fn with_corners(text: &str, corners: [[f64; 2]; 4], resolution: [u32; 2]) -> Result<String, EditError> {
+    with_calibration(text, corners, resolution, None)
+}
+
+/// Rewrites `[camera].corners` and, when given, `[camera].threshold` (creating `[camera]` if
+/// needed) in the profile text, keeping everything else as written.
+pub fn with_calibration(
+    text: &str,
+    corners: [[f64; 2]; 4],
+    resolution: [u32; 2],
+    threshold: Option<f32>,
+) -> Result<String, EditError> {
     let mut doc: toml::Table = text.parse()?;
     let camera = doc.entry("camera").or_insert_with(|| {
         let mut t = toml::Table::new();
@@ -102,6 +122,12 @@ pub fn with_corners(text: &str, corners: [[f64; 2]; 4], resolution: [u32; 2]) ->
     let size = resolution.iter().map(|v| toml::Value::Integer(i64::from(*v))).collect();
     table.insert("corners".into(), toml::Value::Array(pts));
     table.insert("resolution".into(), toml::Value::Array(size));
+    if let Some(t) = threshold {
+        table.insert(
+            "threshold".into(),
+            toml::Value::Float((f64::from(t) * 1000.0).round() / 1000.0),
+        );
+    }
     Ok(toml::to_string(&doc)?)
 }
 
@@ -111,18 +137,31 @@ pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
     let frame = load_image(&args.image)?;
     let corners = match args.corners {
         Some(c) => c.0,
-        None => find_corners(&frame).map_err(|e| CmdError::InFile {
-            path: args.image.clone(),
-            reason: e.to_string(),
-        })?,
+        None => {
+            let found = find_array(&frame, p.grid.rows, p.grid.cols).map_err(|e| CmdError::InFile {
+                path: args.image.clone(),
+                reason: e.to_string(),
+            })?;
+            eprintln!(
+                "array found: edges fit the pads' outline to {:.2} px RMS, gaps {:.0}% darker than pads",
+                found.residual_px,
+                100.0 * found.grid_contrast
+            );
+            found.corners
+        }
     };
     let reg = Registration::from_corners(corners, p.grid.rows, p.grid.cols)?;
     if let Some(o) = &args.overlay {
         overlay(&frame, &reg).save(o).map_err(CmdError::image(o))?;
         eprintln!("grid overlay written to {}", o.display());
     }
+    let threshold = match (&args.droplet, args.at) {
+        (Some(path), Some(at)) => Some(threshold(reg, &frame, path, at)?),
+        _ => None,
+    };
     let text = std::fs::read_to_string(&args.profile).map_err(CmdError::read(&args.profile))?;
-    let updated = with_corners(&text, corners, [frame.width(), frame.height()]).map_err(|e| CmdError::InFile {
+    let size = [frame.width(), frame.height()];
+    let updated = with_calibration(&text, corners, size, threshold).map_err(|e| CmdError::InFile {
         path: args.profile.clone(),
         reason: e.to_string(),
     })?;
@@ -135,4 +174,34 @@ pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
         None => print!("{updated}"),
     }
     Ok(())
+}
+
+/// The threshold learnt from the droplet frame at `path` against the empty `frame`, said on
+/// stderr.
+fn threshold(reg: Registration, frame: &image::RgbImage, path: &std::path::Path, at: Coord) -> Result<f32, CmdError> {
+    let droplet = load_image(path)?;
+    if droplet.dimensions() != frame.dimensions() {
+        return Err(crate::vision::VisionError::ReferenceSize {
+            path: path.display().to_string(),
+            got: droplet.dimensions(),
+            want: frame.dimensions(),
+        }
+        .into());
+    }
+    let learnt = learn_threshold(reg, frame, &droplet, at).map_err(|e| CmdError::InFile {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let (r, f) = (learnt.reference, learnt.single_frame);
+    eprintln!(
+        "threshold {:.3}: against the empty frame the droplet at {at} scores {:.2}, empty electrodes up to {:.2}",
+        learnt.threshold, r.signal, r.noise
+    );
+    if !f.distinct() {
+        eprintln!(
+            "warning: without a reference frame (detect with no --reference, the bench) this droplet scores {:.2} against empty electrodes' {:.2}: give detection a frame of the empty chip",
+            f.signal, f.noise
+        );
+    }
+    Ok(learnt.threshold)
 }

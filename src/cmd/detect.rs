@@ -29,13 +29,18 @@ pub struct DetectArgs {
     json: JsonArg,
 }
 
-/// The detector for `profile`'s camera, against `reference` when given.
+/// The detector for `profile`'s camera (with its calibrated threshold), against `reference`
+/// when given.
 pub fn detector(profile: &Profile, reference: Option<&RgbImage>) -> Result<Detector, VisionError> {
     let cam = camera_or_default(profile);
     let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols)?;
-    Ok(match reference {
+    let d = match reference {
         Some(r) => Detector::with_reference(reg, r),
         None => Detector::single_frame(reg),
+    };
+    Ok(match cam.threshold {
+        Some(t) => d.with_threshold(t),
+        None => d,
     })
 }
 

@@ -119,7 +119,12 @@ fn bench(profile: Profile, router: Box<dyn Router>) -> Result<Engine, BackendErr
     let board = crate::board::pi::open(&profile).map_err(|e| hw(&e))?;
     let source = V4l2Camera::open(&cam.device, cam.resolution).map_err(|e| hw(&e))?;
     let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols).map_err(|e| hw(&e))?;
-    let sensor = CameraSensor::new(source, Detector::single_frame(reg));
+    let detector = Detector::single_frame(reg);
+    let detector = match cam.threshold {
+        Some(t) => detector.with_threshold(t),
+        None => detector,
+    };
+    let sensor = CameraSensor::new(source, detector);
     Ok(Engine::new(profile, Box::new(board), Box::new(sensor), router)?)
 }
 

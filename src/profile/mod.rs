@@ -351,6 +351,11 @@ pub struct Camera {
     pub resolution: [u32; 2],
     /// Image points `[x, y]` of the array's top-left, top-right, bottom-right, bottom-left corners.
     pub corners: [[f64; 2]; 4],
+    /// The occupancy score from which detection against a reference frame calls an electrode
+    /// occupied on this board, learnt by `dmfb calibrate --droplet` (default 1.0, tuned for
+    /// dyed droplets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threshold: Option<f32>,
 }
 
 /// Degradation curve used by the simulator.

@@ -407,6 +407,11 @@ fn check_camera(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
             ));
         }
     }
+    if let Some(t) = cam.threshold
+        && !(t.is_finite() && (0.05..=20.0).contains(&t))
+    {
+        return Err(ck.fail("camera.threshold", t, "must be a score between 0.05 and 20"));
+    }
     // Shoelace area: the four corners must span a real quadrilateral.
     let k = &cam.corners;
     let area: f64 = (0..4)

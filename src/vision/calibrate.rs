@@ -1,50 +1,110 @@
-//! Calibration aids: finding the electrode array's four corners in a frame, and drawing the
-//! registered grid over a frame to check a calibration by eye.
+//! Calibration aids: learning a board's occupancy threshold from a frame with a droplet at a
+//! known electrode, and drawing the registered grid over a frame to check a calibration by eye
+//! (finding the array is `vision::corners`).
 
 use super::VisionError;
+use super::detect::Detector;
 use super::register::{CELL_PX, Registration};
+use crate::chip::Coord;
 use image::RgbImage;
 
-/// Finds the array's four corners in a frame: the electrode pads are the brightest large
-/// region, and its extreme points along the diagonals are the corners (TL, TR, BR, BL).
-pub fn find_corners(frame: &RgbImage) -> Result<[[f64; 2]; 4], VisionError> {
-    let lum: Vec<u8> = frame
-        .pixels()
-        .map(|p| ((u16::from(p[0]) + u16::from(p[1]) + u16::from(p[2])) / 3) as u8)
-        .collect();
-    let gray = image::GrayImage::from_raw(frame.width(), frame.height(), lum).ok_or(VisionError::NoPads)?;
-    let t = imageproc::contrast::otsu_level(&gray);
-    let mut best = [
-        (f64::INFINITY, [0.0, 0.0]),
-        (f64::NEG_INFINITY, [0.0, 0.0]),
-        (f64::NEG_INFINITY, [0.0, 0.0]),
-        (f64::INFINITY, [0.0, 0.0]),
-    ];
-    let mut n = 0usize;
-    for (x, y, p) in gray.enumerate_pixels() {
-        if p[0] <= t {
-            continue;
-        }
-        n += 1;
-        let (fx, fy) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
-        let (s, d) = (fx + fy, fx - fy);
-        if s < best[0].0 {
-            best[0] = (s, [fx, fy]);
-        }
-        if d > best[1].0 {
-            best[1] = (d, [fx, fy]);
-        }
-        if s > best[2].0 {
-            best[2] = (s, [fx, fy]);
-        }
-        if d < best[3].0 {
-            best[3] = (d, [fx, fy]);
+/// How a droplet's electrode and the empty electrodes scored in one detection mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contrast {
+    /// The score of the droplet's electrode.
+    pub signal: f32,
+    /// The highest score of an electrode away from the droplet.
+    pub noise: f32,
+}
+
+impl Contrast {
+    /// Whether the droplet stands out by [`MIN_CONTRAST`].
+    pub fn distinct(&self) -> bool {
+        self.signal >= self.noise * MIN_CONTRAST && self.signal > 0.0
+    }
+}
+
+/// A threshold learnt from a frame with a droplet at a known electrode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Learnt {
+    /// The threshold: the geometric mean of the reference mode's signal and noise.
+    pub threshold: f32,
+    /// The scores against the empty frame (the mode the threshold is learnt in).
+    pub reference: Contrast,
+    /// The scores in single-frame mode (no reference), for the operator's information.
+    pub single_frame: Contrast,
+}
+
+/// How far apart (as a ratio) the droplet's score and the empty electrodes' must be.
+const MIN_CONTRAST: f32 = 2.0;
+
+/// Learns the score threshold that tells the droplet at `at` in `droplet` from the empty
+/// electrodes against `empty` (a frame of the chip without droplets), and how well single-frame
+/// mode tells them apart. Electrodes touching the droplet's group (cells scoring at least a
+/// third of its) are left out of the noise.
+pub fn learn_threshold(
+    reg: Registration,
+    empty: &RgbImage,
+    droplet: &RgbImage,
+    at: Coord,
+) -> Result<Learnt, VisionError> {
+    let (rows, cols) = reg.size();
+    if at.row >= rows || at.col >= cols {
+        return Err(VisionError::NotOnArray { at, rows, cols });
+    }
+    let contrast = |score: Vec<f32>| {
+        let signal = score[at.row * cols + at.col];
+        let near = droplet_area(&score, rows, cols, at, signal / 3.0);
+        let noise = (0..rows * cols)
+            .filter(|i| !near[*i])
+            .map(|i| score[i])
+            .fold(0.0, f32::max);
+        Contrast { signal, noise }
+    };
+    let reference = contrast(Detector::with_reference(reg, empty).detect(droplet).score);
+    let single_frame = contrast(Detector::single_frame(reg).detect(droplet).score);
+    if !reference.distinct() {
+        return Err(VisionError::Indistinct {
+            at,
+            signal: reference.signal,
+            noise: reference.noise,
+        });
+    }
+    Ok(Learnt {
+        threshold: (reference.signal * reference.noise.max(reference.signal / 20.0)).sqrt(),
+        reference,
+        single_frame,
+    })
+}
+
+/// The cells of the group scoring at least `floor` around `at`, and every cell touching one.
+fn droplet_area(score: &[f32], rows: usize, cols: usize, at: Coord, floor: f32) -> Vec<bool> {
+    let mut group = vec![false; rows * cols];
+    let mut stack = vec![at.row * cols + at.col];
+    group[stack[0]] = true;
+    while let Some(i) = stack.pop() {
+        for j in neighbours(i, rows, cols) {
+            if !group[j] && score[j] >= floor {
+                group[j] = true;
+                stack.push(j);
+            }
         }
     }
-    if n < 100 {
-        return Err(VisionError::NoPads);
+    let mut near = group.clone();
+    for i in (0..rows * cols).filter(|i| group[*i]) {
+        for j in neighbours(i, rows, cols) {
+            near[j] = true;
+        }
     }
-    Ok(best.map(|b| b.1))
+    near
+}
+
+/// The up to eight cells around cell `i`.
+fn neighbours(i: usize, rows: usize, cols: usize) -> impl Iterator<Item = usize> {
+    let (r, c) = (i / cols, i % cols);
+    (r.saturating_sub(1)..(r + 2).min(rows))
+        .flat_map(move |rr| (c.saturating_sub(1)..(c + 2).min(cols)).map(move |cc| rr * cols + cc))
+        .filter(move |j| *j != i)
 }
 
 /// Draws the registered grid over a frame (for checking a calibration by eye).

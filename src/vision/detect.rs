@@ -2,7 +2,8 @@
 //! the same patch of a reference frame of the empty chip (or, in single-frame mode, with the
 //! median electrode of the frame itself). Lighting is divided out as a smooth field estimated
 //! from the neighbouring electrodes; a droplet shows as a colour shift (dyed) or a darkening
-//! (clear) against it. Cells near the decision threshold are reported as ambiguous. Only the
+//! (clear) against it. Cells near the decision threshold, and cells the sensor clipped, are
+//! reported as ambiguous. Only the
 //! pixels the comparison reads are taken from a frame, through a map made once per registration
 //! and frame size (`vision::sample`), so no frame is rectified whole.
 
@@ -13,7 +14,8 @@ use image::RgbImage;
 use serde::Serialize;
 use std::sync::OnceLock;
 
-/// Score above which an electrode is called occupied.
+/// Score above which an electrode is called occupied, unless a calibration learnt the board's
+/// own (`camera.threshold`).
 pub const THRESHOLD: f32 = 1.0;
 /// Most cells the single-frame template is counted over (an even spread of them).
 const TEMPLATE_CELLS: usize = 400;
@@ -29,13 +31,47 @@ const RING_UNIT: f32 = 0.15;
 /// A centre this much brighter (log ratio) than its neighbours is glare, not a meniscus.
 const GLARE_LUM: f32 = 0.06;
 
-/// A detected droplet.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// A detected droplet: one group of touching occupied electrodes (droplets on a chip never sit
+/// side by side, so touching electrodes are one droplet).
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DetectedDroplet {
-    /// The electrode it sits on.
+    /// Its centre electrode: the middle of its footprint's bounding box (the upper-left of the
+    /// middle ones when a side is even), or the footprint's electrode nearest to it.
     pub pos: Coord,
-    /// 0–1: how far its score is from the threshold.
+    /// 0–1: how far its best score is above the threshold.
     pub confidence: f32,
+    /// Every electrode it covers, row-major.
+    pub footprint: Vec<Coord>,
+}
+
+impl DetectedDroplet {
+    /// The droplet covering `cells` (row-major indices of a `cols`-wide array).
+    fn of_group(group: &[usize], cols: usize, best_score: f32, threshold: f32) -> Self {
+        let mut footprint: Vec<Coord> = group.iter().map(|i| Coord::new(i / cols, i % cols)).collect();
+        footprint.sort();
+        let (r0, r1) = (
+            footprint.iter().map(|c| c.row).min(),
+            footprint.iter().map(|c| c.row).max(),
+        );
+        let (c0, c1) = (
+            footprint.iter().map(|c| c.col).min(),
+            footprint.iter().map(|c| c.col).max(),
+        );
+        let middle = match (r0, r1, c0, c1) {
+            (Some(r0), Some(r1), Some(c0), Some(c1)) => Coord::new(r0 + (r1 - r0) / 2, c0 + (c1 - c0) / 2),
+            _ => Coord::new(0, 0),
+        };
+        let pos = footprint
+            .iter()
+            .copied()
+            .min_by_key(|c| (c.row.abs_diff(middle.row) + c.col.abs_diff(middle.col), *c))
+            .unwrap_or(middle);
+        Self {
+            pos,
+            confidence: ((best_score - threshold) / threshold).clamp(0.0, 1.0),
+            footprint,
+        }
+    }
 }
 
 /// The detector's view of one frame.
@@ -49,9 +85,10 @@ pub struct Detection {
     pub score: Vec<f32>,
     /// Occupied electrodes, row-major.
     pub occupied: Vec<bool>,
-    /// Droplets (one per group of occupied electrodes).
+    /// Droplets (one per group of touching occupied electrodes).
     pub droplets: Vec<DetectedDroplet>,
-    /// Electrodes the detector could not decide, and droplets spread over several electrodes.
+    /// Electrodes whose score is too near the threshold to decide, or whose patch the sensor
+    /// clipped (glare).
     pub ambiguous: Vec<Coord>,
 }
 
@@ -62,14 +99,33 @@ enum Base<'a> {
     Template(&'a [[u8; 3]]),
 }
 
-/// Per-cell mean log ratios (R, G, B) of the live central patch over the base, and the mean
-/// luminance log ratio of the ring where a droplet's meniscus lies.
-fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells: usize) -> Vec<([f32; 3], f32)> {
+/// A centre pixel this much brighter (luminance log ratio) than its patch's mean is a specular
+/// highlight on the droplet and left out of the patch's colour.
+const HIGHLIGHT: f32 = 0.3;
+
+/// A channel this bright is clipped by the sensor.
+const SATURATED: u8 = 250;
+
+/// Whether the sensor clipped a sample in two channels or more (glare washed it out: it says
+/// nothing of the board; one clipped channel, as on bright pads under a high exposure, still
+/// shows a droplet in the others).
+fn clipped(p: [u8; 3]) -> bool {
+    p.iter().filter(|v| **v >= SATURATED).count() >= 2
+}
+/// Least share of a cell's central patch that must be unclipped for the cell to be judged.
+const MIN_SEEN: usize = 4;
+
+/// Per-cell mean log ratios (R, G, B) of the live central patch over the base (specular
+/// highlights and clipped samples left out), and the mean luminance log ratio of the ring where
+/// a droplet's meniscus lies; `None` for a cell whose patch is mostly clipped (glare).
+fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells: usize) -> Vec<Option<Ratios>> {
     let ln: [f32; 256] = std::array::from_fn(|v| (v as f32 + 4.0).ln());
     let n = pattern.len();
+    let patch = pattern.iter().filter(|p| p.2 == Part::Centre).count();
+    let mut centre_px: Vec<[f32; 3]> = Vec::with_capacity(n);
     (0..cells)
         .map(|cell| {
-            let (mut centre, mut n_centre) = ([0f32; 3], 0f32);
+            centre_px.clear();
             let (mut ring, mut n_ring) = (0f32, 0f32);
             for (j, &(_, _, part)) in pattern.iter().enumerate() {
                 let l = live[cell * n + j];
@@ -77,23 +133,40 @@ fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells
                     Base::Reference(r) => r[cell * n + j],
                     Base::Template(t) => t[j],
                 };
-                let lr = |k: usize| ln[usize::from(l[k])] - ln[usize::from(b[k])];
+                if clipped(l) || clipped(b) {
+                    continue;
+                }
+                let lr: [f32; 3] = std::array::from_fn(|k| ln[usize::from(l[k])] - ln[usize::from(b[k])]);
                 match part {
-                    Part::Centre => {
-                        for (k, v) in centre.iter_mut().enumerate() {
-                            *v += lr(k);
-                        }
-                        n_centre += 1.0;
-                    }
+                    Part::Centre => centre_px.push(lr),
                     Part::Ring(_) => {
-                        ring += (lr(0) + lr(1) + lr(2)) / 3.0;
+                        ring += (lr[0] + lr[1] + lr[2]) / 3.0;
                         n_ring += 1.0;
                     }
                 }
             }
-            (centre.map(|v| v / n_centre), ring / n_ring)
+            let centre = patch_colour(&centre_px);
+            (centre_px.len() * MIN_SEEN >= patch && n_ring > 0.0).then(|| (centre, ring / n_ring))
         })
         .collect()
+}
+
+/// A cell's mean log ratios: its central patch's (R, G, B) and its ring's luminance.
+type Ratios = ([f32; 3], f32);
+
+/// The mean log ratios of a patch's pixels, those brighter than the patch's mean luminance by
+/// more than [`HIGHLIGHT`] left out.
+fn patch_colour(px: &[[f32; 3]]) -> [f32; 3] {
+    let lum = |p: &[f32; 3]| (p[0] + p[1] + p[2]) / 3.0;
+    let mean_lum = px.iter().map(lum).sum::<f32>() / px.len().max(1) as f32;
+    let (mut sum, mut count) = ([0f32; 3], 0f32);
+    for p in px.iter().filter(|p| lum(p) <= mean_lum + HIGHLIGHT) {
+        for k in 0..3 {
+            sum[k] += p[k];
+        }
+        count += 1.0;
+    }
+    sum.map(|v| v / count.max(1.0))
 }
 
 fn median(v: &mut [f32]) -> f32 {
@@ -143,6 +216,7 @@ pub struct Detector {
     /// The sample map for the frame size seen first (or the reference's).
     map: OnceLock<SampleMap>,
     reference: Option<Vec<[u8; 3]>>,
+    threshold: f32,
 }
 
 impl Detector {
@@ -153,6 +227,7 @@ impl Detector {
             pattern: cell_pattern(),
             map: OnceLock::new(),
             reference: None,
+            threshold: THRESHOLD,
         }
     }
 
@@ -166,7 +241,23 @@ impl Detector {
             pattern: cell_pattern(),
             map: OnceLock::from(map),
             reference: Some(samples),
+            threshold: THRESHOLD,
         }
+    }
+
+    /// The same detector calling electrodes occupied from score `threshold` (a board's
+    /// calibrated one) instead of [`THRESHOLD`]; a threshold that is not a positive number
+    /// leaves the default.
+    pub fn with_threshold(mut self, threshold: f32) -> Self {
+        if threshold.is_finite() && threshold > 0.0 {
+            self.threshold = threshold;
+        }
+        self
+    }
+
+    /// The occupancy threshold in use.
+    pub fn threshold(&self) -> f32 {
+        self.threshold
     }
 
     /// The registration in use.
@@ -198,28 +289,20 @@ impl Detector {
                 cell_ratios(&live, Base::Template(&t), &self.pattern, rows * cols)
             }
         };
-        let score = cell_scores(&ratios, rows, cols);
-        let occupied: Vec<bool> = score.iter().map(|s| *s >= THRESHOLD).collect();
+        let t = self.threshold;
+        let score = cell_scores(&ratios, rows, cols, t);
+        let occupied: Vec<bool> = score.iter().map(|s| *s >= t).collect();
         let mut ambiguous: Vec<Coord> = (0..rows * cols)
-            .filter(|i| score[*i] > THRESHOLD / AMBIGUITY && score[*i] < THRESHOLD * AMBIGUITY)
+            .filter(|i| ratios[*i].is_none() || (score[*i] > t / AMBIGUITY && score[*i] < t * AMBIGUITY))
             .map(|i| Coord::new(i / cols, i % cols))
             .collect();
-        let mut droplets = Vec::new();
-        for group in occupied_groups(&occupied, rows, cols) {
-            let best = group
-                .iter()
-                .copied()
-                .max_by(|a, b| score[*a].total_cmp(&score[*b]))
-                .unwrap_or(group[0]);
-            if group.len() > 1 {
-                ambiguous.extend(group.iter().map(|i| Coord::new(i / cols, i % cols)));
-            }
-            let confidence = ((score[best] - THRESHOLD) / THRESHOLD).clamp(0.0, 1.0);
-            droplets.push(DetectedDroplet {
-                pos: Coord::new(best / cols, best % cols),
-                confidence,
-            });
-        }
+        let droplets = occupied_groups(&occupied, rows, cols)
+            .iter()
+            .map(|group| {
+                let best = group.iter().map(|i| score[*i]).fold(0.0, f32::max);
+                DetectedDroplet::of_group(group, cols, best, t)
+            })
+            .collect();
         ambiguous.sort();
         ambiguous.dedup();
         Detection {
@@ -234,29 +317,76 @@ impl Detector {
 }
 
 /// Each cell's droplet score against its surroundings. Lighting is a smooth field, estimated per
-/// cell as the median of its 5×5 neighbourhood; glare brightens a cell's centre above its
+/// cell as the median of its neighbourhood; glare brightens a cell's centre above its
 /// neighbours while a droplet darkens it, and neighbours share misregistration and pad texture,
-/// so the meniscus ring is compared with theirs too.
-fn cell_scores(ratios: &[([f32; 3], f32)], rows: usize, cols: usize) -> Vec<f32> {
+/// so the meniscus ring is compared with theirs too. A droplet covering several electrodes would
+/// bias its own cells' neighbourhoods, so the scores are taken again with the cells that look
+/// occupied (`floor` and above) left out of the neighbourhoods, until that set settles.
+fn cell_scores(ratios: &[Option<Ratios>], rows: usize, cols: usize, floor: f32) -> Vec<f32> {
+    let blind: Vec<bool> = ratios.iter().map(Option::is_none).collect();
+    let mut excluded = blind.clone();
+    let mut score = Vec::new();
+    for _ in 0..4 {
+        score = scores_excluding(ratios, rows, cols, &excluded, &blind);
+        let candidates: Vec<bool> = score.iter().zip(&blind).map(|(s, b)| *s >= floor || *b).collect();
+        if candidates == excluded {
+            break;
+        }
+        excluded = candidates;
+    }
+    score
+}
+
+/// Fewest cells a neighbourhood's median is taken over.
+const MIN_NEIGHBOURS: usize = 5;
+
+/// The cells around (`r`, `c`) that are not `excluded`: its 5×5 neighbourhood, widened until it
+/// holds [`MIN_NEIGHBOURS`] of them (a few clean neighbours tell the light better than many a
+/// droplet covers), or else the 5×5 with only `blind` cells left out.
+fn neighbourhood(at: (usize, usize), size: (usize, usize), excluded: &[bool], blind: &[bool], out: &mut Vec<usize>) {
+    let ((r, c), (rows, cols)) = (at, size);
+    let mut gather = |reach: usize, skip: &[bool]| {
+        out.clear();
+        for rr in r.saturating_sub(reach)..(r + reach + 1).min(rows) {
+            for cc in c.saturating_sub(reach)..(c + reach + 1).min(cols) {
+                let i = rr * cols + cc;
+                if (rr, cc) != (r, c) && !skip[i] {
+                    out.push(i);
+                }
+            }
+        }
+        out.len() >= MIN_NEIGHBOURS
+    };
+    if !(2..=rows.max(cols)).any(|reach| gather(reach, excluded)) {
+        gather(2, blind);
+    }
+}
+
+/// One pass of [`cell_scores`], `excluded` cells left out of every neighbourhood.
+fn scores_excluding(
+    ratios: &[Option<Ratios>],
+    rows: usize,
+    cols: usize,
+    excluded: &[bool],
+    blind: &[bool],
+) -> Vec<f32> {
     let mut score = vec![0f32; rows * cols];
-    let (mut neigh_l, mut neigh_c, mut neigh_m) =
-        (Vec::with_capacity(25), Vec::with_capacity(25), Vec::with_capacity(25));
+    let mut around = Vec::with_capacity(49);
+    let (mut neigh_l, mut neigh_c, mut neigh_m) = (Vec::new(), Vec::new(), Vec::new());
     for r in 0..rows {
         for c in 0..cols {
+            neighbourhood((r, c), (rows, cols), excluded, blind, &mut around);
             neigh_l.clear();
             neigh_c.clear();
             neigh_m.clear();
-            for rr in r.saturating_sub(2)..(r + 3).min(rows) {
-                for cc in c.saturating_sub(2)..(c + 3).min(cols) {
-                    if (rr, cc) != (r, c) {
-                        let (m, ring) = ratios[rr * cols + cc];
-                        neigh_m.push((m[0] + m[1] + m[2]) / 3.0 - ring);
-                        neigh_l.push((m[0] + m[1] + m[2]) / 3.0);
-                        neigh_c.push(m[2] - m[0]);
-                    }
-                }
+            for (m, ring) in around.iter().filter_map(|i| ratios[*i]) {
+                neigh_m.push((m[0] + m[1] + m[2]) / 3.0 - ring);
+                neigh_l.push((m[0] + m[1] + m[2]) / 3.0);
+                neigh_c.push(m[2] - m[0]);
             }
-            let (m, ring) = ratios[r * cols + c];
+            let Some((m, ring)) = ratios[r * cols + c] else {
+                continue;
+            };
             let centre = (m[0] + m[1] + m[2]) / 3.0;
             let lum = centre - median(&mut neigh_l);
             let chroma = (m[2] - m[0]) - median(&mut neigh_c);

@@ -5,6 +5,7 @@
 pub mod calibrate;
 #[cfg(feature = "camera")]
 pub mod camera;
+pub mod corners;
 pub mod detect;
 pub mod register;
 pub mod sample;
@@ -33,9 +34,31 @@ pub enum VisionError {
     /// The camera could not deliver a frame.
     #[error("camera lost: {0}")]
     Lost(String),
-    /// No electrode pads could be found in a frame.
-    #[error("no electrode pads found in the frame (too dark or out of view)")]
-    NoPads,
+    /// The electrode array could not be found in a frame.
+    #[error("no electrode array found in the frame: {0}; give its corners with --corners")]
+    NoArray(String),
+    /// A calibration droplet's electrode is not on the array.
+    #[error("--at {at} is not an electrode of the {rows}x{cols} array")]
+    NotOnArray {
+        /// The electrode given.
+        at: crate::chip::Coord,
+        /// Array rows.
+        rows: usize,
+        /// Array columns.
+        cols: usize,
+    },
+    /// The calibration droplet does not stand out from the empty electrodes.
+    #[error(
+        "the droplet at {at} scores {signal:.2}, empty electrodes up to {noise:.2}: not twice as high, so no threshold tells them apart (is the droplet at --at, and the reference frame of the empty chip?)"
+    )]
+    Indistinct {
+        /// The droplet's electrode.
+        at: crate::chip::Coord,
+        /// Its score against the empty frame.
+        signal: f32,
+        /// The highest score away from it.
+        noise: f32,
+    },
     /// A reference frame's size does not match the frame's.
     #[error("{path}: the reference is {}x{}, the frame is {}x{}", got.0, got.1, want.0, want.1)]
     ReferenceSize {
@@ -65,5 +88,6 @@ pub fn camera_or_default(profile: &Profile) -> Camera {
         device: "simulated".into(),
         resolution: [640, 480],
         corners: [[150.0, 60.0], [500.0, 75.0], [520.0, 430.0], [130.0, 415.0]],
+        threshold: None,
     })
 }

@@ -233,3 +233,22 @@ fn a_model_whose_logits_are_not_finite_is_refused() {
     ];
     refused(&assay, "nan-logits.onnx");
 }
+
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    // Found trying `dmfb detect --json | head` as a user: the standard library's print panicked
+    // ("failed printing to stdout: Broken pipe", a backtrace, exit 101).
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["profile", "check", "profiles/sim-10x10.toml"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::null())
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .expect("run dmfb");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -16,6 +16,7 @@ mod marl;
 mod models;
 mod online;
 mod profiles;
+mod real_look;
 mod rl;
 mod shift_register;
 mod stall;

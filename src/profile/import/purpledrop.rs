@@ -264,6 +264,7 @@ fn camera(doc: &Value, d: &Draft, resolution: Option<[u32; 2]>, file: &str) -> R
         device: "/dev/video0".into(),
         resolution,
         corners,
+        threshold: None,
     }))
 }
 
