@@ -228,8 +228,16 @@ fn tally(t: &mut Tally, scene: &Scene, found: &[dmfb::vision::detect::DetectedDr
 
 #[test]
 fn clear_droplets_on_a_gold_board_are_found_with_their_centre_electrode() {
-    let t = run(BoardLook::Gold, DropletLook::Tinted, 200, 21);
-    t.print("gold board, clear droplets");
+    meets_the_goal(
+        &run(BoardLook::Gold, DropletLook::Tinted, 200, 21),
+        "gold board, clear droplets",
+    );
+}
+
+/// The goal on 200 frames or more: 99% of droplets found on their centre electrode, no
+/// false droplet on an empty frame.
+fn meets_the_goal(t: &Tally, name: &str) {
+    t.print(name);
     assert!(t.frames >= 200 && t.empty_frames > 0);
     assert!(t.centred * 100 >= t.droplets * 99, "{t:?}");
     assert_eq!(t.false_on_empty, 0, "{t:?}");
@@ -237,11 +245,10 @@ fn clear_droplets_on_a_gold_board_are_found_with_their_centre_electrode() {
 
 #[test]
 fn dyed_droplets_on_the_green_chip_are_found_with_their_centre_electrode() {
-    let t = run(BoardLook::Green, DropletLook::Dyed, 200, 22);
-    t.print("green chip, dyed droplets");
-    assert!(t.frames >= 200 && t.empty_frames > 0);
-    assert!(t.centred * 100 >= t.droplets * 99, "{t:?}");
-    assert_eq!(t.false_on_empty, 0, "{t:?}");
+    meets_the_goal(
+        &run(BoardLook::Green, DropletLook::Dyed, 200, 22),
+        "green chip, dyed droplets",
+    );
 }
 
 #[test]
