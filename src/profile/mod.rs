@@ -358,6 +358,11 @@ pub struct Camera {
     pub threshold: Option<f32>,
 }
 
+impl Camera {
+    /// The scores `threshold` may take.
+    pub const THRESHOLD_RANGE: std::ops::RangeInclusive<f32> = 0.05..=20.0;
+}
+
 /// Degradation curve used by the simulator.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

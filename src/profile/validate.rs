@@ -408,7 +408,7 @@ fn check_camera(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
         }
     }
     if let Some(t) = cam.threshold
-        && !(t.is_finite() && (0.05..=20.0).contains(&t))
+        && !(t.is_finite() && super::Camera::THRESHOLD_RANGE.contains(&t))
     {
         return Err(ck.fail("camera.threshold", t, "must be a score between 0.05 and 20"));
     }

@@ -35,6 +35,9 @@ pub struct Learnt {
     pub single_frame: Contrast,
 }
 
+/// Lowest score of the calibration droplet that a threshold is learnt from (twice the lowest
+/// threshold a profile takes).
+const MIN_SIGNAL: f32 = 0.1;
 /// How far apart (as a ratio) the droplet's score and the empty electrodes' must be.
 const MIN_CONTRAST: f32 = 2.0;
 
@@ -63,15 +66,18 @@ pub fn learn_threshold(
     };
     let reference = contrast(Detector::with_reference(reg, empty).detect(droplet).score);
     let single_frame = contrast(Detector::single_frame(reg).detect(droplet).score);
-    if !reference.distinct() {
+    if !reference.distinct() || reference.signal < MIN_SIGNAL {
         return Err(VisionError::Indistinct {
             at,
             signal: reference.signal,
             noise: reference.noise,
         });
     }
+    let range = crate::profile::Camera::THRESHOLD_RANGE;
     Ok(Learnt {
-        threshold: (reference.signal * reference.noise.max(reference.signal / 20.0)).sqrt(),
+        threshold: (reference.signal * reference.noise.max(reference.signal / 20.0))
+            .sqrt()
+            .clamp(*range.start(), *range.end()),
         reference,
         single_frame,
     })

@@ -49,7 +49,7 @@ pub enum VisionError {
     },
     /// The calibration droplet does not stand out from the empty electrodes.
     #[error(
-        "the droplet at {at} scores {signal:.2}, empty electrodes up to {noise:.2}: not twice as high, so no threshold tells them apart (is the droplet at --at, and the reference frame of the empty chip?)"
+        "the droplet at {at} scores {signal:.2}, empty electrodes up to {noise:.2}: not twice as high (or under 0.1), so no threshold tells them apart (is the droplet at --at, and the reference frame of the empty chip?)"
     )]
     Indistinct {
         /// The droplet's electrode.

@@ -324,3 +324,112 @@ fn a_frame_without_the_array_is_refused() {
         }
     }
 }
+
+fn dmfb(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run dmfb")
+}
+
+#[test]
+fn calibrate_learns_a_gold_boards_threshold_that_detect_then_uses() {
+    let dir = std::env::temp_dir().join(format!("dmfb-real-look-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = |name: &str| dir.join(name).display().to_string();
+    let (empty, one, two, cal) = (path("empty.jpg"), path("one.jpg"), path("two.jpg"), path("cal.toml"));
+    let p = "profiles/sim-10x10.toml";
+    let render = |out: &str, seed: &str, droplets: &[&str]| {
+        let mut args = vec![
+            "render",
+            "--profile",
+            p,
+            "--board",
+            "gold",
+            "--look",
+            "tinted",
+            "--plain",
+        ];
+        args.extend(["--out", out, "--seed", seed]);
+        for d in droplets {
+            args.extend(["--droplet", d]);
+        }
+        let out = dmfb(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    render(&empty, "5", &[]);
+    render(&one, "6", &["4,5"]);
+    render(&two, "7", &["2,2", "7,7"]);
+    let out = dmfb(&[
+        "calibrate",
+        "--profile",
+        p,
+        "--image",
+        &empty,
+        "--droplet",
+        &one,
+        "--at",
+        "4,5",
+        "--out",
+        &cal,
+    ]);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(
+        said.contains("array found") && said.contains("px RMS") && said.contains("threshold"),
+        "{said}"
+    );
+    let profile = dmfb::profile::Profile::load(std::path::Path::new(&cal)).expect("calibrated profile loads");
+    let t = profile
+        .camera
+        .as_ref()
+        .and_then(|c| c.threshold)
+        .expect("threshold written");
+    assert!(
+        t < 1.0,
+        "a clear droplet on gold needs a threshold under the dyed default: {t}"
+    );
+    let out = dmfb(&[
+        "detect",
+        "--profile",
+        &cal,
+        "--image",
+        &two,
+        "--reference",
+        &empty,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let at: Vec<(u64, u64)> = json["droplets"]
+        .as_array()
+        .expect("droplets")
+        .iter()
+        .map(|d| {
+            (
+                d["pos"]["row"].as_u64().expect("row"),
+                d["pos"]["col"].as_u64().expect("col"),
+            )
+        })
+        .collect();
+    assert_eq!(at, vec![(2, 2), (7, 7)]);
+    // Against the dyed default (1.0) they scored at the edge; against the board's own, well clear.
+    for d in json["droplets"].as_array().expect("droplets") {
+        assert!(d["confidence"].as_f64().expect("confidence") >= 0.5, "{d}");
+    }
+    // A "droplet" frame without the droplet is refused.
+    let out = dmfb(&[
+        "calibrate",
+        "--profile",
+        p,
+        "--image",
+        &empty,
+        "--droplet",
+        &empty,
+        "--at",
+        "4,5",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not twice as high"));
+}
