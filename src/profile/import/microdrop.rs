@@ -11,7 +11,7 @@ use roxmltree::{Document, Node};
 
 mod geometry;
 
-use geometry::{Affine, Box2};
+use geometry::{Affine, Box2, SvgError};
 
 /// An electrode of the file: where it is, what drives it and where it was written.
 #[derive(Debug, Clone)]
@@ -88,10 +88,10 @@ fn electrodes(doc: &Document, layer: Node, file: &str, notes: &mut Vec<String>) 
             || format!("<{}> at line {line}", node.tag_name().name()),
             str::to_string,
         );
-        let bad = |reason: String| ImportError::Malformed {
+        let bad = |e: SvgError| ImportError::Malformed {
             path: file.into(),
             at: format!("line {line} (electrode {id})"),
-            reason,
+            reason: e.0,
         };
         let points = match node.tag_name().name() {
             "path" => geometry::path_points(node.attribute("d").unwrap_or("")),
@@ -106,7 +106,7 @@ fn electrodes(doc: &Document, layer: Node, file: &str, notes: &mut Vec<String>) 
         .map_err(bad)?;
         let transform = Affine::of_ancestors(node).map_err(bad)?;
         let bounds = Box2::around(points.into_iter().map(|p| transform.apply(p)))
-            .ok_or_else(|| bad("the shape has no points".into()))?;
+            .ok_or_else(|| bad(SvgError("the shape has no points".into())))?;
         let channels = channels(node.attribute("data-channels").unwrap_or("")).map_err(bad)?;
         out.push(Electrode {
             id,
@@ -127,14 +127,14 @@ fn electrodes(doc: &Document, layer: Node, file: &str, notes: &mut Vec<String>) 
 }
 
 /// `data-channels`: channel numbers separated by commas or spaces (none when empty).
-fn channels(text: &str) -> Result<Vec<usize>, String> {
+fn channels(text: &str) -> Result<Vec<usize>, SvgError> {
     text.split(|c: char| c == ',' || c.is_whitespace())
         .filter(|w| !w.is_empty())
         .map(|w| {
             w.parse::<usize>()
                 .ok()
                 .filter(|c| *c <= 4095)
-                .ok_or_else(|| format!("data-channels has `{w}`, not a channel 0..=4095"))
+                .ok_or_else(|| SvgError(format!("data-channels has `{w}`, not a channel 0..=4095")))
         })
         .collect()
 }

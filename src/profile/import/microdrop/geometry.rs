@@ -3,6 +3,17 @@
 
 use roxmltree::Node;
 
+/// What is wrong with an SVG attribute, in words.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub(crate) struct SvgError(pub(crate) String);
+
+impl From<String> for SvgError {
+    fn from(reason: String) -> Self {
+        Self(reason)
+    }
+}
+
 /// An axis-aligned bounding box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct Box2 {
@@ -65,7 +76,7 @@ impl Affine {
 
     /// The transform from `node`'s coordinates to the document's (its own `transform` and
     /// every ancestor's).
-    pub(super) fn of_ancestors(node: Node) -> Result<Affine, String> {
+    pub(super) fn of_ancestors(node: Node) -> Result<Affine, SvgError> {
         let mut total = Affine::IDENTITY;
         for n in node.ancestors().filter(|n| n.is_element()) {
             if let Some(t) = n.attribute("transform") {
@@ -77,7 +88,7 @@ impl Affine {
 }
 
 /// A `transform` attribute: a list of translate, scale, rotate and matrix (applied right to left).
-fn parse_transform(text: &str) -> Result<Affine, String> {
+fn parse_transform(text: &str) -> Result<Affine, SvgError> {
     let mut total = Affine::IDENTITY;
     let mut rest = text.trim();
     while !rest.is_empty() {
@@ -128,7 +139,7 @@ fn rotation(degrees: f64) -> Affine {
 }
 
 /// The numbers of a list (commas or white space between, signs and exponents as SVG writes them).
-fn numbers(text: &str) -> Result<Vec<f64>, String> {
+fn numbers(text: &str) -> Result<Vec<f64>, SvgError> {
     let mut out = Vec::new();
     let mut s = Lexer::new(text);
     while s.skip_separators() {
@@ -138,28 +149,31 @@ fn numbers(text: &str) -> Result<Vec<f64>, String> {
 }
 
 /// `points` of a polygon: pairs of numbers.
-pub(super) fn point_list(text: &str) -> Result<Vec<[f64; 2]>, String> {
+pub(super) fn point_list(text: &str) -> Result<Vec<[f64; 2]>, SvgError> {
     let v = numbers(text)?;
     if v.len() % 2 == 1 {
-        return Err(format!("points `{text}` has an odd count of numbers"));
+        return Err(format!("points `{text}` has an odd count of numbers").into());
     }
     Ok(v.chunks(2).map(|p| [p[0], p[1]]).collect())
 }
 
 /// A rect's four corners.
-pub(super) fn rect_points(node: Node) -> Result<Vec<[f64; 2]>, String> {
-    let get = |k: &str| -> Result<f64, String> {
+pub(super) fn rect_points(node: Node) -> Result<Vec<[f64; 2]>, SvgError> {
+    let get = |k: &str| -> Result<f64, SvgError> {
         let v = node.attribute(k).unwrap_or("0").trim();
         let num = v.strip_suffix("px").unwrap_or(v);
-        num.parse::<f64>()
-            .map_err(|_| format!("rect {k}=`{v}` is not a number (units other than px are not read)"))
+        num.parse::<f64>().map_err(|_| {
+            SvgError(format!(
+                "rect {k}=`{v}` is not a number (units other than px are not read)"
+            ))
+        })
     };
     let (x, y, w, h) = (get("x")?, get("y")?, get("width")?, get("height")?);
     Ok(vec![[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
 }
 
 /// The end points of every segment of path data `d` (a curve's control points left out).
-pub(super) fn path_points(d: &str) -> Result<Vec<[f64; 2]>, String> {
+pub(super) fn path_points(d: &str) -> Result<Vec<[f64; 2]>, SvgError> {
     let mut lex = Lexer::new(d);
     let mut pen = Pen::default();
     let mut command = None;
