@@ -323,18 +323,72 @@ impl Detector {
 /// bias its own cells' neighbourhoods, so the scores are taken again with the cells that look
 /// occupied (`floor` and above) left out of the neighbourhoods, until that set settles.
 fn cell_scores(ratios: &[Option<Ratios>], rows: usize, cols: usize, floor: f32) -> Vec<f32> {
+    let terms: Vec<Option<Terms>> = ratios.iter().map(|r| r.map(Terms::of)).collect();
     let blind: Vec<bool> = ratios.iter().map(Option::is_none).collect();
     let mut excluded = blind.clone();
-    let mut score = Vec::new();
+    let (mut score, mut wide, mut dirty) = (
+        vec![0f32; rows * cols],
+        vec![false; rows * cols],
+        vec![true; rows * cols],
+    );
     for _ in 0..4 {
-        score = scores_excluding(ratios, rows, cols, &excluded, &blind);
+        let sets = Sets {
+            excluded: &excluded,
+            blind: &blind,
+            dirty: &dirty,
+        };
+        rescore(&terms, (rows, cols), sets, &mut score, &mut wide);
         let candidates: Vec<bool> = score.iter().zip(&blind).map(|(s, b)| *s >= floor || *b).collect();
         if candidates == excluded {
             break;
         }
+        dirty = near_changes(&excluded, &candidates, (rows, cols), &wide);
         excluded = candidates;
     }
     score
+}
+
+/// A cell's values that are compared with its neighbours': luminance, colour shift (blue over
+/// red) and how much darker its ring is than its centre, all as log ratios over the base.
+#[derive(Debug, Clone, Copy)]
+struct Terms {
+    lum: f32,
+    chroma: f32,
+    meniscus: f32,
+}
+
+impl Terms {
+    fn of((m, ring): Ratios) -> Self {
+        let lum = (m[0] + m[1] + m[2]) / 3.0;
+        Self {
+            lum,
+            chroma: m[2] - m[0],
+            meniscus: lum - ring,
+        }
+    }
+}
+
+/// The cells of one scoring pass: left out of neighbourhoods, clipped, and to be rescored.
+#[derive(Clone, Copy)]
+struct Sets<'a> {
+    excluded: &'a [bool],
+    blind: &'a [bool],
+    dirty: &'a [bool],
+}
+
+/// The cells whose score may change once `now` replaces `before` as the excluded set: those
+/// within two cells of a change (their 5×5 neighbourhood changed) and those that had to widen.
+fn near_changes(before: &[bool], now: &[bool], (rows, cols): (usize, usize), wide: &[bool]) -> Vec<bool> {
+    let mut dirty = wide.to_vec();
+    for i in (0..rows * cols).filter(|i| before[*i] != now[*i]) {
+        let (r, c) = (i / cols, i % cols);
+        for rr in r.saturating_sub(2)..(r + 3).min(rows) {
+            for cc in c.saturating_sub(2)..(c + 3).min(cols) {
+                dirty[rr * cols + cc] = true;
+            }
+        }
+    }
+    dirty
 }
 
 /// Fewest cells a neighbourhood's median is taken over.
@@ -342,8 +396,9 @@ const MIN_NEIGHBOURS: usize = 5;
 
 /// The cells around (`r`, `c`) that are not `excluded`: its 5×5 neighbourhood, widened until it
 /// holds [`MIN_NEIGHBOURS`] of them (a few clean neighbours tell the light better than many a
-/// droplet covers), or else the 5×5 with only `blind` cells left out.
-fn neighbourhood(at: (usize, usize), size: (usize, usize), excluded: &[bool], blind: &[bool], out: &mut Vec<usize>) {
+/// droplet covers), or else the 5×5 with only `blind` cells left out; true when it is not the
+/// plain 5×5.
+fn neighbourhood(at: (usize, usize), size: (usize, usize), sets: Sets, out: &mut Vec<usize>) -> bool {
     let ((r, c), (rows, cols)) = (at, size);
     let mut gather = |reach: usize, skip: &[bool]| {
         out.clear();
@@ -357,48 +412,44 @@ fn neighbourhood(at: (usize, usize), size: (usize, usize), excluded: &[bool], bl
         }
         out.len() >= MIN_NEIGHBOURS
     };
-    if !(2..=rows.max(cols)).any(|reach| gather(reach, excluded)) {
-        gather(2, blind);
+    if gather(2, sets.excluded) {
+        return false;
     }
+    if !(3..=rows.max(cols)).any(|reach| gather(reach, sets.excluded)) {
+        gather(2, sets.blind);
+    }
+    true
 }
 
-/// One pass of [`cell_scores`], `excluded` cells left out of every neighbourhood.
-fn scores_excluding(
-    ratios: &[Option<Ratios>],
-    rows: usize,
-    cols: usize,
-    excluded: &[bool],
-    blind: &[bool],
-) -> Vec<f32> {
-    let mut score = vec![0f32; rows * cols];
+/// One pass of [`cell_scores`] over the `dirty` cells, `excluded` cells left out of every
+/// neighbourhood; records which cells' neighbourhoods had to widen.
+fn rescore(terms: &[Option<Terms>], size: (usize, usize), sets: Sets, score: &mut [f32], wide: &mut [bool]) {
+    let (rows, cols) = size;
     let mut around = Vec::with_capacity(49);
     let (mut neigh_l, mut neigh_c, mut neigh_m) = (Vec::new(), Vec::new(), Vec::new());
-    for r in 0..rows {
-        for c in 0..cols {
-            neighbourhood((r, c), (rows, cols), excluded, blind, &mut around);
-            neigh_l.clear();
-            neigh_c.clear();
-            neigh_m.clear();
-            for (m, ring) in around.iter().filter_map(|i| ratios[*i]) {
-                neigh_m.push((m[0] + m[1] + m[2]) / 3.0 - ring);
-                neigh_l.push((m[0] + m[1] + m[2]) / 3.0);
-                neigh_c.push(m[2] - m[0]);
-            }
-            let Some((m, ring)) = ratios[r * cols + c] else {
-                continue;
-            };
-            let centre = (m[0] + m[1] + m[2]) / 3.0;
-            let lum = centre - median(&mut neigh_l);
-            let chroma = (m[2] - m[0]) - median(&mut neigh_c);
-            let meniscus = if lum < GLARE_LUM {
-                (centre - ring - median(&mut neigh_m)) / RING_UNIT
-            } else {
-                0.0
-            };
-            score[r * cols + c] = (chroma.abs() / CHROMA_UNIT).max(-lum / DARK_UNIT).max(meniscus);
+    for i in (0..rows * cols).filter(|i| sets.dirty[*i]) {
+        wide[i] = neighbourhood((i / cols, i % cols), size, sets, &mut around);
+        let Some(t) = terms[i] else {
+            score[i] = 0.0;
+            continue;
+        };
+        neigh_l.clear();
+        neigh_c.clear();
+        neigh_m.clear();
+        for n in around.iter().filter_map(|j| terms[*j]) {
+            neigh_l.push(n.lum);
+            neigh_c.push(n.chroma);
+            neigh_m.push(n.meniscus);
         }
+        let lum = t.lum - median(&mut neigh_l);
+        let chroma = t.chroma - median(&mut neigh_c);
+        let meniscus = if lum < GLARE_LUM {
+            (t.meniscus - median(&mut neigh_m)) / RING_UNIT
+        } else {
+            0.0
+        };
+        score[i] = (chroma.abs() / CHROMA_UNIT).max(-lum / DARK_UNIT).max(meniscus);
     }
-    score
 }
 
 /// The 8-connected groups of occupied cells, each in the order a depth-first search meets them
