@@ -110,7 +110,7 @@ const SATURATED: u8 = 250;
 /// nothing of the board; one clipped channel, as on bright pads under a high exposure, still
 /// shows a droplet in the others).
 fn clipped(p: [u8; 3]) -> bool {
-    p.iter().filter(|v| **v >= SATURATED).count() >= 2
+    u8::from(p[0] >= SATURATED) + u8::from(p[1] >= SATURATED) + u8::from(p[2] >= SATURATED) >= 2
 }
 /// Least share of a cell's central patch that must be unclipped for the cell to be judged.
 const MIN_SEEN: usize = 4;
@@ -136,7 +136,12 @@ fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells
                 if clipped(l) || clipped(b) {
                     continue;
                 }
-                let lr: [f32; 3] = std::array::from_fn(|k| ln[usize::from(l[k])] - ln[usize::from(b[k])]);
+                // Spelled out: `array::from_fn` was not inlined here and cost a call per channel.
+                let lr = [
+                    ln[usize::from(l[0])] - ln[usize::from(b[0])],
+                    ln[usize::from(l[1])] - ln[usize::from(b[1])],
+                    ln[usize::from(l[2])] - ln[usize::from(b[2])],
+                ];
                 match part {
                     Part::Centre => centre_px.push(lr),
                     Part::Ring(_) => {
