@@ -142,6 +142,16 @@ pub struct Scene {
     pub droplets: Vec<SceneDroplet>,
 }
 
+impl Scene {
+    /// The board without droplets.
+    pub fn empty(board: BoardLook) -> Self {
+        Self {
+            board,
+            droplets: Vec::new(),
+        }
+    }
+}
+
 const DYE: [f32; 3] = [30.0, 70.0, 210.0];
 /// Fraction of the pitch taken by the gap between pads.
 const GAP: f32 = 0.12;

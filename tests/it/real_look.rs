@@ -145,16 +145,7 @@ fn calibrate(b: &Bench, board: BoardLook, look: DropletLook, rng: &mut impl Rng)
     let at = Coord::new(b.rows / 2, b.cols / 2);
     let (live, reference) = lighting(rng, b);
     let q = quality(rng);
-    let empty = shot(
-        &reg,
-        b,
-        &Scene {
-            board,
-            droplets: vec![],
-        },
-        &reference,
-        q,
-    );
+    let empty = shot(&reg, b, &Scene::empty(board), &reference, q);
     let droplet = Scene {
         board,
         droplets: vec![SceneDroplet::unit(at, look)],
@@ -180,16 +171,7 @@ fn run(board: BoardLook, look: DropletLook, frames: usize, seed: u64) -> Tally {
         };
         let (live, reference) = lighting(&mut rng, b);
         let q = quality(&mut rng);
-        let empty = shot(
-            &truth,
-            b,
-            &Scene {
-                board,
-                droplets: vec![],
-            },
-            &reference,
-            q,
-        );
+        let empty = shot(&truth, b, &Scene::empty(board), &reference, q);
         let frame = shot(&truth, b, &scene, &live, q);
         let found = Detector::with_reference(calibrated, &empty)
             .with_threshold(threshold)
@@ -261,16 +243,7 @@ fn corners_are_found_within_3_px_on_both_boards() {
         let truth = jittered(b.corners, &mut rng, 3.0);
         let reg = Registration::from_corners(truth, b.rows, b.cols).expect("truth");
         let (_, reference) = lighting(&mut rng, b);
-        let empty = shot(
-            &reg,
-            b,
-            &Scene {
-                board,
-                droplets: vec![],
-            },
-            &reference,
-            quality(&mut rng),
-        );
+        let empty = shot(&reg, b, &Scene::empty(board), &reference, quality(&mut rng));
         n += 1;
         let found = match find_array(&empty, b.rows, b.cols) {
             Ok(found) => found.corners,
@@ -307,15 +280,7 @@ fn a_frame_without_the_array_is_refused() {
         noise: 4.0,
         ..Conditions::default()
     };
-    let bare = render_scene(
-        &away,
-        b.resolution,
-        &Scene {
-            board: BoardLook::Gold,
-            droplets: vec![],
-        },
-        &cond,
-    );
+    let bare = render_scene(&away, b.resolution, &Scene::empty(BoardLook::Gold), &cond);
     let flat = image::RgbImage::from_pixel(640, 480, image::Rgb([128, 128, 128]));
     for (name, frame) in [("noise", noise), ("ramp", ramp), ("bare board", bare), ("flat", flat)] {
         match find_array(&frame, b.rows, b.cols) {
