@@ -326,19 +326,21 @@ fn calibrate_learns_a_gold_boards_threshold_that_detect_then_uses() {
     render(&empty, "5", &[]);
     render(&one, "6", &["4,5"]);
     render(&two, "7", &["2,2", "7,7"]);
-    let out = dmfb(&[
-        "calibrate",
-        "--profile",
-        p,
-        "--image",
-        &empty,
-        "--droplet",
-        &one,
-        "--at",
-        "4,5",
-        "--out",
-        &cal,
-    ]);
+    let calibrate = |droplet: &str, more: &[&str]| {
+        let args = [
+            "calibrate",
+            "--profile",
+            p,
+            "--image",
+            &empty,
+            "--droplet",
+            droplet,
+            "--at",
+            "4,5",
+        ];
+        dmfb(&[&args[..], more].concat())
+    };
+    let out = calibrate(&one, &["--out", &cal]);
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{said}");
     assert!(
@@ -384,17 +386,7 @@ fn calibrate_learns_a_gold_boards_threshold_that_detect_then_uses() {
         assert!(d["confidence"].as_f64().expect("confidence") >= 0.5, "{d}");
     }
     // A "droplet" frame without the droplet is refused.
-    let out = dmfb(&[
-        "calibrate",
-        "--profile",
-        p,
-        "--image",
-        &empty,
-        "--droplet",
-        &empty,
-        "--at",
-        "4,5",
-    ]);
+    let out = calibrate(&empty, &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not twice as high"));
 }
