@@ -30,7 +30,16 @@ fn detect(c: &mut Criterion) {
                 (Coord::new(4, 6), DropletLook::Clear),
             ];
             let frame = render(&reg, [w, h], &droplets, &cond);
-            let empty = render(&reg, [w, h], &[], &cond);
+            // The empty chip's frame has its own sensor noise, as a reference taken earlier does.
+            let empty = render(
+                &reg,
+                [w, h],
+                &[],
+                &Conditions {
+                    seed: cond.seed + 1,
+                    ..cond
+                },
+            );
             let with_ref = Detector::with_reference(reg, &empty);
             let single = Detector::single_frame(reg);
             group.bench_function(format!("{size}x{size}/reference"), |b| {

@@ -8,7 +8,7 @@
 //! and frame size (`vision::sample`), so no frame is rectified whole.
 
 use super::register::Registration;
-use super::sample::{Part, SampleMap, cell_pattern};
+use super::sample::{Part, SampleMap, cell_pattern, sample_step};
 use crate::chip::Coord;
 use image::RgbImage;
 use serde::Serialize;
@@ -92,11 +92,35 @@ pub struct Detection {
     pub ambiguous: Vec<Coord>,
 }
 
-/// What a frame's samples are compared with: the same samples of a reference frame, or (single
-/// frame) the median cell's sample at each pattern position.
-enum Base<'a> {
-    Reference(&'a [[u8; 3]]),
-    Template(&'a [[u8; 3]]),
+/// The samples a frame is compared with, as logs: a reference frame's (one run per cell) or the
+/// single-frame template's (one run shared by every cell).
+#[derive(Debug, Clone)]
+struct BaseLog {
+    /// Per sample, the log of each channel ([`log_level`]).
+    ln: Vec<[f32; 3]>,
+    /// Per sample, whether the sensor clipped it.
+    clipped: Vec<bool>,
+    /// Whether every cell has its own run (a reference) rather than sharing one (a template).
+    per_cell: bool,
+}
+
+impl BaseLog {
+    /// The logs of `samples`; `per_cell` as for a reference frame.
+    fn of(samples: &[[u8; 3]], per_cell: bool) -> Self {
+        let table = log_table();
+        Self {
+            ln: samples.iter().map(|p| p.map(|v| table[usize::from(v)])).collect(),
+            clipped: samples.iter().map(|p| clipped(*p)).collect(),
+            per_cell,
+        }
+    }
+}
+
+/// `ln(v + 4)` for every level `v` (the offset keeps black finite and damps the noise of dark
+/// pixels), computed once.
+fn log_table() -> &'static [f32; 256] {
+    static TABLE: OnceLock<[f32; 256]> = OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|v| (v as f32 + 4.0).ln()))
 }
 
 /// A centre pixel this much brighter (luminance log ratio) than its patch's mean is a specular
@@ -117,41 +141,42 @@ const MIN_SEEN: usize = 4;
 
 /// Per-cell mean log ratios (R, G, B) of the live central patch over the base (specular
 /// highlights and clipped samples left out), and the mean luminance log ratio of the ring where
-/// a droplet's meniscus lies; `None` for a cell whose patch is mostly clipped (glare).
-fn cell_ratios(live: &[[u8; 3]], base: Base, pattern: &[(u32, u32, Part)], cells: usize) -> Vec<Option<Ratios>> {
-    let ln: [f32; 256] = std::array::from_fn(|v| (v as f32 + 4.0).ln());
-    let n = pattern.len();
-    let patch = pattern.iter().filter(|p| p.2 == Part::Centre).count();
-    let mut centre_px: Vec<[f32; 3]> = Vec::with_capacity(n);
+/// a droplet's meniscus lies; `None` for a cell whose patch is mostly clipped (glare). Each
+/// cell's samples are its `patch` central ones, then its ring's.
+fn cell_ratios(live: &[[u8; 3]], base: &BaseLog, patch: usize, cells: usize) -> Vec<Option<Ratios>> {
+    let table = log_table();
+    let n = live.len().checked_div(cells).unwrap_or(0);
+    let mut centre_px = vec![[0f32; 3]; patch];
+    let ratio = |l: [u8; 3], b: usize| {
+        (!clipped(l) && !base.clipped[b]).then(|| {
+            let bl = base.ln[b];
+            // Spelled out: `array::from_fn` was not inlined here and cost a call per channel.
+            [
+                table[usize::from(l[0])] - bl[0],
+                table[usize::from(l[1])] - bl[1],
+                table[usize::from(l[2])] - bl[2],
+            ]
+        })
+    };
     (0..cells)
         .map(|cell| {
-            centre_px.clear();
-            let (mut ring, mut n_ring) = (0f32, 0f32);
-            for (j, &(_, _, part)) in pattern.iter().enumerate() {
-                let l = live[cell * n + j];
-                let b = match base {
-                    Base::Reference(r) => r[cell * n + j],
-                    Base::Template(t) => t[j],
-                };
-                if clipped(l) || clipped(b) {
-                    continue;
-                }
-                // Spelled out: `array::from_fn` was not inlined here and cost a call per channel.
-                let lr = [
-                    ln[usize::from(l[0])] - ln[usize::from(b[0])],
-                    ln[usize::from(l[1])] - ln[usize::from(b[1])],
-                    ln[usize::from(l[2])] - ln[usize::from(b[2])],
-                ];
-                match part {
-                    Part::Centre => centre_px.push(lr),
-                    Part::Ring(_) => {
-                        ring += (lr[0] + lr[1] + lr[2]) / 3.0;
-                        n_ring += 1.0;
-                    }
+            let (live, b0) = (&live[cell * n..][..n], if base.per_cell { cell * n } else { 0 });
+            let mut seen = 0;
+            for (j, &l) in live[..patch].iter().enumerate() {
+                if let Some(lr) = ratio(l, b0 + j) {
+                    centre_px[seen] = lr;
+                    seen += 1;
                 }
             }
-            let centre = patch_colour(&centre_px);
-            (centre_px.len() * MIN_SEEN >= patch && n_ring > 0.0).then(|| (centre, ring / n_ring))
+            let (mut ring, mut n_ring) = (0f32, 0f32);
+            for (j, &l) in live.iter().enumerate().skip(patch) {
+                if let Some(lr) = ratio(l, b0 + j) {
+                    ring += lr[0] + lr[1] + lr[2];
+                    n_ring += 3.0;
+                }
+            }
+            let centre = patch_colour(&centre_px[..seen]);
+            (seen * MIN_SEEN >= patch && n_ring > 0.0).then(|| (centre, ring / n_ring))
         })
         .collect()
 }
@@ -174,12 +199,23 @@ fn patch_colour(px: &[[f32; 3]]) -> [f32; 3] {
     sum.map(|v| v / count.max(1.0))
 }
 
-fn median(v: &mut [f32]) -> f32 {
-    if v.is_empty() {
-        return 0.0;
-    }
+/// The middle value of `v` (the upper middle of an even count), found by rank: the value with
+/// as many below it as the middle position, at most. A neighbourhood holds a few dozen values,
+/// where counting (branch-free, vectorised) beat partitioning, whose branches the data steered.
+fn median(v: &[f32]) -> f32 {
     let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+    let rank = mid as u32;
+    for &x in v {
+        let below: u32 = v.iter().map(|&y| u32::from(y < x)).sum();
+        let up_to: u32 = v.iter().map(|&y| u32::from(y <= x)).sum();
+        if below <= rank && rank < up_to {
+            return x;
+        }
+    }
+    // Only values that are not numbers reach here (no logs of the frame are).
+    let mut sorted = v.to_vec();
+    sorted.sort_unstable_by(f32::total_cmp);
+    sorted.get(mid).copied().unwrap_or(0.0)
 }
 
 /// The median cell of a frame's samples, per pattern position and channel (single-frame mode's
@@ -217,10 +253,11 @@ fn template(live: &[[u8; 3]], n: usize, cells: usize) -> Vec<[u8; 3]> {
 #[derive(Debug, Clone)]
 pub struct Detector {
     reg: Registration,
-    pattern: Vec<(u32, u32, Part)>,
+    pattern: Vec<(f32, f32, Part)>,
     /// The sample map for the frame size seen first (or the reference's).
     map: OnceLock<SampleMap>,
-    reference: Option<Vec<[u8; 3]>>,
+    /// The reference frame's samples, as logs.
+    reference: Option<BaseLog>,
     threshold: f32,
 }
 
@@ -229,7 +266,7 @@ impl Detector {
     pub fn single_frame(reg: Registration) -> Self {
         Self {
             reg,
-            pattern: cell_pattern(),
+            pattern: cell_pattern(sample_step(&reg)),
             map: OnceLock::new(),
             reference: None,
             threshold: THRESHOLD,
@@ -243,9 +280,9 @@ impl Detector {
         map.read_into(empty, &mut samples);
         Self {
             reg,
-            pattern: cell_pattern(),
+            pattern: cell_pattern(sample_step(&reg)),
             map: OnceLock::from(map),
-            reference: Some(samples),
+            reference: Some(BaseLog::of(&samples, true)),
             threshold: THRESHOLD,
         }
     }
@@ -287,11 +324,12 @@ impl Detector {
         let (rows, cols) = self.reg.size();
         let live = self.samples(frame);
         let n = self.pattern.len();
+        let patch = self.pattern.iter().filter(|p| p.2 == Part::Centre).count();
         let ratios = match &self.reference {
-            Some(reference) => cell_ratios(&live, Base::Reference(reference), &self.pattern, rows * cols),
+            Some(reference) => cell_ratios(&live, reference, patch, rows * cols),
             None => {
-                let t = template(&live, n, rows * cols);
-                cell_ratios(&live, Base::Template(&t), &self.pattern, rows * cols)
+                let t = BaseLog::of(&template(&live, n, rows * cols), false);
+                cell_ratios(&live, &t, patch, rows * cols)
             }
         };
         let t = self.threshold;
@@ -446,10 +484,10 @@ fn rescore(terms: &[Option<Terms>], size: (usize, usize), sets: Sets, score: &mu
             neigh_c.push(n.chroma);
             neigh_m.push(n.meniscus);
         }
-        let lum = t.lum - median(&mut neigh_l);
-        let chroma = t.chroma - median(&mut neigh_c);
+        let lum = t.lum - median(&neigh_l);
+        let chroma = t.chroma - median(&neigh_c);
         let meniscus = if lum < GLARE_LUM {
-            (t.meniscus - median(&mut neigh_m)) / RING_UNIT
+            (t.meniscus - median(&neigh_m)) / RING_UNIT
         } else {
             0.0
         };

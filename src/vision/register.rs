@@ -52,6 +52,21 @@ impl Registration {
         self.to_image * (x, y)
     }
 
+    /// The side of the array's smallest electrode in camera pixels, as the shortest of its four
+    /// edges divided by the electrodes along it.
+    pub fn smallest_cell_px(&self) -> f32 {
+        let (w, h) = ((self.cols as u32 * CELL_PX) as f32, (self.rows as u32 * CELL_PX) as f32);
+        let corner = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)].map(|(x, y)| self.chip_to_image(x, y));
+        let edge = |a: usize, b: usize, cells: usize| {
+            let ((ax, ay), (bx, by)) = (corner[a], corner[b]);
+            (ax - bx).hypot(ay - by) / cells.max(1) as f32
+        };
+        let (rows, cols) = (self.rows, self.cols);
+        [edge(0, 1, cols), edge(3, 2, cols), edge(0, 3, rows), edge(1, 2, rows)]
+            .into_iter()
+            .fold(f32::INFINITY, f32::min)
+    }
+
     /// The projection from rectified pixels to camera pixels that [`Registration::rectify`] samples
     /// through (the inverse of the camera → chip one, as imageproc's warp takes it).
     pub fn chip_to_image_projection(&self) -> Projection {

@@ -22,38 +22,73 @@ pub enum Part {
     Ring(usize),
 }
 
-/// The sampled positions of one rectified cell, with their parts.
-pub fn cell_pattern() -> Vec<(u32, u32, Part)> {
-    let half = CELL_PX as f32 / 2.0;
-    let mut out = Vec::new();
-    for dy in 0..CELL_PX {
-        for dx in 0..CELL_PX {
-            let (fx, fy) = (dx as f32 + 0.5 - half, dy as f32 + 0.5 - half);
-            let d = (fx * fx + fy * fy).sqrt();
-            if d <= PATCH {
-                out.push((dx, dy, Part::Centre));
-            } else if (RING.0..=RING.1).contains(&d) {
-                let q = usize::from(dx as f32 + 0.5 >= half) + 2 * usize::from(dy as f32 + 0.5 >= half);
-                out.push((dx, dy, Part::Ring(q)));
-            }
-        }
-    }
+/// Widest spacing of a cell's samples, in camera pixels, that [`sample_step`] allows.
+const WIDEST_SPACING: f32 = 1.5;
+
+/// Rectified pixels between a cell's ring samples in `reg`: 1 (every pixel of the 16×16 cell)
+/// unless its electrodes are so small in the camera that every second or fourth still lands
+/// within [`WIDEST_SPACING`] camera pixels of the next (a 35×35 array in a 640×480 frame: 10 px
+/// per electrode, sampled every 1.3 px). Denser samples there only re-read the same camera
+/// pixels, at a cost that grows with the electrodes.
+pub fn sample_step(reg: &Registration) -> u32 {
+    let camera_per_rectified = reg.smallest_cell_px() / CELL_PX as f32;
+    [4, 2]
+        .into_iter()
+        .find(|&s| s as f32 * camera_per_rectified <= WIDEST_SPACING)
+        .unwrap_or(1)
+}
+
+/// The positions of every `step`-th rectified pixel of a cell in each direction, each at the
+/// middle of the `step`×`step` block it stands for, with its offset from the cell's centre.
+fn grid(step: u32) -> impl Iterator<Item = ((f32, f32), (f32, f32))> {
+    let (half, step) = (CELL_PX as f32 / 2.0, step.clamp(1, CELL_PX));
+    let middle = (step - 1) as f32 / 2.0;
+    let along = move || (0..CELL_PX).step_by(step as usize).map(move |v| v as f32 + middle);
+    along().flat_map(move |y| along().map(move |x| ((x, y), (x + 0.5 - half, y + 0.5 - half))))
+}
+
+/// The sampled positions of one rectified cell (rectified pixels from its top-left corner) at
+/// ring step `step` ([`sample_step`]), with their parts: the central patch's first, then the
+/// ring's, each in raster order (so a cell's parts are read as two plain runs). The patch, whose
+/// colour decides, keeps twice the ring's density: at step 1 every pixel, at step 2 or 4 every
+/// other pixel of the grid of half the step (a checkerboard).
+pub fn cell_pattern(step: u32) -> Vec<(f32, f32, Part)> {
+    let step = step.clamp(1, CELL_PX);
+    let dist = |(fx, fy): (f32, f32)| (fx * fx + fy * fy).sqrt();
+    let patch_step = (step / 2).max(1);
+    let per_row = (CELL_PX / patch_step) as usize;
+    let mut out: Vec<(f32, f32, Part)> = grid(patch_step)
+        .enumerate()
+        .filter(|(i, _)| step == 1 || (i % per_row + i / per_row).is_multiple_of(2))
+        .filter(|(_, (_, off))| dist(*off) <= PATCH)
+        .map(|(_, ((x, y), _))| (x, y, Part::Centre))
+        .collect();
+    out.extend(
+        grid(step)
+            .filter(|(_, off)| (RING.0..=RING.1).contains(&dist(*off)))
+            .map(|((x, y), (fx, fy))| {
+                let q = usize::from(fx >= 0.0) + 2 * usize::from(fy >= 0.0);
+                (x, y, Part::Ring(q))
+            }),
+    );
     out
 }
 
-/// Fixed-point steps per pixel of a pre-image's position (its weights are products of two
-/// such fractions and sum to `WEIGHT_STEPS²`).
+/// Fixed-point steps per pixel of a pre-image's position (a pixel's weight is the product of
+/// two such fractions; the four sum to `WEIGHT_STEPS²`).
 const WEIGHT_STEPS: u32 = 64;
 /// log₂ of the weights' sum.
 const WEIGHT_SHIFT: u32 = 12;
 
 /// One sampled pixel's bilinear pre-image: the byte offset of the 2×2 block of camera pixels
-/// around it and the weights of its top-left, top-right, bottom-left and bottom-right pixels
-/// (pixels outside the frame weigh nothing: they read as black).
+/// around it and the weights of its left and right columns and of its top and bottom rows (a
+/// pixel's weight is its column's times its row's; pixels outside the frame weigh nothing: they
+/// read as black).
 #[derive(Debug, Clone, Copy)]
 struct Tap {
     offset: u32,
-    weights: [u16; 4],
+    /// Left, right, top, bottom: each 0–[`WEIGHT_STEPS`].
+    weights: [u8; 4],
 }
 
 impl Tap {
@@ -74,10 +109,9 @@ impl Tap {
             (origin, out)
         };
         let ((x0, wx), (y0, wy)) = (axis(px, w), axis(py, h));
-        let weights = [wx[0] * wy[0], wx[1] * wy[0], wx[0] * wy[1], wx[1] * wy[1]].map(|v| v as u16);
         Self {
             offset: (3 * (y0 * w + x0)) as u32,
-            weights,
+            weights: [wx[0], wx[1], wy[0], wy[1]].map(|v| v as u8),
         }
     }
 }
@@ -90,16 +124,18 @@ pub struct SampleMap {
 }
 
 impl SampleMap {
-    /// The map of `reg`'s cells (row-major, each in [`cell_pattern`] order) in frames of `size`.
+    /// The map of `reg`'s cells (row-major, each in [`cell_pattern`] order at `reg`'s
+    /// [`sample_step`]) in frames of `size`.
     pub fn new(reg: &Registration, size: (u32, u32)) -> Self {
         let (rows, cols) = reg.size();
-        let pattern = cell_pattern();
+        let pattern = cell_pattern(sample_step(reg));
         let to_image = reg.chip_to_image_projection();
         let mut taps = Vec::with_capacity(rows * cols * pattern.len());
         for r in 0..rows as u32 {
             for c in 0..cols as u32 {
+                let (x0, y0) = ((c * CELL_PX) as f32, (r * CELL_PX) as f32);
                 for &(dx, dy, _) in &pattern {
-                    let (px, py) = to_image * ((c * CELL_PX + dx) as f32, (r * CELL_PX + dy) as f32);
+                    let (px, py) = to_image * (x0 + dx, y0 + dy);
                     taps.push(Tap::at(px, py, size));
                 }
             }
@@ -117,28 +153,76 @@ impl SampleMap {
         let raw = frame.as_raw();
         let row = 3 * frame.width() as usize;
         out.clear();
-        out.extend(self.taps.iter().map(|t| {
+        out.resize(self.taps.len(), [0; 3]);
+        for (sample, t) in out.iter_mut().zip(&self.taps) {
             let i = t.offset as usize;
             let (Some(a), Some(b)) = (raw.get(i..i + 6), raw.get(i + row..i + row + 6)) else {
-                return [0; 3];
+                continue;
             };
-            let w = t.weights.map(u32::from);
+            let [left, right, top, bottom] = t.weights.map(u32::from);
+            // Separable: each row blended across, then the two rows down (the same integer sum
+            // as weighing each of the four pixels by its column's and row's weights).
             let channel = |k: usize| {
-                let sum = u32::from(a[k]) * w[0]
-                    + u32::from(a[k + 3]) * w[1]
-                    + u32::from(b[k]) * w[2]
-                    + u32::from(b[k + 3]) * w[3];
+                let upper = u32::from(a[k]) * left + u32::from(a[k + 3]) * right;
+                let lower = u32::from(b[k]) * left + u32::from(b[k + 3]) * right;
+                let sum = upper * top + lower * bottom;
                 ((sum + (1 << (WEIGHT_SHIFT - 1))) >> WEIGHT_SHIFT) as u8
             };
-            // Spelled out: `array::from_fn` was not inlined here and cost a call per channel.
-            [channel(0), channel(1), channel(2)]
-        }));
+            *sample = [channel(0), channel(1), channel(2)];
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn patterns_are_centred_and_thin_out_only_for_small_electrodes() {
+        let mut sizes = Vec::new();
+        for step in [1, 2, 4] {
+            let pattern = cell_pattern(step);
+            let patch = pattern.iter().take_while(|p| p.2 == Part::Centre).count();
+            assert!(
+                pattern[patch..].iter().all(|p| p.2 != Part::Centre),
+                "step {step}: patch first"
+            );
+            for part in [&pattern[..patch], &pattern[patch..]] {
+                let n = part.len() as f32;
+                let (mx, my) = part.iter().fold((0.0, 0.0), |(x, y), p| (x + p.0 / n, y + p.1 / n));
+                let middle = CELL_PX as f32 / 2.0 - 0.5;
+                assert!(
+                    (mx - middle).abs() < 1e-3 && (my - middle).abs() < 1e-3,
+                    "step {step}: {mx}, {my}"
+                );
+            }
+            sizes.push((patch, pattern.len() - patch));
+        }
+        assert_eq!(sizes[0].0, 52, "every pixel within 4 of the centre");
+        assert!(
+            sizes.windows(2).all(|w| w[1].0 < w[0].0 && w[1].1 <= w[0].1),
+            "{sizes:?}"
+        );
+        assert!(sizes.iter().all(|(patch, ring)| *patch >= 4 && *ring >= 8), "{sizes:?}");
+        let step_of = |px: f64, cells: usize| {
+            let corners = [
+                [0.0, 0.0],
+                [px * cells as f64, 0.0],
+                [px * cells as f64, px * cells as f64],
+                [0.0, px * cells as f64],
+            ];
+            sample_step(&Registration::from_corners(corners, cells, cells).expect("registration"))
+        };
+        assert_eq!(
+            [
+                step_of(36.0, 10),
+                step_of(16.5, 35),
+                step_of(10.3, 35),
+                step_of(5.0, 35)
+            ],
+            [1, 1, 2, 4]
+        );
+    }
 
     #[test]
     fn sampled_pixels_match_the_rectified_frame_there() {
@@ -151,12 +235,13 @@ mod tests {
         let map = SampleMap::new(&reg, frame.dimensions());
         let mut got = Vec::new();
         map.read_into(&frame, &mut got);
-        let pattern = cell_pattern();
+        assert_eq!(sample_step(&reg), 1, "47+ px per electrode: every rectified pixel");
+        let pattern = cell_pattern(1);
         let (mut k, mut worst, mut total) = (0, 0u8, 0u64);
         for r in 0..7u32 {
             for c in 0..9u32 {
                 for &(dx, dy, _) in &pattern {
-                    let want = rect.get_pixel(c * CELL_PX + dx, r * CELL_PX + dy).0;
+                    let want = rect.get_pixel(c * CELL_PX + dx as u32, r * CELL_PX + dy as u32).0;
                     for i in 0..3 {
                         let off = got[k][i].abs_diff(want[i]);
                         worst = worst.max(off);

@@ -20,6 +20,8 @@ struct Tally {
     cells: usize,
     wrong: usize,
     frames: usize,
+    /// Droplets reported where none was rendered.
+    false_droplets: usize,
     /// Per profile: droplets rendered, droplets missed.
     droplets: std::collections::BTreeMap<String, (usize, usize)>,
 }
@@ -42,16 +44,21 @@ impl Tally {
 }
 
 fn run(frames: usize, with_reference: bool, seed: u64) -> Tally {
-    let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let profiles = [
         profile("sim-10x10.toml"),
         profile("fabricated-6x6.toml"),
         profile("sim-20x20.toml"),
     ];
+    run_on(&profiles, frames, with_reference, seed)
+}
+
+fn run_on(profiles: &[Profile], frames: usize, with_reference: bool, seed: u64) -> Tally {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let mut t = Tally {
         cells: 0,
         wrong: 0,
         frames: 0,
+        false_droplets: 0,
         droplets: Default::default(),
     };
     for f in 0..frames {
@@ -104,6 +111,7 @@ fn run(frames: usize, with_reference: bool, seed: u64) -> Tally {
             }
         }
         let found: Vec<Coord> = d.droplets.iter().map(|x| x.pos).collect();
+        t.false_droplets += found.iter().filter(|f| !droplets.iter().any(|x| x.0 == **f)).count();
         let e = t.droplets.entry(p.name.clone()).or_default();
         e.0 += droplets.len();
         e.1 += droplets.iter().filter(|x| !found.contains(&x.0)).count();
@@ -130,4 +138,16 @@ fn single_frame_detection_is_at_least_99_percent_right() {
     let t = run(210, false, 12);
     let acc = t.report("single-frame mode");
     assert!(acc >= 0.99, "accuracy {acc}");
+}
+
+#[test]
+fn a_35x35_array_in_a_640x480_frame_is_read_at_half_density_and_still_right() {
+    // 10 px per electrode: every second rectified pixel of the ring (sample_step 2), the patch
+    // as a checkerboard. Corners ±2 px off are a fifth of an electrode here.
+    let t = run_on(&[profile("sim-35x35.toml")], 60, true, 13);
+    let acc = t.report("35x35 reference mode");
+    let (n, missed) = t.droplets["sim-35x35"];
+    assert!(acc >= 0.999, "accuracy {acc}");
+    assert_eq!(t.false_droplets, 0, "false droplets");
+    assert!(missed * 100 <= 4 * n, "{missed} of {n} droplets missed");
 }
