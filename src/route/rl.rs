@@ -37,6 +37,9 @@ impl std::fmt::Debug for Policy {
     }
 }
 
+/// Largest model file read: the shipped policies are well under a megabyte.
+pub const MAX_MODEL_BYTES: u64 = 64 << 20;
+
 fn bad(path: &Path, reason: impl std::fmt::Display) -> RouteError {
     RouteError::Model {
         path: path.display().to_string(),
@@ -53,8 +56,24 @@ impl Policy {
         if path.is_dir() {
             return Err(bad(path, "is a directory, not an ONNX model file"));
         }
+        use std::io::Read;
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_MODEL_BYTES + 1).read_to_end(&mut bytes))
+            .map_err(|e| bad(path, e))?;
+        if bytes.len() as u64 > MAX_MODEL_BYTES {
+            return Err(bad(
+                path,
+                format!("larger than {MAX_MODEL_BYTES} bytes: not a routing policy"),
+            ));
+        }
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Parses an ONNX policy from `bytes` and checks its contract; `path` names it in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, RouteError> {
         let model = tract_onnx::onnx()
-            .model_for_path(path)
+            .model_for_read(&mut &bytes[..])
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
         let fact = model
             .input_fact(0)

@@ -18,12 +18,46 @@ pub trait FrameSource: Send {
     fn describe(&self) -> String;
 }
 
-/// Loads an image file as RGB.
+/// Largest image file read.
+pub const MAX_IMAGE_BYTES: u64 = 64 << 20;
+/// Widest and tallest frame decoded (a 4K camera's is 3840 × 2160).
+const MAX_IMAGE_SIDE: u32 = 8192;
+/// Most memory a frame's decoding may take (an 8-bit 8192 × 8192 RGBA frame: 256 MiB).
+const MAX_DECODE_BYTES: u64 = 256 << 20;
+
+/// Loads an image file (PNG or JPEG) as RGB.
 pub fn load_image(path: &Path) -> Result<RgbImage, VisionError> {
-    image::open(path).map(|i| i.to_rgb8()).map_err(|e| VisionError::Image {
+    use std::io::Read;
+    let err = |reason: String| VisionError::Image {
+        path: path.display().to_string(),
+        reason,
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_IMAGE_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| err(e.to_string()))?;
+    if bytes.len() as u64 > MAX_IMAGE_BYTES {
+        return Err(err(format!("larger than {MAX_IMAGE_BYTES} bytes: not a camera frame")));
+    }
+    decode_image(&bytes, path)
+}
+
+/// Decodes PNG or JPEG `bytes` as RGB, refusing frames over 8192 px a side or 256 MiB
+/// decoded; `path` names the image in errors.
+pub fn decode_image(bytes: &[u8], path: &Path) -> Result<RgbImage, VisionError> {
+    let err = |e: image::ImageError| VisionError::Image {
         path: path.display().to_string(),
         reason: e.to_string(),
-    })
+    };
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| err(e.into()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_DECODE_BYTES);
+    reader.limits(limits);
+    reader.decode().map(|i| i.to_rgb8()).map_err(err)
 }
 
 /// Frames from image files: one file, or every PNG/JPEG in a folder in name order (cycling).

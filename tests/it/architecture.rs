@@ -21,7 +21,7 @@ const LAYERS: &[&[&str]] = &[
     &["study"],
     &["assay"],
     &["tui"],
-    &["cmd"],
+    &["cmd", "fuzzing"],
     &["main"],
 ];
 

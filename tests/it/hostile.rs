@@ -167,6 +167,45 @@ fn files_that_are_not_what_they_claim_are_clear_errors() {
     assert!(stderr.len() < 2000, "the message quotes {} bytes", stderr.len());
 }
 
+/// A PNG of only a header claiming `w` × `h` RGB pixels (no pixel data).
+fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+    fn crc(bytes: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 == 1 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+    let chunk = |kind: &[u8], data: &[u8]| {
+        let body = [kind, data].concat();
+        [&(data.len() as u32).to_be_bytes()[..], &body, &crc(&body).to_be_bytes()].concat()
+    };
+    let ihdr = [&w.to_be_bytes()[..], &h.to_be_bytes(), &[8, 2, 0, 0, 0]].concat();
+    [&b"\x89PNG\r\n\x1a\n"[..], &chunk(b"IHDR", &ihdr), &chunk(b"IEND", &[])].concat()
+}
+
+#[test]
+fn images_and_models_without_bound_are_refused_before_they_are_read_whole() {
+    refused(
+        &["sim", "--router", "rl", "--model", "/dev/zero"],
+        "larger than 67108864 bytes",
+    );
+    let profile = ["--profile", "profiles/sim-10x10.toml"];
+    refused(
+        &["detect", profile[0], profile[1], "--image", "/dev/zero"],
+        "larger than 67108864 bytes",
+    );
+    let huge = temp_dir().join("huge.png");
+    std::fs::write(&huge, png_header_only(9000, 9000)).expect("write");
+    let path = huge.display().to_string();
+    refused(&["detect", profile[0], profile[1], "--image", &path], "huge.png");
+    let (_, stderr) = run(&["detect", profile[0], profile[1], "--image", &path], &[]);
+    assert!(stderr.to_lowercase().contains("limit"), "{stderr}");
+}
+
 #[test]
 fn a_missing_health_model_names_the_health_model_flag() {
     let empty = temp_dir().join("no-models");

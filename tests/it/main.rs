@@ -5,6 +5,7 @@ mod assay;
 mod bench;
 mod common;
 mod first_failure;
+mod fuzz_corpora;
 mod games;
 mod golden;
 mod headless;

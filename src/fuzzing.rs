@@ -1,0 +1,46 @@
+//! The parsers a user's file reaches, bytes in: the entry points of the fuzz targets (`fuzz/`)
+//! and of the test that replays their corpora. Each returns for any input — an error is the
+//! expected answer to most — and must never panic, hang or allocate without bound.
+
+use crate::assay::Protocol;
+use crate::profile::Profile;
+use crate::route::rl::Policy;
+use crate::vision::detect::Detector;
+use crate::vision::register::Registration;
+use crate::vision::source::decode_image;
+use std::path::Path;
+use std::sync::OnceLock;
+
+/// A chip profile as TOML (parsed and validated).
+pub fn profile(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = Profile::from_toml(text, "fuzz.toml");
+    }
+}
+
+/// An assay protocol as TOML (parsed, then planned on the default chip when it parses).
+pub fn protocol(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else { return };
+    static CHIP: OnceLock<Profile> = OnceLock::new();
+    if let Ok(protocol) = Protocol::from_toml(text, "fuzz.toml") {
+        let _ = crate::assay::Plan::new(&protocol, CHIP.get_or_init(Profile::default_embedded));
+    }
+}
+
+/// An ONNX routing policy (parsed, its contract checked, one decision run when it passes).
+pub fn model(data: &[u8]) {
+    let _ = Policy::from_bytes(data, Path::new("fuzz.onnx"));
+}
+
+/// A camera frame as PNG or JPEG (decoded, then read by a detector for a 10×10 array over
+/// the middle 80 % of the frame, whatever its size).
+pub fn image(data: &[u8]) {
+    let Ok(frame) = decode_image(data, Path::new("fuzz.png")) else {
+        return;
+    };
+    let (w, h) = (f64::from(frame.width()), f64::from(frame.height()));
+    let (x0, y0, x1, y1) = (0.1 * w, 0.1 * h, 0.9 * w, 0.9 * h);
+    if let Ok(reg) = Registration::from_corners([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], 10, 10) {
+        let _ = Detector::single_frame(reg).detect(&frame);
+    }
+}
