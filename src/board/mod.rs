@@ -32,6 +32,47 @@ pub enum SensorError {
     /// Detection could not decide where droplets are.
     #[error("detection ambiguous: {0}")]
     Ambiguous(String),
+    /// The sensor has no camera to register (the simulator seen directly).
+    #[error("this sensor has no camera (start the console with --camera, or on the bench with --backend pi)")]
+    NoCamera,
+    /// New registration corners were refused; the old ones stay.
+    #[error("corners refused: {0}")]
+    Corners(String),
+}
+
+/// What the console shows of a camera: where the array's corners are and, when asked, a small
+/// picture of the last frame with the registered grid drawn over it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraView {
+    /// Image points `[x, y]` of the array's top-left, top-right, bottom-right, bottom-left corners.
+    pub corners: [[f64; 2]; 4],
+    /// The camera's frame size `[width, height]`, pixels.
+    pub resolution: [u32; 2],
+    /// The last frame scaled down, with the grid drawn over it (none before the first frame or
+    /// when not asked for).
+    pub thumbnail: Option<Thumbnail>,
+}
+
+/// A small RGB picture, row-major, three bytes per pixel.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Thumbnail {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl Thumbnail {
+    /// The colour at (`x`, `y`); black outside the picture.
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        if x >= self.width || y >= self.height {
+            return [0; 3];
+        }
+        let i = (y as usize * self.width as usize + x as usize) * 3;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
 }
 
 /// Something that energises electrodes: the simulator or the relay driver on the Pi.
@@ -53,6 +94,19 @@ pub trait Board: Send {
 pub trait DropletSensor: Send {
     /// Positions of every droplet on the array (unordered; ids are the engine's business).
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError>;
+
+    /// The camera's registration and, when `thumbnail` gives a box `(width, height)`, the last
+    /// frame fitted into it with the grid drawn over it; `None` for a sensor without a camera.
+    fn camera_view(&mut self, _thumbnail: Option<(u32, u32)>) -> Option<CameraView> {
+        None
+    }
+
+    /// Moves registration corner `corner` (0 top-left, 1 top-right, 2 bottom-right, 3
+    /// bottom-left) by (`dx`, `dy`) camera pixels; returns the corners now in use. Refused, with
+    /// the old corners kept, when the sensor has no camera or the corners make no array.
+    fn nudge_corner(&mut self, _corner: usize, _dx: f64, _dy: f64) -> Result<[[f64; 2]; 4], SensorError> {
+        Err(SensorError::NoCamera)
+    }
 }
 
 /// The simulator's true health, for the oracle router and the console's true-health view: only

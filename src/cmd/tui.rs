@@ -30,6 +30,10 @@ pub struct TuiArgs {
     /// A protocol to load (checked against the profile first); `A` runs it, `X` aborts it.
     #[arg(long)]
     protocol: Option<PathBuf>,
+    /// On the simulator, see the droplets through the camera pipeline (rendered frames of the
+    /// profile's camera view and the detector), as on the bench; `N` shows the camera.
+    #[arg(long)]
+    camera: bool,
     #[command(flatten)]
     store: StoreArgs,
 }
@@ -44,6 +48,7 @@ impl Default for TuiArgs {
             model: None,
             period_ms: None,
             protocol: None,
+            camera: false,
             store: StoreArgs::default(),
         }
     }
@@ -68,6 +73,7 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
         model: args.model.as_deref(),
         period_ms: args.period_ms,
         plan,
+        camera: args.camera,
         store: args.store.choice(true),
     })?)
 }

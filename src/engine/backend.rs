@@ -8,7 +8,6 @@ use crate::board::SimChip;
 use crate::profile::{Profile, SimulatorSpec};
 use crate::route::Router;
 use crate::sim::Simulator;
-use crate::vision::detect::Detector;
 use crate::vision::register::Registration;
 use crate::vision::sensor::CameraSensor;
 use crate::vision::source::SimFrames;
@@ -81,10 +80,11 @@ pub fn simulated_camera(
 ) -> Result<(Engine, SimChip), BackendError> {
     let chip = SimChip::new(Simulator::with_spec(&profile, spec, seed));
     let cam = camera_or_default(&profile);
-    let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols)?;
+    let size = (profile.grid.rows, profile.grid.cols);
+    let reg = Registration::from_corners(cam.corners, size.0, size.1)?;
     let frames = SimFrames::new(chip.clone(), reg, cam.resolution, conditions);
-    let detector = Detector::with_reference(reg, &frames.reference());
-    let sensor = CameraSensor::new(frames, detector);
+    let reference = frames.reference();
+    let sensor = CameraSensor::new(frames, cam.corners, size, Some(reference), None)?;
     let engine =
         Engine::new(profile, Box::new(chip.clone()), Box::new(sensor), router)?.with_truth(Box::new(chip.clone()));
     Ok((engine, chip))
@@ -106,8 +106,6 @@ pub fn open(profile: Profile, backend: BackendKind, router: Box<dyn Router>) -> 
 #[cfg(all(feature = "pi", feature = "camera"))]
 fn bench(profile: Profile, router: Box<dyn Router>) -> Result<Engine, BackendError> {
     use crate::vision::camera::V4l2Camera;
-    use crate::vision::detect::Detector;
-    use crate::vision::register::Registration;
     use crate::vision::sensor::CameraSensor;
     let hw = |e: &dyn fmt::Display| BackendError::Hardware(e.to_string());
     let cam = profile.camera.clone().ok_or_else(|| {
@@ -118,13 +116,8 @@ fn bench(profile: Profile, router: Box<dyn Router>) -> Result<Engine, BackendErr
     })?;
     let board = crate::board::pi::open(&profile).map_err(|e| hw(&e))?;
     let source = V4l2Camera::open(&cam.device, cam.resolution).map_err(|e| hw(&e))?;
-    let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols).map_err(|e| hw(&e))?;
-    let detector = Detector::single_frame(reg);
-    let detector = match cam.threshold {
-        Some(t) => detector.with_threshold(t),
-        None => detector,
-    };
-    let sensor = CameraSensor::new(source, detector);
+    let size = (profile.grid.rows, profile.grid.cols);
+    let sensor = CameraSensor::new(source, cam.corners, size, None, cam.threshold).map_err(|e| hw(&e))?;
     Ok(Engine::new(profile, Box::new(board), Box::new(sensor), router)?)
 }
 

@@ -383,6 +383,18 @@ impl Engine {
         self.router.set_learning(on)
     }
 
+    /// The camera's registration (and, for a box `(width, height)`, a thumbnail of its last
+    /// frame with the grid drawn over it); `None` when the sensor has no camera.
+    pub fn camera_view(&mut self, thumbnail: Option<(u32, u32)>) -> Option<crate::board::CameraView> {
+        self.sensor.camera_view(thumbnail)
+    }
+
+    /// Moves the camera registration's corner `corner` by (`dx`, `dy`) pixels; the next cycle
+    /// sees droplets through the new corners. Returns the corners now in use.
+    pub fn nudge_corner(&mut self, corner: usize, dx: f64, dy: f64) -> Result<[[f64; 2]; 4], SensorError> {
+        self.sensor.nudge_corner(corner, dx, dy)
+    }
+
     /// The board's description.
     pub fn board_name(&self) -> String {
         self.board.describe()

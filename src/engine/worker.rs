@@ -48,6 +48,13 @@ pub enum Command {
     DriveAbort,
     /// Panic key: stop everything, cancel tasks and repeats, de-energise the board.
     AllOff,
+    /// Show the camera's last frame with the grid drawn over it, fitted into this box
+    /// (width, height pixels), in every snapshot; `None` stops it.
+    CameraView(Option<(u32, u32)>),
+    /// Move the camera registration's corner `0` (0-3: top-left, clockwise) by (dx, dy) pixels.
+    NudgeCorner(usize, f64, f64),
+    /// Write the camera corners in use into the profile's `[camera]` section.
+    SaveCorners,
     /// Stop the worker (the board is left all-off).
     Quit,
 }
@@ -142,6 +149,9 @@ pub struct Snapshot {
     pub learning: Option<LearningStats>,
     /// The loaded driver (an assay), if any.
     pub driver: Option<DriverStatus>,
+    /// The camera's corners (and the thumbnail while the console asks for it); `None` without
+    /// a camera.
+    pub camera: Option<crate::board::CameraView>,
 }
 
 /// What the worker reports.
@@ -275,6 +285,8 @@ struct Worker {
     rng: Pcg64Mcg,
     driver: Option<Box<dyn Driver>>,
     driving: bool,
+    /// The box the console wants the camera thumbnail in, while it shows the camera.
+    camera_box: Option<(u32, u32)>,
 }
 
 /// A cycle timer of `period` whose first tick is one period from now.
@@ -296,6 +308,7 @@ impl Worker {
             rng: Pcg64Mcg::seed_from_u64(seed),
             driver: None,
             driving: false,
+            camera_box: None,
         }
     }
 
@@ -439,7 +452,33 @@ impl Worker {
                     Err(e) => self.log(format!("ALL OFF failed: {e}")),
                 }
             }
+            Command::CameraView(fit) => self.camera_box = fit,
+            Command::NudgeCorner(i, dx, dy) => match self.engine.nudge_corner(i, dx, dy) {
+                Ok(c) => self.log(format!(
+                    "camera corner {} moved to ({:.1}, {:.1})",
+                    i + 1,
+                    c[i.min(3)][0],
+                    c[i.min(3)][1]
+                )),
+                Err(e) => self.log(e.to_string()),
+            },
+            Command::SaveCorners => self.save_corners(),
             Command::Quit => {}
+        }
+    }
+
+    /// Writes the corners in use into the profile file the engine was started with.
+    fn save_corners(&mut self) {
+        let Some(view) = self.engine.camera_view(None) else {
+            return self.log(format!("corners not saved: {}", crate::board::SensorError::NoCamera));
+        };
+        let path = self.engine.profile().source.clone();
+        if path == std::path::Path::new(crate::profile::DEFAULT_PROFILE_NAME) {
+            return self.log("corners not saved: the embedded profile has no file (start with --profile FILE)".into());
+        }
+        match crate::profile::write_camera_corners(&path, view.corners, view.resolution) {
+            Ok(_) => self.log(format!("camera corners written to {}", path.display())),
+            Err(e) => self.log(format!("corners not saved: {e}")),
         }
     }
 
@@ -500,6 +539,7 @@ impl Worker {
             self.manual.as_ref().map_or(0, |m| m.1),
         );
         snap.driver = self.driver.as_ref().map(|d| d.status(&self.engine));
+        snap.camera = self.engine.camera_view(self.camera_box);
         let _ = self.out.send(Telemetry::Snapshot(Box::new(snap)));
     }
 }
@@ -571,5 +611,6 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         repeats_left,
         learning: engine.learning(),
         driver: None,
+        camera: None,
     }
 }

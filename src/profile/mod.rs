@@ -9,7 +9,7 @@ use crate::chip::{Coord, Grid, Rect};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-pub use edit::write_wear_law;
+pub use edit::{write_camera_corners, write_wear_law};
 pub use validate::validate;
 
 /// The default profile, embedded so `dmfb` works from any directory.

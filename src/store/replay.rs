@@ -248,6 +248,7 @@ impl ReplayCursor {
             repeats_left: 0,
             learning: None,
             driver: None,
+            camera: None,
         }
     }
 }

@@ -62,6 +62,8 @@ pub enum Mode {
     /// Replaying a recorded run (`dmfb replay`): the replay reads the keys; the status line
     /// says which.
     Replay(String),
+    /// The camera view, nudging registration corner `0` (0 top-left, clockwise).
+    Camera(usize),
 }
 
 /// The console's state.
@@ -89,6 +91,8 @@ pub struct App {
     pub history: Vec<u64>,
     /// The learning router's curve: (episodes, mean recent reward) each time episodes grew.
     pub learning_curve: Vec<(f64, f64)>,
+    /// The terminal's size (columns, rows), for the camera view's picture.
+    pub term_size: (u16, u16),
 }
 
 impl App {
@@ -106,6 +110,7 @@ impl App {
             charts: false,
             history: Vec::new(),
             learning_curve: Vec::new(),
+            term_size: (80, 24),
         }
     }
 
@@ -183,8 +188,51 @@ impl App {
             Mode::RouteDest(id) => self.key_route(id, key.code),
             Mode::Typing(prompt, text) => self.key_typing(prompt, text, key.code),
             Mode::Normal => self.key_normal(key.code),
+            Mode::Camera(corner) => self.key_camera(corner, key.code),
             Mode::Replay(_) => Vec::new(),
         }
+    }
+
+    /// The command asking the engine for the camera picture at the terminal's size.
+    pub fn camera_request(&self) -> Command {
+        Command::CameraView(Some(super::draw::camera_box(self.term_size)))
+    }
+
+    /// Camera mode: digits and Tab choose a corner, arrows and hjkl move it 1 px (HJKL 10 px),
+    /// `w` writes the corners into the profile, Esc or `N` leave; other keys act as in normal mode.
+    fn key_camera(&mut self, corner: usize, code: KeyCode) -> Vec<Command> {
+        let step = |ch: char| if ch.is_ascii_uppercase() { 10.0 } else { 1.0 };
+        let nudge = match code {
+            KeyCode::Up => Some((0.0, -1.0)),
+            KeyCode::Down => Some((0.0, 1.0)),
+            KeyCode::Left => Some((-1.0, 0.0)),
+            KeyCode::Right => Some((1.0, 0.0)),
+            KeyCode::Char(ch @ ('k' | 'K')) => Some((0.0, -step(ch))),
+            KeyCode::Char(ch @ ('j' | 'J')) => Some((0.0, step(ch))),
+            KeyCode::Char(ch @ ('h' | 'H')) => Some((-step(ch), 0.0)),
+            KeyCode::Char(ch @ ('l' | 'L')) => Some((step(ch), 0.0)),
+            _ => None,
+        };
+        if let Some((dx, dy)) = nudge {
+            return vec![Command::NudgeCorner(corner, dx, dy)];
+        }
+        match code {
+            KeyCode::Char(ch @ '1'..='4') => self.mode = Mode::Camera(ch as usize - '1' as usize),
+            KeyCode::Tab => self.mode = Mode::Camera((corner + 1) % 4),
+            KeyCode::Char('w') => return vec![Command::SaveCorners],
+            KeyCode::Esc | KeyCode::Char('N') => {
+                self.mode = Mode::Normal;
+                return vec![Command::CameraView(None)];
+            }
+            _ => {
+                let mut commands = self.key_normal(code);
+                if self.mode != Mode::Camera(corner) {
+                    commands.push(Command::CameraView(None));
+                }
+                return commands;
+            }
+        }
+        Vec::new()
     }
 
     fn key_pick_reservoir(&mut self, code: KeyCode) -> Vec<Command> {
@@ -305,6 +353,7 @@ impl App {
                 self.manual.clear();
                 vec![Command::AllOff]
             }
+            Action::Camera => self.start_camera(),
             other => {
                 self.change_mode(other);
                 Vec::new()
@@ -339,6 +388,15 @@ impl App {
             }
             _ => {}
         }
+    }
+
+    fn start_camera(&mut self) -> Vec<Command> {
+        if self.snap.as_ref().is_some_and(|s| s.camera.is_none()) {
+            self.say(format!("camera view refused: {}", crate::board::SensorError::NoCamera));
+            return Vec::new();
+        }
+        self.mode = Mode::Camera(0);
+        vec![self.camera_request()]
     }
 
     fn start_dispense(&mut self) {
@@ -427,6 +485,8 @@ pub enum Action {
     AssayRun,
     /// Abort the loaded assay (all-off, droplets reported where they are).
     AssayAbort,
+    /// The camera view: the last frame with the grid over it, corners to nudge.
+    Camera,
 }
 
 /// One row of the key table: how the help overlay names the keys, what it says they do, and
@@ -462,16 +522,15 @@ pub const KEYS: &[KeyRow] = &[
         &[('t', Action::RandomTask)],
     ),
     row(
-        "a",
-        "add/remove the cursor electrode to the manual frame",
-        &[('a', Action::ToggleManual)],
+        "a / c",
+        "toggle the cursor electrode in the manual frame / clear it",
+        &[('a', Action::ToggleManual), ('c', Action::ClearManual)],
     ),
     row(
         "f / F",
         "fire the manual frame once / N times at the cycle period",
         &[('f', Action::FireOnce), ('F', Action::FireRepeat)],
     ),
-    row("c", "clear the manual frame", &[('c', Action::ClearManual)]),
     row(
         "v / V",
         "set / reset the cursor electrode's drive voltage",
@@ -513,6 +572,11 @@ pub const KEYS: &[KeyRow] = &[
         "A / X",
         "run the loaded assay (--protocol) / abort it (all-off)",
         &[('A', Action::AssayRun), ('X', Action::AssayAbort)],
+    ),
+    row(
+        "N",
+        "camera view: 1-4 corner, arrows/HJKL move 1/10 px, w save",
+        &[('N', Action::Camera)],
     ),
     row("q / Ctrl-C", "quit (board left all-off)", &[('q', Action::Quit)]),
     row("?", "this help", &[('?', Action::Help)]),

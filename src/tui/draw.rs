@@ -110,6 +110,9 @@ pub fn draw(f: &mut TermFrame, app: &App) {
     ])
     .areas(area);
     f.render_widget(Paragraph::new(title_line(app, snap)), title);
+    if let Mode::Camera(corner) = app.mode {
+        return draw_camera_screen(f, app, snap, corner);
+    }
     let grid_w = grid_width(snap, body);
     let [grid_area, side] = Layout::horizontal([Constraint::Length(grid_w), Constraint::Min(20)]).areas(body);
     let pal = Palette::new(app.truecolor);
@@ -134,6 +137,129 @@ pub fn draw(f: &mut TermFrame, app: &App) {
     f.render_widget(Paragraph::new(status_line(app, snap)), status);
     if app.mode == Mode::Help {
         draw_help(f, area);
+    }
+}
+
+/// Log lines shown under the camera view.
+const CAMERA_LOG_LINES: u16 = 3;
+
+/// The camera screen's areas for a terminal of `area`: the picture pane, the log, the status.
+fn camera_layout(area: Rect) -> [Rect; 4] {
+    Layout::vertical([
+        Constraint::Length(1),
+        Constraint::Min(3),
+        Constraint::Length(CAMERA_LOG_LINES + 1),
+        Constraint::Length(1),
+    ])
+    .areas(area)
+}
+
+/// The box (width, height in pixels, two per character row) the camera picture must fit in on
+/// a terminal of `size` (columns, rows).
+pub fn camera_box(size: (u16, u16)) -> (u32, u32) {
+    let [_, pane, _, _] = camera_layout(Rect::new(0, 0, size.0, size.1));
+    let inner = Block::default().borders(Borders::ALL).inner(pane);
+    (u32::from(inner.width.max(1)), 2 * u32::from(inner.height.max(1)))
+}
+
+/// The camera screen: the last frame with the registered grid, the corners numbered (the one
+/// being moved highlighted), the log and the camera keys.
+fn draw_camera_screen(f: &mut TermFrame, app: &App, s: &Snapshot, corner: usize) {
+    let [_, pane, log, status] = camera_layout(f.area());
+    let title = match &s.camera {
+        Some(c) => format!(
+            " camera {}x{}: corners {} ",
+            c.resolution[0],
+            c.resolution[1],
+            c.corners.map(|p| format!("({:.0},{:.0})", p[0], p[1])).join(" ")
+        ),
+        None => " camera: none ".to_string(),
+    };
+    let block = Block::default().borders(Borders::ALL).title(title);
+    let inner = block.inner(pane);
+    f.render_widget(block, pane);
+    if let Some(view) = &s.camera {
+        CameraPicture {
+            view,
+            corner,
+            truecolor: app.truecolor,
+        }
+        .render(inner, f.buffer_mut());
+    }
+    let shown: Vec<Line> = app
+        .log
+        .iter()
+        .rev()
+        .take(CAMERA_LOG_LINES as usize)
+        .rev()
+        .map(|l| Line::from(l.as_str()))
+        .collect();
+    f.render_widget(
+        Paragraph::new(shown).block(Block::default().borders(Borders::TOP).title(" log ")),
+        log,
+    );
+    f.render_widget(Paragraph::new(status_line(app, s)), status);
+}
+
+/// The camera's thumbnail in half-block characters, with the four corners marked 1-4.
+struct CameraPicture<'a> {
+    view: &'a crate::board::CameraView,
+    corner: usize,
+    truecolor: bool,
+}
+
+impl CameraPicture<'_> {
+    fn colour(&self, rgb: [u8; 3]) -> Color {
+        if self.truecolor {
+            Color::Rgb(rgb[0], rgb[1], rgb[2])
+        } else {
+            let level = |v: u8| (u16::from(v) * 6 / 256) as u8;
+            Color::Indexed(16 + 36 * level(rgb[0]) + 6 * level(rgb[1]) + level(rgb[2]))
+        }
+    }
+}
+
+impl Widget for CameraPicture<'_> {
+    fn render(self, area: Rect, buf: &mut Buffer) {
+        let Some(t) = &self.view.thumbnail else {
+            Paragraph::new("waiting for a camera frame…").render(area, buf);
+            return;
+        };
+        let (w, h) = (
+            (t.width as u16).min(area.width),
+            (t.height.div_ceil(2) as u16).min(area.height),
+        );
+        let (x0, y0) = (area.x + (area.width - w) / 2, area.y + (area.height - h) / 2);
+        for y in 0..h {
+            for x in 0..w {
+                let (top, bottom) = (
+                    t.pixel(x.into(), 2 * u32::from(y)),
+                    t.pixel(x.into(), 2 * u32::from(y) + 1),
+                );
+                if let Some(cell) = buf.cell_mut((x0 + x, y0 + y)) {
+                    cell.set_char('▀').set_fg(self.colour(top)).set_bg(self.colour(bottom));
+                }
+            }
+        }
+        if w == 0 || h == 0 {
+            return;
+        }
+        let scale = t.width as f64 / f64::from(self.view.resolution[0].max(1));
+        for (i, p) in self.view.corners.iter().enumerate() {
+            let cx = ((p[0] * scale).max(0.0) as u16).min(w.saturating_sub(1));
+            let cy = ((p[1] * scale / 2.0).max(0.0) as u16).min(h.saturating_sub(1));
+            let style = if i == self.corner {
+                Style::default()
+                    .fg(Color::Black)
+                    .bg(Color::Yellow)
+                    .add_modifier(Modifier::BOLD)
+            } else {
+                Style::default().fg(Color::White).bg(Color::Black)
+            };
+            if let Some(cell) = buf.cell_mut((x0 + cx, y0 + cy)) {
+                cell.set_symbol(&(i + 1).to_string()).set_style(style);
+            }
+        }
     }
 }
 
@@ -184,6 +310,16 @@ fn status_line(app: &App, s: &Snapshot) -> Line<'static> {
             s.nominal_vpp
         ),
         Mode::Replay(text) => text.clone(),
+        Mode::Camera(i) => {
+            let at = s.camera.as_ref().map_or(String::new(), |c| {
+                let p = c.corners[(*i).min(3)];
+                format!(" at ({:.1}, {:.1})", p[0], p[1])
+            });
+            format!(
+                "camera corner {}{at}: 1-4/Tab corner, arrows/hjkl 1 px, HJKL 10 px, w write to profile, Esc back",
+                i + 1
+            )
+        }
     };
     Line::from(Span::styled(text, Style::default().add_modifier(Modifier::REVERSED)))
 }

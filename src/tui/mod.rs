@@ -40,6 +40,8 @@ pub struct ConsoleOptions<'a> {
     pub period_ms: Option<u64>,
     /// A protocol checked against the profile, loaded for `A` to run.
     pub plan: Option<crate::assay::Plan>,
+    /// On the simulator, see droplets through the camera pipeline (the bench always does).
+    pub camera: bool,
     /// The bench store to keep the chip's wear and the run in; none for `--no-store`.
     pub store: Option<crate::store::StoreChoice>,
 }
@@ -109,7 +111,13 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .router
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;
     let seed = profile.simulator.seed;
-    let engine = backend::open(profile, opts.backend, router)?;
+    let engine = if opts.camera && opts.backend == BackendKind::Sim {
+        let spec = profile.simulator.clone();
+        let conditions = crate::vision::synth::Conditions::default();
+        backend::simulated_camera(profile, &spec, seed, router, conditions)?.0
+    } else {
+        backend::open(profile, opts.backend, router)?
+    };
     let (engine, notes, history) = open_store(&opts, engine)?;
     let driver = opts.plan.map(|plan| {
         let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
@@ -207,6 +215,7 @@ async fn event_loop(
     let mut frames = tokio::time::interval(FRAME_INTERVAL);
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut dirty = true;
+    app.term_size = terminal.size().map(|s| (s.width, s.height))?;
     while !app.quit {
         match next_event(handle, &mut input, &mut frames, signals).await? {
             ConsoleEvent::Telemetry(t) => {
@@ -225,7 +234,13 @@ async fn event_loop(
                 }
                 dirty = true;
             }
-            ConsoleEvent::Resize => dirty = true,
+            ConsoleEvent::Resize => {
+                app.term_size = terminal.size().map(|s| (s.width, s.height))?;
+                if matches!(app.mode, app::Mode::Camera(_)) {
+                    let _ = handle.send(app.camera_request());
+                }
+                dirty = true;
+            }
             ConsoleEvent::Render if dirty => {
                 terminal.draw(|f| draw::draw(f, app))?;
                 dirty = false;

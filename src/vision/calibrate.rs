@@ -116,11 +116,29 @@ fn neighbours(i: usize, rows: usize, cols: usize) -> impl Iterator<Item = usize>
 /// Draws the registered grid over a frame (for checking a calibration by eye).
 pub fn overlay(frame: &RgbImage, reg: &Registration) -> RgbImage {
     let mut out = frame.clone();
+    draw_grid(&mut out, reg, 1.0);
+    out
+}
+
+/// The frame scaled down to fit within `fit` (width, height; at least one pixel each), keeping
+/// its aspect, with the registered grid drawn at that scale: the console's camera view.
+pub fn overlay_thumbnail(frame: &RgbImage, reg: &Registration, fit: (u32, u32)) -> RgbImage {
+    let (w, h) = frame.dimensions();
+    let scale = (fit.0.max(1) as f32 / w.max(1) as f32).min(fit.1.max(1) as f32 / h.max(1) as f32);
+    let (tw, th) = (((w as f32 * scale) as u32).max(1), ((h as f32 * scale) as u32).max(1));
+    let mut out = image::imageops::resize(frame, tw, th, image::imageops::FilterType::Triangle);
+    draw_grid(&mut out, reg, tw as f32 / w.max(1) as f32);
+    out
+}
+
+/// Draws the grid lines of `reg` onto `out`, whose pixels are `scale` camera pixels.
+fn draw_grid(out: &mut RgbImage, reg: &Registration, scale: f32) {
     let (rows, cols) = reg.size();
     let px = CELL_PX as f32;
     let mut line = |a: (f32, f32), b: (f32, f32)| {
         let (p, q) = (reg.chip_to_image(a.0, a.1), reg.chip_to_image(b.0, b.1));
-        imageproc::drawing::draw_line_segment_mut(&mut out, p, q, image::Rgb([255, 0, 255]));
+        let (p, q) = ((p.0 * scale, p.1 * scale), (q.0 * scale, q.1 * scale));
+        imageproc::drawing::draw_line_segment_mut(out, p, q, image::Rgb([255, 0, 255]));
     };
     for r in 0..=rows {
         line((0.0, r as f32 * px), (cols as f32 * px, r as f32 * px));
@@ -128,5 +146,4 @@ pub fn overlay(frame: &RgbImage, reg: &Registration) -> RgbImage {
     for c in 0..=cols {
         line((c as f32 * px, 0.0), (c as f32 * px, rows as f32 * px));
     }
-    out
 }

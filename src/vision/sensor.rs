@@ -1,25 +1,59 @@
 //! The camera as the engine's droplet sensor: grab a frame, detect, report positions. A lost
-//! camera or an ambiguous detection is an error, and the engine pauses actuation on it.
+//! camera or an ambiguous detection is an error, and the engine pauses actuation on it. The
+//! operator can move the registration's corners while it runs (the console's camera view).
 
+use super::VisionError;
+use super::calibrate::overlay_thumbnail;
 use super::detect::{Detection, Detector};
+use super::register::Registration;
 use super::source::FrameSource;
-use crate::board::{DropletSensor, SensorError};
+use crate::board::{CameraView, DropletSensor, SensorError, Thumbnail};
 use crate::chip::Coord;
+use image::RgbImage;
 
 /// A droplet sensor made of a frame source and a detector.
 pub struct CameraSensor<S: FrameSource> {
     source: S,
     detector: Detector,
+    corners: [[f64; 2]; 4],
+    /// The empty chip's frame, kept so that moved corners get a detector against it too.
+    reference: Option<RgbImage>,
     last: Option<Detection>,
+    last_frame: Option<RgbImage>,
 }
 
 impl<S: FrameSource> CameraSensor<S> {
-    /// A sensor over `source` with `detector`.
-    pub fn new(source: S, detector: Detector) -> Self {
-        Self {
+    /// A sensor over `source` for an array of `rows` × `cols` whose corners sit at `corners` in
+    /// the frame, detecting against `reference` (a frame of the empty chip) when given, else each
+    /// frame on its own, with the board's occupancy `threshold` when it has one.
+    pub fn new(
+        source: S,
+        corners: [[f64; 2]; 4],
+        (rows, cols): (usize, usize),
+        reference: Option<RgbImage>,
+        threshold: Option<f32>,
+    ) -> Result<Self, VisionError> {
+        let reg = Registration::from_corners(corners, rows, cols)?;
+        let mut sensor = Self {
             source,
-            detector,
+            detector: Detector::single_frame(reg),
+            corners,
+            reference,
             last: None,
+            last_frame: None,
+        };
+        sensor.detector = sensor.detector_for(reg, threshold);
+        Ok(sensor)
+    }
+
+    fn detector_for(&self, reg: Registration, threshold: Option<f32>) -> Detector {
+        let d = match &self.reference {
+            Some(r) => Detector::with_reference(reg, r),
+            None => Detector::single_frame(reg),
+        };
+        match threshold {
+            Some(t) => d.with_threshold(t),
+            None => d,
         }
     }
 
@@ -33,6 +67,7 @@ impl<S: FrameSource> DropletSensor for CameraSensor<S> {
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError> {
         let frame = self.source.grab().map_err(|e| SensorError::Lost(e.to_string()))?;
         let d = self.detector.detect(&frame);
+        self.last_frame = Some(frame);
         let result = if d.ambiguous.is_empty() {
             Ok(d.droplets.iter().map(|x| x.pos).collect())
         } else {
@@ -44,5 +79,43 @@ impl<S: FrameSource> DropletSensor for CameraSensor<S> {
         };
         self.last = Some(d);
         result
+    }
+
+    fn camera_view(&mut self, thumbnail: Option<(u32, u32)>) -> Option<CameraView> {
+        let frame = self.last_frame.as_ref();
+        let resolution = frame.map_or([0, 0], |f| [f.width(), f.height()]);
+        let thumbnail = thumbnail.zip(frame).map(|(fit, f)| {
+            let t = overlay_thumbnail(f, self.detector.registration(), fit);
+            Thumbnail {
+                width: t.width(),
+                height: t.height(),
+                rgb: t.into_raw(),
+            }
+        });
+        Some(CameraView {
+            corners: self.corners,
+            resolution,
+            thumbnail,
+        })
+    }
+
+    fn nudge_corner(&mut self, corner: usize, dx: f64, dy: f64) -> Result<[[f64; 2]; 4], SensorError> {
+        if corner >= 4 || !(dx.is_finite() && dy.is_finite()) {
+            return Err(SensorError::Corners(format!(
+                "corner {corner} by ({dx}, {dy}): corners are 0-3 and moves finite"
+            )));
+        }
+        let mut corners = self.corners;
+        corners[corner] = [corners[corner][0] + dx, corners[corner][1] + dy];
+        let size = self.detector.registration().size();
+        let [x, y] = corners[corner];
+        let folded = SensorError::Corners(format!(
+            "corner {} at ({x:.1}, {y:.1}) would make the corners cross or fold (they run clockwise round the array)",
+            corner + 1
+        ));
+        let reg = Registration::from_corners(corners, size.0, size.1).map_err(|_| folded)?;
+        self.detector = self.detector_for(reg, Some(self.detector.threshold()));
+        self.corners = corners;
+        Ok(corners)
     }
 }

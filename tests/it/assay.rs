@@ -471,7 +471,6 @@ mod bench_path {
 #[test]
 fn nuip_through_the_shift_register_chain_and_the_camera_takes_the_truth_runs_cycles() {
     use dmfb::sim::Simulator;
-    use dmfb::vision::detect::Detector;
     use dmfb::vision::register::Registration;
     use dmfb::vision::sensor::CameraSensor;
     use dmfb::vision::source::SimFrames;
@@ -489,7 +488,9 @@ fn nuip_through_the_shift_register_chain_and_the_camera_takes_the_truth_runs_cyc
         let cam = dmfb::vision::camera_or_default(&p);
         let reg = Registration::from_corners(cam.corners, p.grid.rows, p.grid.cols).expect("corners");
         let frames = SimFrames::new(chip.clone(), reg, cam.resolution, Default::default());
-        let sensor = CameraSensor::new(frames.clone(), Detector::with_reference(reg, &frames.reference()));
+        let size = (p.grid.rows, p.grid.cols);
+        let sensor =
+            CameraSensor::new(frames.clone(), cam.corners, size, Some(frames.reference()), None).expect("sensor");
         let r = router.build(None, p.grid.rows, p.grid.cols, true).expect("router");
         let board = bench_path::VirtualBench::new(&p, chip.clone());
         let mut bench = Engine::new(p.clone(), Box::new(board), Box::new(sensor), r).expect("bench engine");

@@ -7,8 +7,6 @@ use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
 use dmfb::sim::tasks::TaskGenerator;
 use dmfb::vision::camera_or_default;
-use dmfb::vision::detect::Detector;
-use dmfb::vision::register::Registration;
 use dmfb::vision::sensor::CameraSensor;
 use dmfb::vision::synth::Conditions;
 use std::process::Command;
@@ -210,10 +208,7 @@ fn an_unreadable_camera_pauses_with_a_reason() {
     std::fs::write(format!("{dir}/a.png"), b"not an image").expect("write");
     let profile = Profile::default_embedded();
     let cam = camera_or_default(&profile);
-    let reg = Registration::from_corners(cam.corners, 10, 10).expect("reg");
-    let mut sensor = CameraSensor::new(
-        ImageFiles::open(std::path::Path::new(&dir)).expect("source"),
-        Detector::single_frame(reg),
-    );
+    let source = ImageFiles::open(std::path::Path::new(&dir)).expect("source");
+    let mut sensor = CameraSensor::new(source, cam.corners, (10, 10), None, None).expect("sensor");
     assert!(matches!(sensor.observe(), Err(SensorError::Lost(_))));
 }

@@ -423,3 +423,35 @@ fn three_droplets_routed_at_once_with_the_space_time_planner_all_arrive() {
 fn three_droplets_routed_at_once_with_the_marl_team_all_arrive() {
     three_droplets_routed_at_once_all_arrive("marl");
 }
+
+#[test]
+fn camera_corners_are_nudged_and_written_into_the_profile_from_the_console() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("camera");
+    let profile = s.dir.join("chip.toml");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sim-10x10.toml");
+    std::fs::copy(shipped, &profile).expect("copy the profile");
+    s.run_console_with(&format!(
+        "--camera --no-store --period-ms 30 --profile {}",
+        profile.display()
+    ));
+    s.wait_for("console ready");
+    s.keys(&["N"]);
+    let screen = s.wait_for("camera corner 1 at (150.0, 60.0)");
+    assert!(screen.contains("camera 640x480"), "{screen}");
+    assert!(screen.contains('▀'), "the frame is drawn:\n{screen}");
+    s.keys(&["L", "l", "Tab", "j"]);
+    s.wait_for("camera corner 2 moved to (500.0, 76.0)");
+    s.keys(&["w"]);
+    s.wait_for("camera corners written to");
+    let saved = dmfb::profile::Profile::load(&profile).expect("the written profile loads");
+    let corners = saved.camera.expect("a [camera] section").corners;
+    assert_eq!(corners[..2], [[161.0, 60.0], [500.0, 76.0]]);
+    let text = std::fs::read_to_string(&profile).expect("read");
+    assert!(text.starts_with("# The default chip"), "comments kept:\n{text}");
+    s.keys(&["Escape", "q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}

@@ -323,3 +323,83 @@ fn a_random_task_never_goes_where_the_droplet_is_or_beside_another_destination()
         }
     }
 }
+
+/// A console on the simulator seen through the camera, with one frame taken and the camera
+/// picture asked for at 80×24.
+fn camera_scene() -> App {
+    let p = default_profile();
+    let router = RouterKind::Adaptive.build(None, 10, 10, false).expect("router");
+    let spec = p.simulator.clone();
+    let (mut e, _chip) = backend::simulated_camera(p, &spec, 1, router, Default::default()).expect("camera engine");
+    e.dispense(0).expect("dispense");
+    let mut app = App::new(true);
+    let mut snap = worker::snapshot(&mut e, false, Duration::from_millis(250), 0);
+    snap.camera = e.camera_view(Some(dmfb::tui::draw::camera_box((80, 24))));
+    app.on_telemetry(Telemetry::Snapshot(Box::new(snap)));
+    app
+}
+
+#[test]
+fn camera_keys_choose_and_move_corners_and_leave() {
+    let mut app = camera_scene();
+    let want = Command::CameraView(Some(dmfb::tui::draw::camera_box((80, 24))));
+    assert_eq!(app.on_key(key(KeyCode::Char('N'))), vec![want]);
+    assert_eq!(app.mode, Mode::Camera(0));
+    assert_eq!(app.on_key(key(KeyCode::Right)), vec![Command::NudgeCorner(0, 1.0, 0.0)]);
+    assert_eq!(
+        app.on_key(key(KeyCode::Char('K'))),
+        vec![Command::NudgeCorner(0, 0.0, -10.0)]
+    );
+    assert_eq!(app.on_key(key(KeyCode::Char('3'))), vec![]);
+    assert_eq!(
+        app.on_key(key(KeyCode::Char('h'))),
+        vec![Command::NudgeCorner(2, -1.0, 0.0)]
+    );
+    app.on_key(key(KeyCode::Tab));
+    assert_eq!(app.mode, Mode::Camera(3));
+    assert_eq!(app.on_key(key(KeyCode::Char('w'))), vec![Command::SaveCorners]);
+    assert_eq!(
+        app.on_key(key(KeyCode::Char('x'))),
+        vec![Command::AllOff],
+        "the panic key works here too"
+    );
+    assert_eq!(app.on_key(key(KeyCode::Esc)), vec![Command::CameraView(None)]);
+    assert_eq!(app.mode, Mode::Normal);
+    let mut plain = scene(default_profile(), false);
+    assert_eq!(plain.on_key(key(KeyCode::Char('N'))), vec![]);
+    assert!(
+        plain.log.back().is_some_and(|l| l.contains("no camera")),
+        "{:?}",
+        plain.log.back()
+    );
+    assert_eq!(plain.mode, Mode::Normal);
+}
+
+#[test]
+fn the_camera_screen_shows_the_frame_the_corners_and_the_keys() {
+    let mut app = camera_scene();
+    app.on_key(key(KeyCode::Char('N')));
+    let t = render(&app, 80, 24);
+    let buf = t.backend().buffer();
+    let text: String = buf.content().iter().map(|c| c.symbol()).collect();
+    assert!(
+        text.contains("camera 640x480: corners (150,60) (500,75) (520,430) (130,415)"),
+        "{text}"
+    );
+    assert!(text.contains("camera corner 1 at (150.0, 60.0)"), "{text}");
+    let picture = buf.content().iter().filter(|c| c.symbol() == "▀").count();
+    assert!(
+        picture == 42 * 16 - 4,
+        "{picture} picture cells: 640x480 in 78x32 px is 42x32 px, less the four corner marks"
+    );
+    let magenta = buf.content().iter().filter(|c| c.fg == Color::Rgb(255, 0, 255)).count();
+    assert!(magenta > 50, "{magenta} cells of grid line");
+    let one = buf
+        .content()
+        .iter()
+        .find(|c| c.symbol() == "1" && c.bg == Color::Yellow);
+    assert!(one.is_some(), "corner 1 marked as the one being moved");
+    for size in [(20, 8), (200, 60), (5, 3)] {
+        render(&app, size.0, size.1);
+    }
+}

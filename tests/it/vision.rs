@@ -151,3 +151,76 @@ fn a_35x35_array_in_a_640x480_frame_is_read_at_half_density_and_still_right() {
     assert_eq!(t.false_droplets, 0, "false droplets");
     assert!(missed * 100 <= 4 * n, "{missed} of {n} droplets missed");
 }
+
+/// The camera sensor over rendered frames of a simulated chip with one droplet at (4,4).
+fn camera_on_one_droplet() -> dmfb::vision::sensor::CameraSensor<dmfb::vision::source::SimFrames> {
+    use dmfb::board::SimChip;
+    use dmfb::sim::Simulator;
+    let p = Profile::default_embedded();
+    let chip = SimChip::new(Simulator::new(&p, 5));
+    chip.lock().place(Coord::new(4, 4)).expect("place");
+    let cam = camera_or_default(&p);
+    let reg = Registration::from_corners(cam.corners, 10, 10).expect("corners");
+    let frames = dmfb::vision::source::SimFrames::new(chip, reg, cam.resolution, Conditions::default());
+    let reference = frames.reference();
+    dmfb::vision::sensor::CameraSensor::new(frames, cam.corners, (10, 10), Some(reference), None).expect("sensor")
+}
+
+#[test]
+fn nudged_corners_move_what_the_camera_sees_and_a_bow_tie_is_refused() {
+    use dmfb::board::{DropletSensor, SensorError};
+    let mut sensor = camera_on_one_droplet();
+    assert_eq!(sensor.observe().expect("observe"), vec![Coord::new(4, 4)]);
+    // The array's columns are 35 px apart: the grid moved one column right sees the droplet one
+    // column further left.
+    for corner in 0..4 {
+        sensor.nudge_corner(corner, 35.0, 0.0).expect("nudge");
+    }
+    assert_eq!(sensor.observe().expect("observe"), vec![Coord::new(4, 3)]);
+    for corner in 0..4 {
+        sensor.nudge_corner(corner, -35.0, 0.0).expect("nudge back");
+    }
+    let before = sensor.camera_view(None).expect("a camera").corners;
+    let e = sensor.nudge_corner(0, 600.0, 0.0).expect_err("top-left past top-right");
+    assert!(matches!(e, SensorError::Corners(_)), "{e}");
+    assert!(sensor.nudge_corner(4, 1.0, 0.0).is_err(), "there is no fifth corner");
+    assert!(sensor.nudge_corner(1, f64::NAN, 0.0).is_err(), "a NaN move");
+    assert_eq!(
+        sensor.camera_view(None).expect("a camera").corners,
+        before,
+        "refusals keep the corners"
+    );
+    assert_eq!(sensor.observe().expect("observe"), vec![Coord::new(4, 4)]);
+}
+
+#[test]
+fn the_camera_view_is_the_frame_fitted_into_the_box_with_the_grid_drawn() {
+    use dmfb::board::DropletSensor;
+    let mut sensor = camera_on_one_droplet();
+    assert!(
+        sensor.camera_view(Some((80, 60))).expect("view").thumbnail.is_none(),
+        "no frame yet"
+    );
+    sensor.observe().expect("observe");
+    let view = sensor.camera_view(Some((100, 60))).expect("view");
+    assert_eq!(view.resolution, [640, 480]);
+    let t = view.thumbnail.expect("a thumbnail");
+    assert_eq!(
+        (t.width, t.height),
+        (80, 60),
+        "640x480 fitted into 100x60 keeps its aspect"
+    );
+    // The top edge of the grid runs from (150,60) to (500,75) in the frame: an eighth of that
+    // in the thumbnail, drawn magenta; the frame's corner is not on the grid.
+    let (x, y) = ((150.0 + 500.0) / 16.0, (60.0 + 75.0) / 16.0);
+    let near = (-1..=1).any(|d: i32| t.pixel(x as u32, (y as i32 + d) as u32) == [255, 0, 255]);
+    assert!(near, "grid line at ({x}, {y})");
+    assert_ne!(t.pixel(1, 1), [255, 0, 255]);
+    let sim = dmfb::board::SimChip::new(dmfb::sim::Simulator::new(&Profile::default_embedded(), 1));
+    let mut plain: Box<dyn DropletSensor> = Box::new(sim);
+    assert!(
+        plain.camera_view(Some((80, 60))).is_none(),
+        "the simulator has no camera"
+    );
+    assert!(plain.nudge_corner(0, 1.0, 1.0).is_err());
+}
