@@ -28,7 +28,18 @@ pub fn protocol(data: &[u8]) {
 }
 
 /// An ONNX routing policy (parsed, its contract checked, one decision run when it passes).
+/// A panic that the policy loader catches (tract's, on a malformed file) is an error it
+/// reports, not a crash: the fuzzer's own panic hook, which aborts, is told to let those pass.
 pub fn model(data: &[u8]) {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let outer = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !crate::route::rl::in_tract_guard() {
+                outer(info);
+            }
+        }));
+    });
     let _ = Policy::from_bytes(data, Path::new("fuzz.onnx"));
 }
 

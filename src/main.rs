@@ -73,7 +73,8 @@ fn main() {
     // after unwinding, so whatever holds the board still de-energises it on the way out.
     let report = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
-        if !is_broken_pipe(info.payload_as_str()) {
+        // tract's panics on a malformed model are caught and reported as a clear error.
+        if !is_broken_pipe(info.payload_as_str()) && !dmfb::route::rl::in_tract_guard() {
             report(info);
         }
     }));

@@ -40,6 +40,39 @@ impl std::fmt::Debug for Policy {
 /// Largest model file read: the shipped policies are well under a megabyte.
 pub const MAX_MODEL_BYTES: u64 = 64 << 20;
 
+/// Largest input height or width of a policy (chips are at most 64 a side; a policy may be
+/// larger than its chip, which is padded to it).
+pub const MAX_MODEL_SIDE: usize = 256;
+
+thread_local! {
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether this thread is inside [`tract_guarded`], where a panic is caught and reported as an
+/// error (a panic hook can stay quiet then).
+pub fn in_tract_guard() -> bool {
+    GUARDED.with(std::cell::Cell::get)
+}
+
+/// Runs `f`, which hands tract an untrusted model: tract panics on some malformed files (its
+/// shape arithmetic overflows), and such a panic becomes an error naming the file.
+fn tract_guarded<T>(path: &Path, f: impl FnOnce() -> Result<T, RouteError>) -> Result<T, RouteError> {
+    let outer = GUARDED.with(|g| g.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(outer));
+    result.unwrap_or_else(|payload| {
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("a panic");
+        Err(bad(
+            path,
+            format!("tract could not analyse it ({message}): not a usable ONNX model"),
+        ))
+    })
+}
+
 fn bad(path: &Path, reason: impl std::fmt::Display) -> RouteError {
     RouteError::Model {
         path: path.display().to_string(),
@@ -71,7 +104,12 @@ impl Policy {
     }
 
     /// Parses an ONNX policy from `bytes` and checks its contract; `path` names it in errors.
+    /// A panic inside tract on a malformed file is an error too (see [`tract_guarded`]).
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, RouteError> {
+        tract_guarded(path, || Self::parse(bytes, path))
+    }
+
+    fn parse(bytes: &[u8], path: &Path) -> Result<Self, RouteError> {
         let model = tract_onnx::onnx()
             .model_for_read(&mut &bytes[..])
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
@@ -96,6 +134,12 @@ impl Policy {
         let (Some(c), Some(h), Some(w)) = (c, h, w) else {
             return Err(bad(path, "input channels, height and width must be fixed"));
         };
+        if h > MAX_MODEL_SIDE || w > MAX_MODEL_SIDE {
+            return Err(bad(
+                path,
+                format!("input is {h}x{w}; a routing policy is at most {MAX_MODEL_SIDE}x{MAX_MODEL_SIDE}"),
+            ));
+        }
         if !(3..=6).contains(&c) {
             return Err(bad(
                 path,
@@ -104,9 +148,20 @@ impl Policy {
                 ),
             ));
         }
-        let plan = model
+        let typed = model
             .with_input_fact(0, f32::fact([1, c, h, w]).into())
-            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_typed())
+            .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
+        // One run of the model as written first: a malformed one fails here in milliseconds,
+        // where tract's optimiser can spend seconds on it before the same failure.
+        let zeros = Tensor::zero::<f32>(&[1, c, h, w]).map_err(|e| bad(path, e))?;
+        typed
+            .clone()
+            .into_runnable()
+            .and_then(|m| m.run(tvec!(zeros.into())))
+            .map_err(|e| bad(path, format!("cannot run the model: {e}")))?;
+        let plan = typed
+            .into_optimized()
             .and_then(|m| m.into_runnable())
             .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
         let policy = Self {

@@ -243,6 +243,26 @@ fn a_reference_of_another_size_than_the_frame_is_refused() {
 }
 
 #[test]
+fn a_model_tract_panics_on_is_refused_with_a_message() {
+    // Found by the model fuzz target: one changed byte in tests/fixtures' 8x8 policy makes
+    // tract's shape inference overflow a multiplication (a panic in a debug build).
+    let model = "fuzz/corpus/model/tract-shape-overflow.onnx";
+    let sim = ["sim", "--router", "rl", "--model", model, "--tasks", "1"];
+    refused(&sim, "tract could not analyse it");
+    refused(&sim, "tract-shape-overflow.onnx");
+    // Also found by it: a convolution's `pads` renamed, so two shapes no longer broadcast; tract's
+    // optimiser spent a second on it before failing. The model is run as written first.
+    let slow = [
+        "sim",
+        "--router",
+        "rl",
+        "--model",
+        "fuzz/corpus/model/tract-slow-optimiser.onnx",
+    ];
+    refused(&slow, "cannot run the model");
+}
+
+#[test]
 fn a_model_whose_logits_are_not_finite_is_refused() {
     // tests/models/nan-logits.onnx (scripts/make_nan_model.py): the routers' input and outputs,
     // NaN weights. tract runs it; the router refuses it before anything moves.
