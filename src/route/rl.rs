@@ -80,6 +80,48 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> RouteError {
     }
 }
 
+/// The model's input `[1, C, H, W]`, checked against the contract: fixed sizes, 3 to 6
+/// channels, at most [`MAX_MODEL_SIDE`] a side.
+fn input_shape(model: &InferenceModel, path: &Path) -> Result<ObsShape, RouteError> {
+    let fact = model.input_fact(0).map_err(|e| bad(path, format!("no input: {e}")))?;
+    let dims: Vec<Option<usize>> = fact
+        .shape
+        .dims()
+        .map(|d| {
+            d.concretize()
+                .and_then(|x| x.as_i64().and_then(|v| usize::try_from(v).ok()))
+        })
+        .collect();
+    let [_, c, h, w] = dims[..] else {
+        return Err(bad(
+            path,
+            format!("input must be [1, C, H, W], found rank {}", dims.len()),
+        ));
+    };
+    let (Some(c), Some(h), Some(w)) = (c, h, w) else {
+        return Err(bad(path, "input channels, height and width must be fixed"));
+    };
+    if h > MAX_MODEL_SIDE || w > MAX_MODEL_SIDE {
+        return Err(bad(
+            path,
+            format!("input is {h}x{w}; a routing policy is at most {MAX_MODEL_SIDE}x{MAX_MODEL_SIDE}"),
+        ));
+    }
+    if !(3..=6).contains(&c) {
+        return Err(bad(
+            path,
+            format!(
+                "input has {c} channels; the contract is 3 (droplet, destination, blocked) or 4 (+ wear), 5 or 6 for a team's policy"
+            ),
+        ));
+    }
+    Ok(ObsShape {
+        channels: c,
+        height: h,
+        width: w,
+    })
+}
+
 impl Policy {
     /// Loads an ONNX policy and checks its contract.
     pub fn load(path: &Path) -> Result<Self, RouteError> {
@@ -113,41 +155,8 @@ impl Policy {
         let model = tract_onnx::onnx()
             .model_for_read(&mut &bytes[..])
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
-        let fact = model
-            .input_fact(0)
-            .map_err(|e| bad(path, format!("no input: {e}")))?
-            .clone();
-        let dims: Vec<Option<usize>> = fact
-            .shape
-            .dims()
-            .map(|d| {
-                d.concretize()
-                    .and_then(|x| x.as_i64().and_then(|v| usize::try_from(v).ok()))
-            })
-            .collect();
-        let [_, c, h, w] = dims[..] else {
-            return Err(bad(
-                path,
-                format!("input must be [1, C, H, W], found rank {}", dims.len()),
-            ));
-        };
-        let (Some(c), Some(h), Some(w)) = (c, h, w) else {
-            return Err(bad(path, "input channels, height and width must be fixed"));
-        };
-        if h > MAX_MODEL_SIDE || w > MAX_MODEL_SIDE {
-            return Err(bad(
-                path,
-                format!("input is {h}x{w}; a routing policy is at most {MAX_MODEL_SIDE}x{MAX_MODEL_SIDE}"),
-            ));
-        }
-        if !(3..=6).contains(&c) {
-            return Err(bad(
-                path,
-                format!(
-                    "input has {c} channels; the contract is 3 (droplet, destination, blocked) or 4 (+ wear), 5 or 6 for a team's policy"
-                ),
-            ));
-        }
+        let shape = input_shape(&model, path)?;
+        let (c, h, w) = (shape.channels, shape.height, shape.width);
         let typed = model
             .with_input_fact(0, f32::fact([1, c, h, w]).into())
             .and_then(|m| m.into_typed())
@@ -166,18 +175,20 @@ impl Policy {
             .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
         let policy = Self {
             plan,
-            shape: ObsShape {
-                channels: c,
-                height: h,
-                width: w,
-            },
+            shape,
             path: path.to_path_buf(),
         };
-        let logits = policy.logits(&vec![0.0; policy.shape.len()])?;
-        let want = if c > 4 { 5 } else { 4 };
+        policy.check_outputs()?;
+        Ok(policy)
+    }
+
+    /// The contract's outputs on an empty chip: 4 finite logits (5 with stay for a team's policy).
+    fn check_outputs(&self) -> Result<(), RouteError> {
+        let logits = self.logits(&vec![0.0; self.shape.len()])?;
+        let want = if self.shape.channels > 4 { 5 } else { 4 };
         if logits.len() != want {
             return Err(bad(
-                path,
+                &self.path,
                 format!(
                     "first output has {} values; the contract is {want} action logits (N, S, E, W{})",
                     logits.len(),
@@ -187,11 +198,11 @@ impl Policy {
         }
         if logits.iter().any(|x| !x.is_finite()) {
             return Err(bad(
-                path,
+                &self.path,
                 "its action logits are not finite (NaN or infinite) on an empty chip",
             ));
         }
-        Ok(policy)
+        Ok(())
     }
 
     /// Action logits (N, S, E, W) for one encoded observation.
