@@ -439,9 +439,10 @@ fn camera_corners_are_nudged_and_written_into_the_profile_from_the_console() {
     ));
     s.wait_for("console ready");
     s.keys(&["N"]);
-    let screen = s.wait_for("camera corner 1 at (150.0, 60.0)");
+    s.wait_for("camera corner 1 at (150.0, 60.0)");
+    // The picture comes with the engine's next snapshot, after it heard the console ask.
+    let screen = s.wait_for("▀");
     assert!(screen.contains("camera 640x480"), "{screen}");
-    assert!(screen.contains('▀'), "the frame is drawn:\n{screen}");
     s.keys(&["L", "l", "Tab", "j"]);
     s.wait_for("camera corner 2 moved to (500.0, 76.0)");
     s.keys(&["w"]);
