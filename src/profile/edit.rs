@@ -1,6 +1,7 @@
 //! Edits of a profile file that keep its comments and layout (toml_edit): a study's fitted wear
-//! law written into `[simulator]`, the console's nudged camera corners into `[camera]`. The edited text must load as a profile before it replaces the
-//! file, and it replaces it in one rename, so a refused or interrupted edit loses nothing.
+//! law written into `[simulator]`, the console's nudged camera corners into `[camera]`. The
+//! edited text must load as a profile before it replaces the file, and it replaces it in one
+//! rename, so a refused or interrupted edit loses nothing.
 
 use super::{Profile, ProfileError};
 use std::path::Path;

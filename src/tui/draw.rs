@@ -123,8 +123,17 @@ pub fn draw(f: &mut TermFrame, app: &App) {
     f.render_widget(block, grid_area);
     GridView { app, snap, pal }.render(inner, f.buffer_mut());
     draw_side(f, app, snap, side);
-    let log_block = Block::default().borders(Borders::TOP).title(" log ");
-    let shown = log_block.inner(log).height as usize;
+    draw_log(f, app, log);
+    f.render_widget(Paragraph::new(status_line(app, snap)), status);
+    if app.mode == Mode::Help {
+        draw_help(f, area);
+    }
+}
+
+/// The newest log lines that fit in `area`, under a " log " rule.
+fn draw_log(f: &mut TermFrame, app: &App, area: Rect) {
+    let block = Block::default().borders(Borders::TOP).title(" log ");
+    let shown = block.inner(area).height as usize;
     let lines: Vec<Line> = app
         .log
         .iter()
@@ -133,11 +142,7 @@ pub fn draw(f: &mut TermFrame, app: &App) {
         .rev()
         .map(|l| Line::from(l.as_str()))
         .collect();
-    f.render_widget(Paragraph::new(lines).block(log_block), log);
-    f.render_widget(Paragraph::new(status_line(app, snap)), status);
-    if app.mode == Mode::Help {
-        draw_help(f, area);
-    }
+    f.render_widget(Paragraph::new(lines).block(block), area);
 }
 
 /// Log lines shown under the camera view.
@@ -186,18 +191,7 @@ fn draw_camera_screen(f: &mut TermFrame, app: &App, s: &Snapshot, corner: usize)
         }
         .render(inner, f.buffer_mut());
     }
-    let shown: Vec<Line> = app
-        .log
-        .iter()
-        .rev()
-        .take(CAMERA_LOG_LINES as usize)
-        .rev()
-        .map(|l| Line::from(l.as_str()))
-        .collect();
-    f.render_widget(
-        Paragraph::new(shown).block(Block::default().borders(Borders::TOP).title(" log ")),
-        log,
-    );
+    draw_log(f, app, log);
     f.render_widget(Paragraph::new(status_line(app, s)), status);
 }
 
