@@ -1,5 +1,6 @@
 //! Chip domain types: electrode coordinates, the electrode grid, directions and actuation frames.
 
+pub mod joint;
 pub mod paths;
 pub mod rules;
 

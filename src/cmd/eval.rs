@@ -93,6 +93,19 @@ pub struct RouterSummary {
     /// when the engine gives a droplet up, so the plain mean flatters a router that deadlocks).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_completed_makespan: Option<f64>,
+    /// Games with no solution at all on a healthy chip, per seed (games only; `chip::joint`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unsolvable_games: Option<f64>,
+    /// Incomplete games the exhaustive search could not decide within its bound, per seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub undecided_games: Option<f64>,
+    /// Share of the games that have a solution (undecided ones counted as having one) that
+    /// completed (games only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub completion_of_solvable: Option<f64>,
+    /// Every incomplete game, per seed, with the search's verdict (games only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub incomplete_games: Option<Vec<Vec<super::games::IncompleteGame>>>,
 }
 
 /// The result of `dmfb eval`.
@@ -165,7 +178,39 @@ fn summarise(runs: &[RunResult], buckets: &[[usize; 2]]) -> RouterSummary {
         refusals: None,
         mean_lower_bound: None,
         mean_completed_makespan: None,
+        unsolvable_games: None,
+        undecided_games: None,
+        completion_of_solvable: None,
+        incomplete_games: None,
     }
+}
+
+/// Adds the figures only games have: refusals, the lower bound, the makespan of completed games
+/// and completion among the games that have a solution.
+fn summarise_games(summary: &mut RouterSummary, runs: &[RunResult]) {
+    use super::games::Verdict;
+    let n = runs.len() as f64;
+    summary.refusals = Some(runs.iter().map(|r| r.refusals as f64).sum::<f64>() / n);
+    summary.mean_lower_bound = Some(runs.iter().map(|r| r.mean_shortest_path).sum::<f64>() / n);
+    let done: Vec<u64> = runs
+        .iter()
+        .flat_map(|r| r.per_task.iter().zip(&r.per_task_completed))
+        .filter(|(_, ok)| **ok)
+        .map(|(c, _)| *c)
+        .collect();
+    summary.mean_completed_makespan = (!done.is_empty()).then(|| done.iter().sum::<u64>() as f64 / done.len() as f64);
+    let incomplete: Vec<Vec<_>> = runs
+        .iter()
+        .map(|r| r.incomplete_games.clone().unwrap_or_default())
+        .collect();
+    let count = |v: Verdict| incomplete.iter().flatten().filter(|g| g.verdict == v).count();
+    let unsolvable = count(Verdict::Unsolvable);
+    let games: usize = runs.iter().map(|r| r.tasks).sum();
+    let completed: usize = runs.iter().map(|r| r.completed).sum();
+    summary.unsolvable_games = Some(unsolvable as f64 / n);
+    summary.undecided_games = Some(count(Verdict::Undecided) as f64 / n);
+    summary.completion_of_solvable = Some(completed as f64 / games.saturating_sub(unsolvable).max(1) as f64);
+    summary.incomplete_games = Some(incomplete);
 }
 
 /// Runs every router on the same seeded tasks and wear, in parallel threads per router.
@@ -204,17 +249,7 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
         let runs = runs?;
         let mut summary = summarise(&runs, &buckets);
         if cfg.agents > 1 {
-            let n = runs.len() as f64;
-            summary.refusals = Some(runs.iter().map(|r| r.refusals as f64).sum::<f64>() / n);
-            summary.mean_lower_bound = Some(runs.iter().map(|r| r.mean_shortest_path).sum::<f64>() / n);
-            let done: Vec<u64> = runs
-                .iter()
-                .flat_map(|r| r.per_task.iter().zip(&r.per_task_completed))
-                .filter(|(_, ok)| **ok)
-                .map(|(c, _)| *c)
-                .collect();
-            summary.mean_completed_makespan =
-                (!done.is_empty()).then(|| done.iter().sum::<u64>() as f64 / done.len() as f64);
+            summarise_games(&mut summary, &runs);
         }
         routers.insert(kind.to_string(), summary);
     }
@@ -260,7 +295,7 @@ pub fn render_table(r: &EvalReport) -> String {
         s.push('\n');
     }
     type Cell = fn(&RouterSummary) -> String;
-    let rows: [(&str, Cell); 8] = [
+    let rows: [(&str, Cell); 10] = [
         ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
         ("mean if done", |x| {
             x.mean_completed_makespan.map_or("-".into(), |b| format!("{b:.2}"))
@@ -270,6 +305,15 @@ pub fn render_table(r: &EvalReport) -> String {
         }),
         ("refusals", |x| x.refusals.map_or("-".into(), |v| format!("{v:.0}"))),
         ("completion", |x| format!("{:.1}%", x.completion * 100.0)),
+        ("of solvable", |x| {
+            x.completion_of_solvable
+                .map_or("-".into(), |c| format!("{:.1}%", c * 100.0))
+        }),
+        ("unsolvable", |x| match (x.unsolvable_games, x.undecided_games) {
+            (Some(u), Some(d)) if d > 0.0 => format!("{u:.0}+{d:.0}?"),
+            (Some(u), _) => format!("{u:.0}"),
+            _ => "-".into(),
+        }),
         ("failed moves", |x| format!("{:.0}", x.failed_moves)),
         ("violations", |x| format!("{}", x.violations)),
         ("updates", |x| {
@@ -277,7 +321,12 @@ pub fn render_table(r: &EvalReport) -> String {
         }),
     ];
     for (label, f) in rows {
-        if r.agents.is_none() && matches!(label, "mean if done" | "lower bound" | "refusals") {
+        if r.agents.is_none()
+            && matches!(
+                label,
+                "mean if done" | "lower bound" | "refusals" | "of solvable" | "unsolvable"
+            )
+        {
             continue;
         }
         let _ = write!(s, "{label:<14}");

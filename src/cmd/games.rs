@@ -5,18 +5,52 @@
 
 use super::sim::{RunConfig, RunError, RunResult, check_count, simulated_engine};
 use crate::board::SimChip;
+use crate::chip::joint::{DEFAULT_STATE_LIMIT, Solvability, solvability};
 use crate::chip::{Coord, DropletId, rules};
 use crate::engine::Engine;
 use crate::profile::Profile;
 use crate::route::RouterKind;
 use crate::sim::stream_seed;
 use crate::sim::tasks::{RoutingGame, TaskGenerator};
+use serde::Serialize;
 
 /// Most droplets in one game.
 pub const MAX_AGENTS: usize = 8;
 
+/// A game in which not every droplet arrived, and what an exhaustive search says of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct IncompleteGame {
+    /// The game's index (0-based) in its seed's sequence.
+    pub game: usize,
+    /// Whether the game had a solution on a healthy chip (`chip::joint`).
+    pub verdict: Verdict,
+}
+
+/// What the exhaustive search said of a game a router did not complete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase", tag = "kind", content = "makespan")]
+pub enum Verdict {
+    /// It had a solution, with this fewest cycles on a healthy chip.
+    Solvable(u32),
+    /// No legal joint moves bring every droplet home.
+    Unsolvable,
+    /// The search gave up at its bound on states.
+    Undecided,
+}
+
+impl From<Solvability> for Verdict {
+    fn from(s: Solvability) -> Self {
+        match s {
+            Solvability::Solvable(c) => Verdict::Solvable(c),
+            Solvability::Unsolvable => Verdict::Unsolvable,
+            Solvability::Unknown => Verdict::Undecided,
+        }
+    }
+}
+
 /// Runs `router` over `cfg.tasks` seeded games of `agents` droplets; `per_task` holds each
-/// game's makespan and `per_task_completed` whether every droplet arrived.
+/// game's makespan, `per_task_completed` whether every droplet arrived and `incomplete_games`
+/// the verdict on each game that did not complete.
 pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents: usize) -> Result<RunResult, RunError> {
     check_count("--tasks", cfg.tasks, super::sim::MAX_TASKS)?;
     check_count("--agents", agents, MAX_AGENTS)?;
@@ -24,8 +58,9 @@ pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents:
     let fixed = engine.blocked().to_vec();
     let mut games = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 5));
     let mut out = RunResult::empty(router, cfg);
+    let mut incomplete = Vec::new();
     let mut shortest_total = 0u64;
-    for _ in 0..cfg.tasks {
+    for index in 0..cfg.tasks {
         let game = games
             .next_game(agents)
             .ok_or_else(|| RunError::NoGame(profile.label(), agents))?;
@@ -36,8 +71,22 @@ pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents:
         out.per_task_completed.push(all);
         out.cycles_total += cycles;
         out.completed += usize::from(all);
+        if !all {
+            let verdict = solvability(
+                engine.grid(),
+                engine.blocked(),
+                &game.starts,
+                &game.dests,
+                DEFAULT_STATE_LIMIT,
+            );
+            incomplete.push(IncompleteGame {
+                game: index,
+                verdict: verdict.into(),
+            });
+        }
         cfg.progress.inc(1);
     }
+    out.incomplete_games = Some(incomplete);
     out.finish(&engine, shortest_total);
     Ok(out)
 }

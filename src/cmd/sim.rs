@@ -237,6 +237,9 @@ pub struct RunResult {
     /// The chip and run in the store, when the run was recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub store: Option<StoreSession>,
+    /// Games only: each game that did not complete, with whether it had a solution at all.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub incomplete_games: Option<Vec<super::games::IncompleteGame>>,
 }
 
 impl RunResult {
@@ -259,6 +262,7 @@ impl RunResult {
             avoidable_now: false,
             learning_updates: None,
             store: None,
+            incomplete_games: None,
         }
     }
 

@@ -53,7 +53,7 @@ pub fn export_onnx_batch(
     path: &Path,
 ) -> Result<(), TrainError> {
     let device = Device::flex();
-    let model = model.valid();
+    let model = model.valid().to_device(&device);
     let sample = Tensor::<4>::zeros([batch, channels, size, size], &device);
     let onnx = OnnxExporter::new()
         .export(&model, sample, |m: &PolicyNet, x: Tensor<4>| m.forward(x))

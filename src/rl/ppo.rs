@@ -222,9 +222,24 @@ fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
         .init()
 }
 
-/// The device training runs on (flex CPU with autodiff).
+/// The device training runs on, with autodiff: burn-flex on the CPU, or libtorch's CPU with the
+/// `train-tch` feature.
 pub fn train_device() -> Device {
-    Device::flex().autodiff()
+    #[cfg(feature = "train-tch")]
+    #[allow(deprecated)] // burn 0.22 marks its libtorch backend deprecated; it is measured here
+    let device = Device::libtorch();
+    #[cfg(not(feature = "train-tch"))]
+    let device = Device::flex();
+    device.autodiff()
+}
+
+/// The device the training model's inference runs on (the training device without autodiff).
+pub fn infer_device() -> Device {
+    #[cfg(feature = "train-tch")]
+    #[allow(deprecated)] // see train_device
+    return Device::libtorch();
+    #[cfg(not(feature = "train-tch"))]
+    Device::flex()
 }
 
 impl Trainer {
@@ -392,7 +407,7 @@ impl Trainer {
         let dims = [e, shape.channels, shape.height, shape.width];
         let mut c = Collected::with_capacity(e * t, shape.len(), imitate);
         let inference = self.model.valid();
-        let plain = Device::flex();
+        let plain = infer_device();
         for _ in 0..t {
             let batch = self.obs_batch();
             let (logits, value) = inference.forward(tensor4(batch.clone(), dims, &plain));
@@ -588,7 +603,7 @@ impl Trainer {
     /// Mean of (old − new) log-probability of the taken actions (approximate KL from the
     /// policy that acted), evaluated in chunks of 256.
     pub fn approx_kl(&self, obs: &[f32], actions: &[usize], logps: &[f32], shape: super::encode::ObsShape) -> f32 {
-        let plain = Device::flex();
+        let plain = infer_device();
         let m = self.model.valid();
         let len = shape.len();
         let mut total = 0f32;
@@ -701,7 +716,7 @@ pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -
         env.set_module_share(0.0);
     }
     let shape = env.shape();
-    let plain = Device::flex();
+    let plain = infer_device();
     let (mut ok, mut ratio) = (0usize, 0f64);
     for _ in 0..tasks {
         env.reset();

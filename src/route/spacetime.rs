@@ -5,11 +5,18 @@
 //! the suspect premium) and waits one cycle, around the reservations of the droplets planned
 //! before it: each of their cells with its fluidic neighbourhood, in the cycle before, at and
 //! after they stand there (the static and dynamic rules), and every idle droplet's
-//! neighbourhood for good. A droplet that cannot be planned holds and goes first next cycle.
+//! neighbourhood for good. A droplet enters its destination only once it can stay there (the
+//! engine ends its task on arrival). When a droplet cannot be planned, the other planning orders
+//! are tried in the same cycle (all of them for up to four routed droplets) and the first in
+//! which the fewest fail is kept; when none plans them all and at most three are routed, an
+//! exhaustive search over their joint positions (`chip::joint`) finds a shortest plan of them
+//! together, followed while they keep to it. A droplet that still cannot be planned holds and
+//! goes first next cycle.
 //! The first step of each plan is taken; the shared coordinator checks the joint move once more.
 
 use super::planners::{MIN_HEALTH, SUSPECT_PREMIUM};
 use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
+use crate::chip::joint::joint_plan;
 use crate::chip::paths::cost_to_go;
 use crate::chip::{Coord, DropletId, Grid};
 use std::cmp::Ordering;
@@ -21,7 +28,14 @@ pub struct SpaceTimeRouter {
     /// The routed droplets in planning order: by id as they come, a droplet that could not be
     /// planned moved to the front (and kept there).
     priority: Vec<DropletId>,
+    /// The joint plan being followed after prioritized planning failed: the droplets it moves
+    /// and their positions, one joint move apart, from where they stand now.
+    joint: Option<(Vec<DropletId>, Vec<Vec<Coord>>)>,
 }
+
+/// States the joint search may visit per cycle when prioritized planning fails (every state of
+/// three droplets on 10×10; a bound elsewhere).
+const JOINT_STATE_LIMIT: usize = 1_000_000;
 
 /// Forbidden (cycle, electrode) pairs for the droplet being planned, up to a horizon.
 #[derive(Clone)]
@@ -143,7 +157,10 @@ impl Search<'_> {
             }
             let moves = grid.neighbours(grid.coord(i)).map(|(_, n)| grid.index(n));
             for (j, c) in moves.map(|j| (j, cost(i, j))).chain([(i, 1.0)]) {
-                if !passable(j) || self.reserved.is_forbidden(t + 1, j) {
+                // Reaching the destination ends the task (the engine leaves an arrived droplet
+                // where it is), so it is entered only once it stays free.
+                let early = j == goal && t + 1 < settle;
+                if early || !passable(j) || self.reserved.is_forbidden(t + 1, j) {
                     continue;
                 }
                 let (k, g2) = ((t + 1) * cells + j, g + c);
@@ -204,28 +221,42 @@ impl SpaceTimeRouter {
     }
 }
 
-impl Router for SpaceTimeRouter {
-    fn kind(&self) -> RouterKind {
-        RouterKind::SpaceTime
-    }
+/// One cycle's plans for every droplet in one planning order.
+struct Round {
+    /// Each droplet's next cell (`None`: stay).
+    plans: Vec<Option<Coord>>,
+    /// The droplets that could not be planned, in planning order.
+    failed: Vec<DropletId>,
+}
 
-    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+/// Up to this many routed droplets every planning order is tried when one cannot be planned.
+const PERMUTE_UP_TO: usize = 4;
+
+/// Rearranges `v` into the next lexicographic permutation; false after the last.
+fn next_permutation(v: &mut [usize]) -> bool {
+    let Some(i) = (1..v.len()).rev().find(|&i| v[i - 1] < v[i]) else {
+        return false;
+    };
+    let j = (i..v.len()).rev().find(|&j| v[j] > v[i - 1]).unwrap_or(i);
+    v.swap(i - 1, j);
+    v[i..].reverse();
+    true
+}
+
+impl SpaceTimeRouter {
+    /// Plans the droplets of `order` (indices into the view's droplets) one after another.
+    fn plan_round(view: &RouteView, step_cost: &[f64], order: &[usize]) -> Round {
         let grid = view.grid;
-        let step_cost: Vec<f64> = (0..grid.len())
-            .map(|i| {
-                let premium = if view.health.suspect(i) { SUSPECT_PREMIUM } else { 0.0 };
-                1.0 / view.health.mean(i).max(MIN_HEALTH) + premium
-            })
-            .collect();
         let routed = |d: &DropletView| d.dest.filter(|g| *g != d.pos);
         let horizon = 3 * (grid.rows() + grid.cols()) + 4 * view.droplets.len();
         let mut reserved = Reservations::new(grid.len(), horizon);
         for d in view.droplets.iter().filter(|d| routed(d).is_none()) {
             reserved.path(grid, &[d.pos]);
         }
-        let mut plans: Vec<Option<Coord>> = vec![None; view.droplets.len()];
-        let mut failed = Vec::new();
-        let order = self.order(view);
+        let mut round = Round {
+            plans: vec![None; view.droplets.len()],
+            failed: Vec::new(),
+        };
         for (n, &k) in order.iter().enumerate() {
             let d = &view.droplets[k];
             let Some(dest) = routed(d) else { continue };
@@ -236,22 +267,190 @@ impl Router for SpaceTimeRouter {
             }
             let search = Search {
                 view,
-                step_cost: &step_cost,
+                step_cost,
                 reserved: &mine,
             };
             match search.plan(d, dest) {
                 Some(path) => {
-                    plans[k] = path.get(1).copied().filter(|&c| c != d.pos);
+                    round.plans[k] = path.get(1).copied().filter(|&c| c != d.pos);
                     reserved.path(grid, &path);
                 }
                 None => {
-                    failed.push(d.id);
+                    round.failed.push(d.id);
                     reserved.path(grid, &[d.pos]);
                 }
             }
         }
-        self.promote(&failed);
-        let candidates: Vec<Vec<Coord>> = plans.iter().map(|p| p.iter().copied().collect()).collect();
+        round
+    }
+
+    /// The next moves of a joint plan being followed; else the round of the kept order or, when a
+    /// droplet cannot be planned in it and few enough are routed, of the first order
+    /// (lexicographic by position in the kept one) in which the fewest fail, the order used kept
+    /// for the next cycle; and when a droplet still fails, a joint plan's first moves if any.
+    fn best_round(&mut self, view: &RouteView, step_cost: &[f64]) -> Round {
+        let order = self.order(view);
+        if let Some(plans) = self.follow_joint(view, &order) {
+            return Round {
+                plans,
+                failed: Vec::new(),
+            };
+        }
+        let mut best = (Self::plan_round(view, step_cost, &order), order.clone());
+        if !best.0.failed.is_empty() && order.len() <= PERMUTE_UP_TO {
+            let mut perm: Vec<usize> = (0..order.len()).collect();
+            while !best.0.failed.is_empty() && next_permutation(&mut perm) {
+                let alt: Vec<usize> = perm.iter().map(|&p| order[p]).collect();
+                let round = Self::plan_round(view, step_cost, &alt);
+                if round.failed.len() < best.0.failed.len() {
+                    best = (round, alt);
+                }
+            }
+        }
+        let (mut round, used) = best;
+        self.priority = used.iter().map(|&k| view.droplets[k].id).collect();
+        if !round.failed.is_empty()
+            && let Some(moves) = self.start_joint(view, &used)
+        {
+            round = Round {
+                plans: moves,
+                failed: Vec::new(),
+            };
+        }
+        self.promote(&round.failed);
+        round
+    }
+
+    /// The next moves of the joint plan being followed, while the same droplets are routed and
+    /// stand where it has them (a failed move leaves them where they were) and it has a move left.
+    fn follow_joint(&mut self, view: &RouteView, routed: &[usize]) -> Option<Vec<Option<Coord>>> {
+        let ids: Vec<DropletId> = routed.iter().map(|&k| view.droplets[k].id).collect();
+        let now: Vec<Coord> = routed.iter().map(|&k| view.droplets[k].pos).collect();
+        let (held, mut plan) = self.joint.take()?;
+        let at = plan.iter().position(|p| *p == now).filter(|_| held == ids)?;
+        plan.drain(..at);
+        (plan.len() > 1).then(|| self.take_joint(view, routed, ids, plan))
+    }
+
+    /// When no planning order plans every droplet: a shortest plan of all the routed droplets
+    /// (`routed`, indices into the view) together, from the exhaustive joint search around the
+    /// idle droplets (`chip::joint`), and its first moves; `None` where there is none (or the
+    /// search reached its bound).
+    fn start_joint(&mut self, view: &RouteView, routed: &[usize]) -> Option<Vec<Option<Coord>>> {
+        let ids: Vec<DropletId> = routed.iter().map(|&k| view.droplets[k].id).collect();
+        let now: Vec<Coord> = routed.iter().map(|&k| view.droplets[k].pos).collect();
+        let dests: Vec<Coord> = routed.iter().filter_map(|&k| view.droplets[k].dest).collect();
+        let plan = joint_plan(view.grid, &self.idle_blocked(view), &now, &dests, JOINT_STATE_LIMIT).ok()?;
+        (plan.len() > 1).then(|| self.take_joint(view, routed, ids, plan))
+    }
+
+    /// Keeps `plan` (its first entry where the droplets stand) and returns its next moves.
+    fn take_joint(
+        &mut self,
+        view: &RouteView,
+        routed: &[usize],
+        ids: Vec<DropletId>,
+        plan: Vec<Vec<Coord>>,
+    ) -> Vec<Option<Coord>> {
+        let mut moves = vec![None; view.droplets.len()];
+        for (j, &k) in routed.iter().enumerate() {
+            moves[k] = Some(plan[1][j]).filter(|&c| c != view.droplets[k].pos);
+        }
+        self.joint = Some((ids, plan));
+        moves
+    }
+
+    /// The blocked electrodes with every idle droplet's 3×3 neighbourhood added.
+    fn idle_blocked(&self, view: &RouteView) -> Vec<bool> {
+        let grid = view.grid;
+        let mut blocked = view.blocked.to_vec();
+        for d in view.droplets.iter().filter(|d| d.dest.is_none_or(|g| g == d.pos)) {
+            for r in d.pos.row.saturating_sub(1)..=(d.pos.row + 1).min(grid.rows() - 1) {
+                for c in d.pos.col.saturating_sub(1)..=(d.pos.col + 1).min(grid.cols() - 1) {
+                    blocked[grid.index(Coord::new(r, c))] = true;
+                }
+            }
+        }
+        blocked
+    }
+}
+
+impl Router for SpaceTimeRouter {
+    fn kind(&self) -> RouterKind {
+        RouterKind::SpaceTime
+    }
+
+    fn decide(&mut self, view: &RouteView) -> Result<Vec<Option<Coord>>, RouteError> {
+        let step_cost: Vec<f64> = (0..view.grid.len())
+            .map(|i| {
+                let premium = if view.health.suspect(i) { SUSPECT_PREMIUM } else { 0.0 };
+                1.0 / view.health.mean(i).max(MIN_HEALTH) + premium
+            })
+            .collect();
+        let round = self.best_round(view, &step_cost);
+        let candidates: Vec<Vec<Coord>> = round.plans.iter().map(|p| p.iter().copied().collect()).collect();
         Ok(coordinate(view.droplets, &candidates))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::health::HealthEstimate;
+    use crate::profile::MoveModel;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_plan_reaches_its_destination_only_at_its_end() {
+        // Random chips, random move costs and random reservations: a plan may wait and detour,
+        // but it never steps onto its destination before it can stay there (the engine ends a
+        // task on arrival, so passing over the destination would end it there).
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        let grid = Grid::new(6, 6);
+        let health = HealthEstimate::new(grid.len());
+        for _ in 0..3000 {
+            let blocked: Vec<bool> = (0..36).map(|_| rng.random_bool(0.15)).collect();
+            let (start, dest) = (rng.random_range(0..36), rng.random_range(0..36));
+            if start == dest || blocked[start] || blocked[dest] {
+                continue;
+            }
+            let mut reserved = Reservations::new(36, 20);
+            for f in reserved.forbidden.iter_mut() {
+                *f = rng.random_bool(0.08);
+            }
+            let step_cost: Vec<f64> = (0..36).map(|_| rng.random_range(1.0..3.0)).collect();
+            let droplet = DropletView {
+                id: 1,
+                pos: grid.coord(start),
+                dest: Some(grid.coord(dest)),
+            };
+            let view = RouteView {
+                grid: &grid,
+                blocked: &blocked,
+                droplets: std::slice::from_ref(&droplet),
+                health: &health,
+                truth: None,
+                move_model: MoveModel::Source,
+            };
+            let search = Search {
+                view: &view,
+                step_cost: &step_cost,
+                reserved: &reserved,
+            };
+            if let Some(path) = search.plan(&droplet, grid.coord(dest)) {
+                let first = path.iter().position(|&c| c == grid.coord(dest));
+                assert_eq!(first, Some(path.len() - 1), "{path:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn permutations_come_in_lexicographic_order_and_end() {
+        let mut v = vec![0, 1, 2];
+        let mut seen = vec![v.clone()];
+        while next_permutation(&mut v) {
+            seen.push(v.clone());
+        }
+        assert_eq!(seen, [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]]);
     }
 }

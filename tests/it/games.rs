@@ -4,8 +4,11 @@
 //! each droplet on its own in id order deadlocks; the command reports makespans and refuses
 //! bad agent counts.
 
+use dmfb::chip::joint::{Solvability, solvability};
+use dmfb::chip::{Coord, Rect};
 use dmfb::cmd::games::run_games;
 use dmfb::cmd::sim::RunConfig;
+use dmfb::engine::{Event, backend};
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
 use std::path::Path;
@@ -49,6 +52,94 @@ fn the_space_time_planner_completes_every_game_without_a_broken_rule() {
     }
 }
 
+/// Plays one game with the space-time planner on `p` (no wear, `modules` blocked): asserts the
+/// exhaustive search finds it solvable, and returns where each droplet stands after `cycles`
+/// and every event.
+fn play_planner(
+    p: Profile,
+    modules: Vec<Rect>,
+    starts: &[Coord],
+    dests: &[Coord],
+    cycles: usize,
+) -> (Vec<Coord>, Vec<Event>) {
+    let mut spec = p.simulator.clone();
+    spec.degrade_frac = 0.0;
+    let router = RouterKind::SpaceTime
+        .build(None, p.grid.rows, p.grid.cols, true)
+        .expect("router");
+    let (mut e, chip) = backend::simulated(p, &spec, 1, router).expect("engine");
+    for s in starts {
+        chip.lock().place(*s).expect("place");
+    }
+    e.set_task_modules(modules);
+    e.resync().expect("resync");
+    let ids: Vec<_> = starts
+        .iter()
+        .map(|s| e.droplets().iter().find(|d| d.pos == *s).expect("seen").id)
+        .collect();
+    for (id, d) in ids.iter().zip(dests) {
+        e.route(*id, *d).expect("route");
+    }
+    let found = solvability(e.grid(), e.blocked(), starts, dests, 2_000_000);
+    assert!(matches!(found, Solvability::Solvable(_)), "{found:?}");
+    let mut events = Vec::new();
+    for _ in 0..cycles {
+        e.step().expect("cycle");
+        events.extend(e.take_events());
+    }
+    let at = ids
+        .iter()
+        .map(|id| e.droplets().iter().find(|d| d.id == *id).expect("droplet").pos)
+        .collect();
+    (at, events)
+}
+
+fn square(row: usize, col: usize, side: usize) -> Rect {
+    Rect {
+        origin: Coord::new(row, col),
+        rows: side,
+        cols: side,
+    }
+}
+
+#[test]
+fn the_game_where_a_droplet_passed_over_its_destination_completes() {
+    // A game of the 10 000-game table (10×10, 2 droplets): A's destination (8,5) cuts the bottom
+    // band that B must cross to reach (6,0) in its pocket. There, on the chip's learned health,
+    // A planned to pass over its destination, step aside while B went by and come back; the
+    // engine ends a task on arrival, so A stopped there at once and walled B in. (On a fresh
+    // chip's health the plan differs; the rule itself is the planner's unit test
+    // `a_plan_reaches_its_destination_only_at_its_end`.)
+    let modules = vec![square(6, 6, 2), square(2, 0, 2), square(4, 1, 3)];
+    let (starts, dests) = (
+        [Coord::new(6, 8), Coord::new(1, 0)],
+        [Coord::new(8, 5), Coord::new(6, 0)],
+    );
+    let (at, events) = play_planner(Profile::minimal(10, 10), modules, &starts, &dests, 60);
+    assert!(
+        !events.iter().any(|ev| matches!(ev, Event::Abandoned { .. })),
+        "{events:?}"
+    );
+    assert_eq!(at, dests, "both arrived: {events:?}");
+}
+
+#[test]
+fn the_planner_plans_droplets_together_when_no_order_plans_them_all() {
+    // A game of the 10 000-game table (10×10, 3 droplets) where two droplets meet head-on by
+    // the left edge: whichever is planned first, the other cannot get out of its way in time,
+    // so prioritized planning alone held both for good.
+    let modules = vec![square(1, 6, 2), square(1, 4, 2), square(4, 7, 3)];
+    let starts = [Coord::new(1, 9), Coord::new(7, 0), Coord::new(5, 1)];
+    let dests = [Coord::new(7, 4), Coord::new(1, 1), Coord::new(8, 1)];
+    let (at, events) = play_planner(Profile::minimal(10, 10), modules, &starts, &dests, 60);
+    let stalls: Vec<_> = events
+        .iter()
+        .filter(|ev| matches!(ev, Event::Stalled { .. } | Event::Abandoned { .. }))
+        .collect();
+    assert!(stalls.is_empty(), "{stalls:?}");
+    assert_eq!(at, dests, "all arrived: {events:?}");
+}
+
 #[test]
 fn eval_with_agents_reports_makespan_and_refuses_bad_counts() {
     let dmfb = |args: &[&str]| {
@@ -80,6 +171,17 @@ fn eval_with_agents_reports_makespan_and_refuses_bad_counts() {
         planner["refusals"].is_number() && planner["mean_lower_bound"].as_f64() > Some(0.0),
         "{v}"
     );
+    assert_eq!(planner["completion_of_solvable"], 1.0, "{v}");
+    assert_eq!(planner["incomplete_games"], serde_json::json!([[]]), "{v}");
+    // Static in id order leaves games unfinished; each is listed with the search's verdict.
+    let id_order = &v["routers"]["static"];
+    let listed = id_order["incomplete_games"][0].as_array().expect("list").len() as f64;
+    let incomplete = (20.0 * (1.0 - id_order["completion"].as_f64().expect("completion"))).round();
+    assert_eq!(listed, incomplete, "{v}");
+    for g in id_order["incomplete_games"][0].as_array().expect("list") {
+        let kind = g["verdict"]["kind"].as_str().expect("verdict");
+        assert!(["solvable", "unsolvable", "undecided"].contains(&kind), "{g}");
+    }
     for bad in ["0", "9", "x"] {
         let out = dmfb(&["eval", "--agents", bad, "--tasks", "5"]);
         assert_eq!(out.status.code(), Some(2), "--agents {bad}");

@@ -190,7 +190,7 @@ impl TeamTrainer {
                 }
                 let batch = self.observe_all(&members);
                 let dims = [members.len(), shape.channels, shape.height, shape.width];
-                let (logits, values) = net.forward(tensor4(batch.clone(), dims, &Device::flex()));
+                let (logits, values) = net.forward(tensor4(batch.clone(), dims, &crate::rl::ppo::infer_device()));
                 let (logits, values) = (to_vec(logits), to_vec(values));
                 for (m, &(k, a)) in members.iter().enumerate() {
                     let (mut act, lp) =
@@ -267,7 +267,10 @@ impl TeamTrainer {
             }
             let batch = self.observe_all(&members);
             let dims = [members.len(), shape.channels, shape.height, shape.width];
-            let (_, values) = l.model().valid().forward(tensor4(batch, dims, &Device::flex()));
+            let (_, values) = l
+                .model()
+                .valid()
+                .forward(tensor4(batch, dims, &crate::rl::ppo::infer_device()));
             for (m, v) in to_vec(values).into_iter().enumerate() {
                 let (k, a) = members[m];
                 columns[k * n + a].bootstrap = v;
@@ -375,7 +378,8 @@ pub fn evaluate_team(nets: &[PolicyNet], scheme: Scheme, held: &HeldGames, games
             for (a, act) in actions.iter_mut().enumerate().filter(|(a, _)| env.live(*a)) {
                 env.observe(a, &mut obs);
                 let dims = [1, shape.channels, shape.height, shape.width];
-                let (logits, _) = nets[scheme.policy_of(a)].forward(tensor4(obs.clone(), dims, &Device::flex()));
+                let (logits, _) =
+                    nets[scheme.policy_of(a)].forward(tensor4(obs.clone(), dims, &crate::rl::ppo::infer_device()));
                 let l = to_vec(logits);
                 *act = (0..TEAM_ACTIONS).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
             }
