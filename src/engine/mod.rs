@@ -223,6 +223,10 @@ pub struct Engine {
 /// Most events kept for the log.
 const EVENT_CAP: usize = 1000;
 
+/// A droplet its router's plan has wait for others to pass is given up after this many times
+/// `routing.stall_cycles` without a move (one with no safe move after three times).
+pub const PLANNED_WAIT_STALLS: u64 = 8;
+
 impl Engine {
     /// An engine for `profile` over the given backends and router; observes once to find the
     /// droplets already on the chip.
@@ -795,11 +799,13 @@ impl Engine {
 
     /// After a cycle: counts how long each droplet in `waiting` has waited without a move,
     /// reports a stall every `stall_cycles`, and gives the task up when its destination is held
-    /// by an idle droplet (at the first report) or at three times `stall_cycles`.
+    /// by an idle droplet (at the first report), at three times `stall_cycles`, or, while the
+    /// router's plan has it wait for others to pass, at [`PLANNED_WAIT_STALLS`] times.
     fn supervise(&mut self, waiting: &[DropletId]) {
         if waiting.is_empty() && self.droplets.iter().all(|d| d.waiting == 0) {
             return;
         }
+        let planned = self.router.planned_waits().to_vec();
         let k = self.profile.routing.stall_cycles.max(1);
         let mut events = Vec::new();
         let positions: Vec<(DropletId, Coord, bool)> =
@@ -812,12 +818,16 @@ impl Engine {
             let holder = positions
                 .iter()
                 .find(|(id, at, idle)| *id != d.id && *idle && at.chebyshev(dest) <= 1);
+            let as_planned = planned.contains(&d.id);
             let reason = match holder {
                 Some((id, at, _)) => format!("its destination {dest} is held by idle droplet #{id} at {at}"),
+                None if as_planned => format!("waiting as planned for {} cycles for other droplets to pass", d.waiting),
                 None => format!("no safe move for {} cycles", d.waiting),
             };
             self.stats.stalls += u64::from(d.waiting == k);
-            if d.waiting < 3 * k {
+            let limit = if as_planned { PLANNED_WAIT_STALLS } else { 3 };
+            let give_up = holder.is_some() || d.waiting >= limit * k;
+            if d.waiting < limit * k {
                 events.push(Event::Stalled {
                     id: d.id,
                     at: d.pos,
@@ -825,7 +835,7 @@ impl Engine {
                     reason: reason.clone(),
                 });
             }
-            if holder.is_some() || d.waiting >= 3 * k {
+            if give_up {
                 self.stats.abandoned += 1;
                 d.dest = None;
                 d.waiting = 0;

@@ -127,6 +127,12 @@ pub trait Router: Send {
         let _ = on;
         Err(RouteError::NotLearning(self.kind()))
     }
+    /// The droplets the last `decide` held on purpose: a plan that brings each home has it wait
+    /// this cycle for others to pass. The engine still reports them stalled every
+    /// `stall_cycles`, but gives their tasks up later than a droplet with no safe move.
+    fn planned_waits(&self) -> &[DropletId] {
+        &[]
+    }
 }
 
 /// Picks one move per droplet from each droplet's ranked `candidates`, in priority order

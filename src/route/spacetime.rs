@@ -31,6 +31,8 @@ pub struct SpaceTimeRouter {
     /// The joint plan being followed after prioritized planning failed: the droplets it moves
     /// and their positions, one joint move apart, from where they stand now.
     joint: Option<(Vec<DropletId>, Vec<Vec<Coord>>)>,
+    /// The droplets this cycle's plans have wait (planned, not failed).
+    waits: Vec<DropletId>,
 }
 
 /// States the joint search may visit per cycle when prioritized planning fails (every state of
@@ -388,8 +390,19 @@ impl Router for SpaceTimeRouter {
             })
             .collect();
         let round = self.best_round(view, &step_cost);
+        self.waits = view
+            .droplets
+            .iter()
+            .zip(&round.plans)
+            .filter(|(d, p)| p.is_none() && d.dest.is_some_and(|g| g != d.pos) && !round.failed.contains(&d.id))
+            .map(|(d, _)| d.id)
+            .collect();
         let candidates: Vec<Vec<Coord>> = round.plans.iter().map(|p| p.iter().copied().collect()).collect();
         Ok(coordinate(view.droplets, &candidates))
+    }
+
+    fn planned_waits(&self) -> &[DropletId] {
+        &self.waits
     }
 }
 

@@ -141,6 +141,43 @@ fn the_planner_plans_droplets_together_when_no_order_plans_them_all() {
 }
 
 #[test]
+fn a_droplet_the_plan_has_wait_long_is_reported_and_not_given_up() {
+    // A corridor 36 electrodes long with one bay near its east end: A runs from the west end to
+    // the east end while B, in the bay, must wait for it to pass (about 34 cycles, more than the
+    // three times stall_cycles after which a droplet with no safe move is given up), then run
+    // to the west end.
+    let (rows, cols) = (5, 36);
+    let mut p = Profile::minimal(rows, cols);
+    let k = p.routing.stall_cycles as usize;
+    p.grid.missing = (0..rows)
+        .filter(|&r| r != 2)
+        .flat_map(|r| (0..cols).map(move |c| [r, c]))
+        .filter(|&[r, c]| !(c == 33 && r > 2))
+        .collect();
+    let (starts, dests) = (
+        [Coord::new(2, 0), Coord::new(4, 33)],
+        [Coord::new(2, 35), Coord::new(2, 0)],
+    );
+    let (at, events) = play_planner(p, Vec::new(), &starts, &dests, 120);
+    assert!(
+        !events.iter().any(|ev| matches!(ev, Event::Abandoned { .. })),
+        "{events:?}"
+    );
+    assert_eq!(at, dests, "both arrived: {events:?}");
+    let reports: Vec<u64> = events
+        .iter()
+        .filter_map(|ev| match ev {
+            Event::Stalled { cycles, reason, .. } if reason.contains("as planned") => Some(*cycles),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        reports.len() >= 3 && reports[0] == k as u64,
+        "reported every {k} cycles: {events:?}"
+    );
+}
+
+#[test]
 fn eval_with_agents_reports_makespan_and_refuses_bad_counts() {
     let dmfb = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_dmfb"))
