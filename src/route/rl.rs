@@ -22,26 +22,13 @@ use tract_onnx::tract_hir::infer::Factoid;
 type Plan = Arc<TypedRunnableModel>;
 
 /// A loaded policy.
+#[derive(Clone)]
 pub struct Policy {
     plan: Plan,
-    /// The plan's run state, made at the first decision and kept: tract then reuses it instead
-    /// of building one per call.
-    state: std::sync::Mutex<Option<TypedSimpleState>>,
     /// The model's observation shape.
     pub shape: ObsShape,
     /// Where it was loaded from.
     pub path: PathBuf,
-}
-
-impl Clone for Policy {
-    fn clone(&self) -> Self {
-        Self {
-            plan: self.plan.clone(),
-            state: std::sync::Mutex::new(None),
-            shape: self.shape,
-            path: self.path.clone(),
-        }
-    }
 }
 
 impl std::fmt::Debug for Policy {
@@ -188,7 +175,6 @@ impl Policy {
             .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
         let policy = Self {
             plan,
-            state: std::sync::Mutex::new(None),
             shape,
             path: path.to_path_buf(),
         };
@@ -230,12 +216,7 @@ impl Policy {
         let fail = |e: &dyn std::fmt::Display| bad(&self.path, e);
         let input = tract_ndarray::Array4::from_shape_vec((1, s.channels, s.height, s.width), obs.to_vec())
             .map_err(|e| fail(&e))?;
-        let mut state = self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        if state.is_none() {
-            *state = Some(self.plan.spawn().map_err(|e| fail(&e))?);
-        }
-        let run = state.as_mut().map(|st| st.run(tvec!(Tensor::from(input).into())));
-        let out = run.ok_or_else(|| fail(&"no run state"))?.map_err(|e| fail(&e))?;
+        let out = self.plan.run(tvec!(Tensor::from(input).into())).map_err(|e| fail(&e))?;
         let view = out[0].to_plain_array_view::<f32>().map_err(|e| fail(&e))?;
         let value = match out.get(1) {
             Some(v) => v
