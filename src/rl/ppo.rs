@@ -222,21 +222,16 @@ fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
         .init()
 }
 
-/// The device training runs on, with autodiff: burn-flex on the CPU, or libtorch's CPU with the
-/// `train-tch` feature.
+/// The device training runs on: [`infer_device`] with autodiff.
 pub fn train_device() -> Device {
-    #[cfg(feature = "train-tch")]
-    #[allow(deprecated)] // burn 0.22 marks its libtorch backend deprecated; it is measured here
-    let device = Device::libtorch();
-    #[cfg(not(feature = "train-tch"))]
-    let device = Device::flex();
-    device.autodiff()
+    infer_device().autodiff()
 }
 
-/// The device the training model's inference runs on (the training device without autodiff).
+/// The device the training model's inference runs on: burn-flex on the CPU, or libtorch's CPU
+/// with the `train-tch` feature.
 pub fn infer_device() -> Device {
     #[cfg(feature = "train-tch")]
-    #[allow(deprecated)] // see train_device
+    #[allow(deprecated)] // burn 0.22 marks its libtorch backend deprecated; it is measured here
     return Device::libtorch();
     #[cfg(not(feature = "train-tch"))]
     Device::flex()

@@ -39,6 +39,14 @@ pub struct SpaceTimeRouter {
 /// three droplets on 10×10; a bound elsewhere).
 const JOINT_STATE_LIMIT: usize = 1_000_000;
 
+/// The electrodes of `c`'s 3×3 neighbourhood on the grid (the static rule's keep-out).
+fn keep_out(grid: &Grid, c: Coord) -> impl Iterator<Item = usize> + '_ {
+    let rows = c.row.saturating_sub(1)..=(c.row + 1).min(grid.rows() - 1);
+    rows.flat_map(move |r| {
+        (c.col.saturating_sub(1)..=(c.col + 1).min(grid.cols() - 1)).map(move |col| grid.index(Coord::new(r, col)))
+    })
+}
+
 /// Forbidden (cycle, electrode) pairs for the droplet being planned, up to a horizon.
 #[derive(Clone)]
 struct Reservations {
@@ -65,10 +73,8 @@ impl Reservations {
         if t > self.horizon {
             return;
         }
-        for r in c.row.saturating_sub(1)..=(c.row + 1).min(grid.rows() - 1) {
-            for col in c.col.saturating_sub(1)..=(c.col + 1).min(grid.cols() - 1) {
-                self.forbidden[t * self.cells + grid.index(Coord::new(r, col))] = true;
-            }
+        for i in keep_out(grid, c) {
+            self.forbidden[t * self.cells + i] = true;
         }
     }
 
@@ -367,10 +373,8 @@ impl SpaceTimeRouter {
         let grid = view.grid;
         let mut blocked = view.blocked.to_vec();
         for d in view.droplets.iter().filter(|d| d.dest.is_none_or(|g| g == d.pos)) {
-            for r in d.pos.row.saturating_sub(1)..=(d.pos.row + 1).min(grid.rows() - 1) {
-                for c in d.pos.col.saturating_sub(1)..=(d.pos.col + 1).min(grid.cols() - 1) {
-                    blocked[grid.index(Coord::new(r, c))] = true;
-                }
+            for i in keep_out(grid, d.pos) {
+                blocked[i] = true;
             }
         }
         blocked
