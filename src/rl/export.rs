@@ -21,13 +21,31 @@ pub struct Sidecar {
     pub outputs: Vec<String>,
     /// Environment steps trained.
     pub steps: u64,
-    /// Share of 200 held-out healthy tasks completed greedily.
+    /// Of those, the steps spent imitating the teacher (the rest are PPO); absent in sidecars
+    /// written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imitation_steps: Option<u64>,
+    /// Share of 200 held-out healthy tasks completed greedily (the last point of the curve).
     pub success: f64,
     /// Mean policy path length / shortest path over the completed tasks (the score against
     /// `static`, which takes the shortest path on a healthy chip).
     pub path_ratio_vs_static: f64,
+    /// The final score on more held-out tasks (absent in older sidecars).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out: Option<HeldOutScore>,
     /// The command that trained it.
     pub command: String,
+}
+
+/// The bare network's greedy score on held-out healthy tasks, taken once at export.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutScore {
+    /// Tasks scored.
+    pub tasks: usize,
+    /// Share completed.
+    pub success: f64,
+    /// Mean policy path length / shortest path over the completed ones.
+    pub path_ratio: f64,
 }
 
 /// Channel names for a `channels`-channel observation.

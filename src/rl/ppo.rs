@@ -378,6 +378,13 @@ impl Trainer {
         self.steps_done < self.spec.imitate_steps
     }
 
+    /// Of the steps done, those of the imitation phase: whole iterations started before
+    /// `imitate_steps` was reached.
+    pub fn imitation_steps_done(&self) -> u64 {
+        let per = (self.cfg.envs * self.cfg.n_steps).max(1) as u64;
+        self.steps_done.min(self.spec.imitate_steps.div_ceil(per) * per)
+    }
+
     /// One rollout of `n_steps` × `envs` transitions and `epochs` passes of updates (PPO, or
     /// cross-entropy to the teacher during the imitation phase); returns where the time went.
     pub fn iterate(&mut self) -> IterationTimes {

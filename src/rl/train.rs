@@ -2,14 +2,17 @@
 //! exports the ONNX model with its sidecar at the end.
 
 use super::TrainError;
-use super::export::{Sidecar, channel_names, export_onnx, write_sidecar};
+use super::export::{HeldOutScore, Sidecar, channel_names, export_onnx, write_sidecar};
 use super::ppo::{EvalPoint, PpoConfig, TrainSpec, Trainer};
 use super::run_files::{RunFiles, append_curve};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
-/// Held-out tasks per evaluation.
+/// Held-out tasks per evaluation on the curve.
 pub const EVAL_TASKS: usize = 200;
+
+/// Held-out tasks of the final score written into the sidecar.
+pub const FINAL_EVAL_TASKS: usize = 1000;
 
 /// Trains per `spec` with PPO settings `cfg`, writing the model to `out` (and its sidecar, curve and checkpoint beside
 /// it); resumes from the checkpoint when `resume` is set and one exists.
@@ -54,12 +57,21 @@ pub fn train(
             last = score(&mut trainer, started, true);
             append_curve(&files.curve, &last).map_err(TrainError::io(&files.curve))?;
             trainer.checkpoint(&files.checkpoint)?;
-            bar.set_message(format!(
+            let line = format!(
                 "success {:.1}% path x{:.3} reward {:.2}",
                 last.success * 100.0,
                 last.path_ratio,
                 last.mean_reward
-            ));
+            );
+            if bar.is_hidden() {
+                // No terminal (a run in the background, its output to a file): a line per
+                // evaluation instead of the bar.
+                eprintln!(
+                    "{} / {} steps, {:.0} s: {line}",
+                    trainer.steps_done, spec.steps, last.wall_s
+                );
+            }
+            bar.set_message(line);
         }
     }
     bar.finish();
@@ -69,14 +81,22 @@ pub fn train(
         last = score(&mut trainer, started, false);
     }
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
+    eprintln!("scoring on {FINAL_EVAL_TASKS} held-out tasks");
+    let (success, path_ratio) = trainer.evaluate(FINAL_EVAL_TASKS);
     let sidecar = Sidecar {
         input_shape: [1, spec.channels, spec.size, spec.size],
         channels: channel_names(spec.channels),
         board_size: spec.size,
         outputs: vec!["action logits [1,4] (N, S, E, W)".into(), "value [1,1]".into()],
         steps: trainer.steps_done,
+        imitation_steps: Some(trainer.imitation_steps_done()),
         success: last.success,
         path_ratio_vs_static: last.path_ratio,
+        held_out: Some(HeldOutScore {
+            tasks: FINAL_EVAL_TASKS,
+            success,
+            path_ratio,
+        }),
         command: command.to_string(),
     };
     write_sidecar(&files.sidecar, &sidecar)?;

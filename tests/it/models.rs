@@ -24,6 +24,32 @@ fn seed_of(command: &str) -> u64 {
         .unwrap_or(1)
 }
 
+/// The greedy share of the trainer's first `tasks` held-out healthy tasks (run `seed`) that
+/// `policy` completes on a `size`×`size` chip, through tract: the bare network, no guard.
+pub(crate) fn tract_success(policy: &Policy, size: usize, seed: u64, tasks: usize) -> f64 {
+    let mut env = RoutingEnv::new(
+        &Profile::minimal(size, size),
+        size,
+        WearMode::Healthy,
+        policy.shape.channels,
+        stream_seed(seed, 99),
+    );
+    let mut ok = 0;
+    for _ in 0..tasks {
+        env.reset();
+        loop {
+            let l = policy.logits(env.observation()).expect("run");
+            let a = (0..4).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
+            let step = env.step(a);
+            if step.done {
+                ok += usize::from(step.arrived);
+                break;
+            }
+        }
+    }
+    ok as f64 / tasks as f64
+}
+
 /// The greedy share of `games` held-out healthy games in which every droplet of `team` arrived,
 /// through tract (the trainer's evaluation: the bare policies, the same seeded games).
 fn team_success(team: &Team, size: usize, seed: u64, games: usize) -> f64 {
@@ -115,28 +141,7 @@ fn every_shipped_model_matches_its_sidecar() {
             "{}: the command that trained it",
             model.display()
         );
-        let size = sidecar.board_size;
-        let mut env = RoutingEnv::new(
-            &Profile::minimal(size, size),
-            size,
-            WearMode::Healthy,
-            s.channels,
-            stream_seed(seed_of(&sidecar.command), 99),
-        );
-        let mut ok = 0;
-        for _ in 0..200 {
-            env.reset();
-            loop {
-                let l = policy.logits(env.observation()).expect("run");
-                let a = (0..4).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
-                let step = env.step(a);
-                if step.done {
-                    ok += usize::from(step.arrived);
-                    break;
-                }
-            }
-        }
-        let success = ok as f64 / 200.0;
+        let success = tract_success(&policy, sidecar.board_size, seed_of(&sidecar.command), 200);
         assert!(
             (success - sidecar.success).abs() <= 0.011,
             "{}: tract {success} vs sidecar {}",

@@ -179,6 +179,42 @@ fn a_training_run_is_fixed_by_its_seed() {
 }
 
 #[test]
+fn a_training_run_off_a_terminal_reports_each_evaluation_and_its_sidecar_says_how_it_trained() {
+    use dmfb::rl::export::Sidecar;
+    use dmfb::rl::train::FINAL_EVAL_TASKS;
+    // Two iterations of 1 024 steps, run as a user runs one in the background (no terminal):
+    // the first imitates (--imitate-steps 100 rounds up to one whole iteration), the second is
+    // PPO.
+    let out = temp("sidecar-5x5.onnx");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["train", "--size", "5", "--steps", "2048", "--imitate-steps", "100"])
+        .args(["--seed", "4", "--eval-every", "1024", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run dmfb train");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    for done in ["1024 / 2048 steps", "2048 / 2048 steps"] {
+        assert!(err.contains(done), "a line per evaluation ({done}): {err}");
+    }
+    let sidecar: Sidecar = serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).expect("sidecar"))
+        .expect("sidecar JSON");
+    assert_eq!(sidecar.steps, 2048);
+    assert_eq!(sidecar.imitation_steps, Some(1024));
+    assert!(sidecar.command.starts_with("dmfb train --size 5 --steps 2048"));
+    let held = sidecar.held_out.expect("the final score");
+    assert_eq!(held.tasks, FINAL_EVAL_TASKS);
+    // The score is the exported network's own, re-measured through tract on the same tasks.
+    let policy = Policy::load(&out).expect("model loads");
+    let got = crate::models::tract_success(&policy, 5, 4, FINAL_EVAL_TASKS);
+    assert!(
+        (got - held.success).abs() <= 0.003,
+        "tract {got} vs sidecar {}",
+        held.success
+    );
+}
+
+#[test]
 fn the_revisit_guard_ranks_fresh_electrodes_first_and_forgets_on_a_new_task() {
     use dmfb::route::rl::RevisitGuard;
     let (a, b, c) = (Coord::new(2, 2), Coord::new(2, 3), Coord::new(3, 2));

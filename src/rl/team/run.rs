@@ -66,12 +66,19 @@ pub fn train_team(spec: TrainSpec, cfg: PpoConfig, run: &TeamRun) -> Result<Eval
             let p = score(&mut trainer, started);
             append_curve(&files.curve, &p).map_err(TrainError::io(&files.curve))?;
             save(&mut trainer, &files)?;
-            bar.set_message(format!(
+            let line = format!(
                 "all arrive {:.1}% makespan x{:.3} score {:.2}",
                 p.success * 100.0,
                 p.path_ratio,
                 p.mean_reward
-            ));
+            );
+            if bar.is_hidden() {
+                eprintln!(
+                    "{} / {} joint steps, {:.0} s: {line}",
+                    trainer.steps_done, spec.steps, p.wall_s
+                );
+            }
+            bar.set_message(line);
             last = Some(p);
         }
     }
