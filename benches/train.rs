@@ -3,11 +3,54 @@
 //! iterations, and the share spent in the rollout (batched inference and environment steps)
 //! against the updates. `python3 scripts/sb3_reference.py --size N --steps S --eval-every 0`
 //! times stable-baselines3 on the same problem; `scripts/train-vs-sb3.sh` runs both.
+//! Then one minibatch's forward and backward, through burn's generic convolution gradients
+//! (`forward`) and through the training convolution (`forward_train`: libtorch's own gradients
+//! under `--features train-tch`), alternated so both see the same machine.
 //! A plain timing harness (not criterion): one 30×30 iteration takes tens of seconds.
 
+use burn::prelude::*;
+use burn::tensor::TensorData;
 use dmfb::rl::env::WearMode;
-use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
-use std::time::Duration;
+use dmfb::rl::policy::PolicyNet;
+use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer, train_device};
+use std::time::{Duration, Instant};
+
+/// Seconds for a forward and backward pass of `batch` observations on a `size`×`size` input.
+fn minibatch_seconds(net: &PolicyNet, size: usize, batch: usize, train: bool) -> f64 {
+    let device = train_device();
+    let n = batch * 3 * size * size;
+    let x = Tensor::<4>::from_data(
+        TensorData::new(
+            (0..n).map(|i| (i % 7) as f32 / 7.0).collect::<Vec<f32>>(),
+            [batch, 3, size, size],
+        ),
+        &device,
+    );
+    let start = Instant::now();
+    let (logits, value) = if train { net.forward_train(x) } else { net.forward(x) };
+    let grads = (logits.sum() + value.sum()).backward();
+    drop(grads);
+    start.elapsed().as_secs_f64()
+}
+
+/// The minibatch comparison at `size`: mean of `reps` alternated runs of each.
+fn compare_gradients(size: usize, reps: usize) {
+    let net = PolicyNet::new(3, size, 1, &train_device());
+    minibatch_seconds(&net, size, 256, false);
+    minibatch_seconds(&net, size, 256, true);
+    let (mut generic, mut own) = (0.0, 0.0);
+    for _ in 0..reps {
+        generic += minibatch_seconds(&net, size, 256, false);
+        own += minibatch_seconds(&net, size, 256, true);
+    }
+    let (generic, own) = (generic / reps as f64, own / reps as f64);
+    println!(
+        "minibatch/{size}x{size}: forward+backward of 256, burn's generic gradients {:.1} ms, training convolution {:.1} ms ({:.2}x)",
+        generic * 1e3,
+        own * 1e3,
+        generic / own
+    );
+}
 
 fn main() {
     let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
@@ -46,5 +89,6 @@ fn main() {
             100.0 * rollout.as_secs_f64() / total,
             update.as_secs_f64()
         );
+        compare_gradients(size, 5);
     }
 }

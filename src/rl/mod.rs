@@ -2,6 +2,7 @@
 //! the trainer and the ONNX router, and the single-droplet routing environment.
 
 mod clip;
+pub mod conv;
 pub mod encode;
 pub mod env;
 mod error;

@@ -2,6 +2,7 @@
 //! maxpool, conv128, conv128, maxpool (3×3 kernels, padding 1, ReLU; pools 2×2 in ceil mode so a
 //! 5×5 chip works), then linear heads for 4 action logits and a state value.
 
+use super::conv::conv3x3;
 use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -135,6 +136,21 @@ impl PolicyNet {
         let x = self.pool.forward(relu(self.c2.forward(relu(self.c1.forward(x)))));
         let x = self.pool.forward(relu(self.c4.forward(relu(self.c3.forward(x)))));
         let x = self.pool.forward(relu(self.c6.forward(relu(self.c5.forward(x)))));
+        let [b, c, h, w] = x.dims();
+        let x = x.reshape([b, c * h * w]);
+        (self.logits.forward(x.clone()), self.value.forward(x))
+    }
+
+    /// The same as [`Self::forward`], with the convolutions through [`conv3x3`] so that
+    /// training on libtorch takes libtorch's gradients; export and inference use `forward`.
+    pub fn forward_train(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let conv = |c: &Conv2d, x: Tensor<4>| match &c.bias {
+            Some(b) => relu(conv3x3(x, c.weight.val(), b.val())),
+            None => relu(c.forward(x)),
+        };
+        let x = self.pool.forward(conv(&self.c2, conv(&self.c1, x)));
+        let x = self.pool.forward(conv(&self.c4, conv(&self.c3, x)));
+        let x = self.pool.forward(conv(&self.c6, conv(&self.c5, x)));
         let [b, c, h, w] = x.dims();
         let x = x.reshape([b, c * h * w]);
         (self.logits.forward(x.clone()), self.value.forward(x))

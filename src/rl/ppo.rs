@@ -525,7 +525,7 @@ impl Trainer {
         let std = (a.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / b as f32).sqrt() + 1e-8;
         let a: Vec<f32> = a.iter().map(|x| (x - mean) / std).collect();
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
-        let (logits, value) = self.model.forward(x);
+        let (logits, value) = self.model.forward_train(x);
         let logp_all = log_softmax(logits.clone(), 1);
         let logp = (logp_all.clone() * tensor2(onehot, [b, na], d)).sum_dim(1);
         let ratio = (logp - tensor2(old, [b, 1], d)).exp();
@@ -650,7 +650,7 @@ impl Trainer {
             r.push(ret[i]);
         }
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
-        let (logits, value) = self.model.forward(x);
+        let (logits, value) = self.model.forward_train(x);
         let ce = (log_softmax(logits, 1) * tensor2(t, [b, na], d))
             .sum_dim(1)
             .mean()

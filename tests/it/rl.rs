@@ -103,6 +103,42 @@ fn a_broken_model_file_is_a_clear_error() {
 }
 
 #[test]
+fn the_training_convolution_gives_the_values_and_gradients_of_burns() {
+    // `forward_train` routes the convolutions through the backend extension (libtorch's own
+    // gradients under train-tch); the values, and one SGD step from the gradients, must be
+    // those of the plain `forward`.
+    use burn::optim::{GradientsParams, SgdConfig};
+    let device = dmfb::rl::ppo::train_device();
+    let net = PolicyNet::new(3, 10, 7, &device);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let values: Vec<f32> = (0..4 * 3 * 100).map(|_| rng.random_range(0.0..1.0)).collect();
+    let x = Tensor::<4>::from_data(TensorData::new(values, [4, 3, 10, 10]), &device);
+    let mix = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, -2.0, 0.5, 3.0], [1, 4]), &device);
+    let as_vec = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().expect("vec");
+    let run = |train: bool| {
+        let (logits, value) = if train {
+            net.forward_train(x.clone())
+        } else {
+            net.forward(x.clone())
+        };
+        let out = as_vec(logits.clone());
+        let loss = (logits * mix.clone()).sum() + value.sum();
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        let stepped = SgdConfig::new().init().step(0.05, net.clone(), grads);
+        (out, as_vec(stepped.valid().forward(x.clone().inner()).0))
+    };
+    let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(p, q)| (p - q).abs() <= 1e-4 * (1.0 + q.abs()));
+    let (plain, plain_stepped) = run(false);
+    let (train, train_stepped) = run(true);
+    assert!(close(&train, &plain), "values {train:?} vs {plain:?}");
+    assert_ne!(plain_stepped, plain, "the step moved the network");
+    assert!(
+        close(&train_stepped, &plain_stepped),
+        "after a step {train_stepped:?} vs {plain_stepped:?}"
+    );
+}
+
+#[test]
 fn ppo_updates_change_the_policy() {
     let spec = TrainSpec {
         size: 5,
