@@ -1,8 +1,9 @@
 //! The training network's 3×3 convolution, as a burn backend extension so that on libtorch its
 //! gradients come from libtorch's own convolution backward. burn's generic weight gradient (what
-//! burn-tch inherits) is a convolution whose kernel is the whole output gradient: measured at
-//! 30×30, minibatch 256, one thread, 464 ms for the six layers' weight gradients where
-//! libtorch's own takes 174. Everywhere else (burn-flex, inference) it is burn's `conv2d`.
+//! burn-tch inherits) is a convolution whose kernel is the whole output gradient, 1.7–2.8× slower
+//! per layer than libtorch's at 30×30 (`scripts/conv_weight_grad.py`); `cargo bench --bench
+//! train --features train-tch` compares one minibatch both ways. Everywhere else (burn-flex,
+//! inference) it is burn's `conv2d`.
 
 // burn-tch, which runs libtorch, is deprecated upstream (as the train-tch feature's notes say);
 // the extension's generated dispatch names its backend type.

@@ -80,6 +80,14 @@ pub fn train(
         // export a run stopped early): score the loaded weights.
         last = score(&mut trainer, started, false);
     }
+    export(&trainer, &files, &last, command)?;
+    Ok(last)
+}
+
+/// Exports the trainer's network and writes its sidecar: the run's last curve point `last`, and
+/// the final score on [`FINAL_EVAL_TASKS`] held-out tasks.
+fn export(trainer: &Trainer, files: &RunFiles, last: &EvalPoint, command: &str) -> Result<(), TrainError> {
+    let spec = &trainer.spec;
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
     eprintln!("scoring on {FINAL_EVAL_TASKS} held-out tasks");
     let (success, path_ratio) = trainer.evaluate(FINAL_EVAL_TASKS);
@@ -99,8 +107,7 @@ pub fn train(
         }),
         command: command.to_string(),
     };
-    write_sidecar(&files.sidecar, &sidecar)?;
-    Ok(last)
+    write_sidecar(&files.sidecar, &sidecar)
 }
 
 /// The greedy score of the trainer's network now, with the mean episode reward since the last
