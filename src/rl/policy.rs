@@ -133,24 +133,24 @@ impl PolicyNet {
 
     /// Action logits `[batch, 4]` and values `[batch, 1]` for observations `[batch, C, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        let x = self.pool.forward(relu(self.c2.forward(relu(self.c1.forward(x)))));
-        let x = self.pool.forward(relu(self.c4.forward(relu(self.c3.forward(x)))));
-        let x = self.pool.forward(relu(self.c6.forward(relu(self.c5.forward(x)))));
-        let [b, c, h, w] = x.dims();
-        let x = x.reshape([b, c * h * w]);
-        (self.logits.forward(x.clone()), self.value.forward(x))
+        self.run(x, |c, x| c.forward(x))
     }
 
     /// The same as [`Self::forward`], with the convolutions through [`conv3x3`] so that
     /// training on libtorch takes libtorch's gradients; export and inference use `forward`.
     pub fn forward_train(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        let conv = |c: &Conv2d, x: Tensor<4>| match &c.bias {
-            Some(b) => relu(conv3x3(x, c.weight.val(), b.val())),
-            None => relu(c.forward(x)),
-        };
-        let x = self.pool.forward(conv(&self.c2, conv(&self.c1, x)));
-        let x = self.pool.forward(conv(&self.c4, conv(&self.c3, x)));
-        let x = self.pool.forward(conv(&self.c6, conv(&self.c5, x)));
+        self.run(x, |c, x| match &c.bias {
+            Some(b) => conv3x3(x, c.weight.val(), b.val()),
+            None => c.forward(x),
+        })
+    }
+
+    /// The network with each convolution computed by `conv`.
+    fn run(&self, x: Tensor<4>, conv: impl Fn(&Conv2d, Tensor<4>) -> Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let layer = |c: &Conv2d, x: Tensor<4>| relu(conv(c, x));
+        let x = self.pool.forward(layer(&self.c2, layer(&self.c1, x)));
+        let x = self.pool.forward(layer(&self.c4, layer(&self.c3, x)));
+        let x = self.pool.forward(layer(&self.c6, layer(&self.c5, x)));
         let [b, c, h, w] = x.dims();
         let x = x.reshape([b, c * h * w]);
         (self.logits.forward(x.clone()), self.value.forward(x))

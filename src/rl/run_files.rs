@@ -43,3 +43,12 @@ pub fn append_curve(path: &Path, p: &EvalPoint) -> std::io::Result<()> {
         p.steps, p.mean_reward, p.success, p.path_ratio, p.wall_s
     )
 }
+
+/// Shows an evaluation's `line` on the progress bar, and off a terminal (a run in the
+/// background, its output to a file, where the bar is hidden) prints it with the progress.
+pub fn report_eval(bar: &indicatif::ProgressBar, done: u64, total: u64, unit: &str, wall_s: f64, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{done} / {total} {unit}, {wall_s:.0} s: {line}");
+    }
+    bar.set_message(line);
+}

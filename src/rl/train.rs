@@ -4,7 +4,7 @@
 use super::TrainError;
 use super::export::{HeldOutScore, Sidecar, channel_names, export_onnx, write_sidecar};
 use super::ppo::{EvalPoint, PpoConfig, TrainSpec, Trainer};
-use super::run_files::{RunFiles, append_curve};
+use super::run_files::{RunFiles, append_curve, report_eval};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
@@ -63,15 +63,7 @@ pub fn train(
                 last.path_ratio,
                 last.mean_reward
             );
-            if bar.is_hidden() {
-                // No terminal (a run in the background, its output to a file): a line per
-                // evaluation instead of the bar.
-                eprintln!(
-                    "{} / {} steps, {:.0} s: {line}",
-                    trainer.steps_done, spec.steps, last.wall_s
-                );
-            }
-            bar.set_message(line);
+            report_eval(&bar, trainer.steps_done, spec.steps, "steps", last.wall_s, line);
         }
     }
     bar.finish();

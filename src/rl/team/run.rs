@@ -9,7 +9,7 @@ use crate::rl::TrainError;
 use crate::rl::export::export_onnx;
 use crate::rl::policy::PolicyNet;
 use crate::rl::ppo::{EvalPoint, PpoConfig, TrainSpec, train_device};
-use crate::rl::run_files::append_curve;
+use crate::rl::run_files::{append_curve, report_eval};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
@@ -72,13 +72,7 @@ pub fn train_team(spec: TrainSpec, cfg: PpoConfig, run: &TeamRun) -> Result<Eval
                 p.path_ratio,
                 p.mean_reward
             );
-            if bar.is_hidden() {
-                eprintln!(
-                    "{} / {} joint steps, {:.0} s: {line}",
-                    trainer.steps_done, spec.steps, p.wall_s
-                );
-            }
-            bar.set_message(line);
+            report_eval(&bar, trainer.steps_done, spec.steps, "joint steps", p.wall_s, line);
             last = Some(p);
         }
     }
