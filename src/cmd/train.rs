@@ -51,9 +51,13 @@ pub struct TrainArgs {
     /// Learning rate while imitating.
     #[arg(long, allow_negative_numbers = true, default_value_t = 1e-3)]
     imitate_lr: f64,
+    /// Anneal the imitation learning rate linearly from --imitate-lr to this by the end of the
+    /// imitation phase; default: constant.
+    #[arg(long, allow_negative_numbers = true)]
+    imitate_lr_end: Option<f64>,
     /// Stop each PPO rollout's epochs once the policy's mean KL passes this (stable-baselines'
     /// target_kl); default: all epochs.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     target_kl: Option<f32>,
     /// Smallest chip side trained on (half the environments run smaller chips, padded), so
     /// the model serves smaller chips too; default: --size only.
@@ -135,8 +139,30 @@ impl TrainArgs {
         Ok(Some((agents, self.scheme)))
     }
 
+    /// The learning rates and the KL target, each finite and positive (a NaN or negative rate
+    /// would train a broken network for as long as asked).
+    fn check_rates(&self) -> Result<(), CmdError> {
+        let rates = [
+            ("--lr", Some(self.lr)),
+            ("--imitate-lr", Some(self.imitate_lr)),
+            ("--imitate-lr-end", self.imitate_lr_end),
+            ("--target-kl", self.target_kl.map(f64::from)),
+        ];
+        for (flag, value) in rates {
+            if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0 && *v <= 1.0)) {
+                return Err(CmdError::BadArg {
+                    flag,
+                    value: v.to_string(),
+                    reason: "must be a number above 0 and at most 1".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// The run's specification, after checking the sizes.
     fn spec(&self) -> Result<TrainSpec, CmdError> {
+        self.check_rates()?;
         let bad = |flag: &'static str, value: usize, reason: String| CmdError::BadArg {
             flag,
             value: value.to_string(),
@@ -188,6 +214,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
     let cfg = PpoConfig {
         lr: args.lr,
         imitate_lr: args.imitate_lr,
+        imitate_lr_end: args.imitate_lr_end,
         target_kl: args.target_kl,
         grad_clip: args.grad_clip,
         ..Default::default()

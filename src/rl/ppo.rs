@@ -41,6 +41,9 @@ pub struct PpoConfig {
     pub value_coef: f32,
     /// Learning rate while imitating the teacher.
     pub imitate_lr: f64,
+    /// Where the imitation learning rate ends, annealed linearly from `imitate_lr` over the
+    /// imitation phase; `None` keeps it constant.
+    pub imitate_lr_end: Option<f64>,
     /// Share of imitation steps where the teacher, not the policy, picks the action taken.
     pub teacher_share: f64,
     /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
@@ -77,6 +80,7 @@ impl Default for PpoConfig {
             entropy: 0.01,
             value_coef: 0.5,
             imitate_lr: 1e-3,
+            imitate_lr_end: None,
             teacher_share: 0.5,
             target_kl: None,
             grad_clip: GradClip::PerTensor,
@@ -658,7 +662,20 @@ impl Trainer {
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
         let grads = self.gradients(loss);
-        self.model = self.optim.step(self.cfg.imitate_lr, self.model.clone(), grads);
+        self.model = self.optim.step(self.imitation_lr(), self.model.clone(), grads);
+    }
+
+    /// The imitation learning rate now: `imitate_lr`, or on the line from it to `imitate_lr_end`
+    /// by the share of the imitation phase done.
+    fn imitation_lr(&self) -> f64 {
+        let start = self.cfg.imitate_lr;
+        match self.cfg.imitate_lr_end {
+            Some(end) if self.spec.imitate_steps > 0 => {
+                let done = (self.steps_done as f64 / self.spec.imitate_steps as f64).min(1.0);
+                start + (end - start) * done
+            }
+            _ => start,
+        }
     }
 
     /// Mean reward of episodes finished since the last call.
@@ -774,6 +791,43 @@ impl Collected {
             rewards: Vec::with_capacity(n),
             dones: Vec::with_capacity(n),
             last_values: Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trainer(end: Option<f64>) -> Trainer {
+        let spec = TrainSpec {
+            size: 5,
+            channels: 3,
+            wear: WearMode::Healthy,
+            steps: 4000,
+            seed: 1,
+            eval_every: 4000,
+            imitate_steps: 1000,
+            min_chip: 5,
+            modules: false,
+        };
+        let cfg = PpoConfig {
+            imitate_lr: 1e-3,
+            imitate_lr_end: end,
+            ..PpoConfig::default()
+        };
+        Trainer::new(spec, cfg)
+    }
+
+    #[test]
+    fn the_imitation_rate_anneals_linearly_over_the_imitation_phase_only_when_asked() {
+        let mut t = trainer(Some(1e-5));
+        let mut constant = trainer(None);
+        for (done, want) in [(0, 1e-3), (500, 5.05e-4), (1000, 1e-5), (3000, 1e-5)] {
+            t.steps_done = done;
+            constant.steps_done = done;
+            assert!((t.imitation_lr() - want).abs() < 1e-12, "{done}: {}", t.imitation_lr());
+            assert_eq!(constant.imitation_lr(), 1e-3);
         }
     }
 }

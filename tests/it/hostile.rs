@@ -70,6 +70,26 @@ fn counts_without_bound_are_refused() {
     refused(&["sim", "--tasks", "-1"], "invalid value '-1' for '--tasks");
 }
 
+/// Found trying `dmfb train` as a user: `--lr nan` (or a negative rate) trained for as long as
+/// asked and exported a network of NaNs.
+#[test]
+fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
+    let out = temp_dir().join("lr.onnx");
+    let out = out.to_str().unwrap_or_default();
+    for (flag, value) in [
+        ("--lr", "nan"),
+        ("--lr", "-0.001"),
+        ("--imitate-lr", "0"),
+        ("--imitate-lr-end", "inf"),
+        ("--target-kl", "-1"),
+    ] {
+        let args = ["train", "--size", "5", "--steps", "2048", flag, value, "--out", out];
+        refused(&args, &format!("{flag} '"));
+        refused(&args, "must be a number above 0 and at most 1");
+    }
+    assert!(!Path::new(out).exists(), "nothing trained, nothing written");
+}
+
 #[test]
 fn more_buckets_than_tasks_give_one_bucket_per_task_and_say_so() {
     for buckets in ["100", "18446744073709551615"] {
