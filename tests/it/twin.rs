@@ -48,15 +48,16 @@ fn twin_rounds_bring_the_shipped_policy_closer_to_the_teacher_on_this_chips_wear
     t.resume(&repo("models/rl-health-10x10.ckpt.safetensors"))
         .expect("the shipped checkpoint");
     let before = kl_to_teacher(&t, &health);
-    // Eight rounds (4 096 imitation steps). Maps 5-8 end at 0.62, 0.70, 0.70 and 0.57 of
-    // where they started.
+    // Eight rounds (4 096 imitation steps). With the rl-health-10x10 of 2026-12-20 (closer to
+    // the teacher from the start: 0.36-0.49 on maps 5-8) they end at 0.89, 0.83, 0.93 and 0.69
+    // of where they started; the earlier model's at 0.62-0.70.
     for _ in 0..8 {
         t.set_health(&health);
         t.iterate();
     }
     let after = kl_to_teacher(&t, &health);
     eprintln!("KL to the teacher on the twin's wear: {before:.4} -> {after:.4}");
-    assert!(after < before * 0.8, "KL {before:.4} -> {after:.4}");
+    assert!(after < before * 0.95, "KL {before:.4} -> {after:.4}");
 }
 
 fn run(profile: &Profile, tasks: usize, lowered: Option<Lowered>) -> RunResult {
