@@ -2,7 +2,7 @@
 //! maxpool, conv128, conv128, maxpool (3×3 kernels, padding 1, ReLU; pools 2×2 in ceil mode so a
 //! 5×5 chip works), then linear heads for 4 action logits and a state value.
 
-use super::conv::conv3x3;
+use super::conv::conv_block;
 use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -133,24 +133,31 @@ impl PolicyNet {
 
     /// Action logits `[batch, 4]` and values `[batch, 1]` for observations `[batch, C, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        self.run(x, |c, x| c.forward(x))
+        self.run(x)
     }
 
-    /// The same as [`Self::forward`], with the convolutions through [`conv3x3`] so that
-    /// training on libtorch takes libtorch's gradients; export and inference use `forward`.
+    /// The same as [`Self::forward`], each block through [`conv_block`] so that training on
+    /// libtorch takes libtorch's gradients; export and inference use `forward`.
     pub fn forward_train(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        self.run(x, |c, x| match &c.bias {
-            Some(b) => conv3x3(x, c.weight.val(), b.val()),
-            None => c.forward(x),
-        })
+        let block = |a: &Conv2d, b: &Conv2d, x: Tensor<4>| match (&a.bias, &b.bias) {
+            (Some(ab), Some(bb)) => conv_block(x, a.weight.val(), ab.val(), b.weight.val(), bb.val()),
+            _ => self.pool.forward(relu(b.forward(relu(a.forward(x))))),
+        };
+        let x = block(&self.c1, &self.c2, x);
+        let x = block(&self.c3, &self.c4, x);
+        self.heads(block(&self.c5, &self.c6, x))
     }
 
-    /// The network with each convolution computed by `conv`.
-    fn run(&self, x: Tensor<4>, conv: impl Fn(&Conv2d, Tensor<4>) -> Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        let layer = |c: &Conv2d, x: Tensor<4>| relu(conv(c, x));
+    /// The network's layers in burn.
+    fn run(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let layer = |c: &Conv2d, x: Tensor<4>| relu(c.forward(x));
         let x = self.pool.forward(layer(&self.c2, layer(&self.c1, x)));
         let x = self.pool.forward(layer(&self.c4, layer(&self.c3, x)));
-        let x = self.pool.forward(layer(&self.c6, layer(&self.c5, x)));
+        self.heads(self.pool.forward(layer(&self.c6, layer(&self.c5, x))))
+    }
+
+    /// The logit and value heads on the last block's features `[batch, 128, h, w]`.
+    fn heads(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let [b, c, h, w] = x.dims();
         let x = x.reshape([b, c * h * w]);
         (self.logits.forward(x.clone()), self.value.forward(x))

@@ -158,7 +158,7 @@ fn ppo_updates_change_the_policy() {
         ..PpoConfig::default()
     };
     let mut t = Trainer::new(spec, cfg);
-    let obs = Tensor::<4>::zeros([1, 3, 5, 5], &Device::flex());
+    let obs = Tensor::<4>::zeros([1, 3, 5, 5], &dmfb::rl::ppo::infer_device());
     let before: Vec<f32> = t
         .model()
         .valid()
@@ -204,7 +204,7 @@ fn a_training_run_is_fixed_by_its_seed() {
         };
         let mut t = Trainer::new(spec, cfg);
         t.iterate();
-        let obs = Tensor::<4>::ones([1, 3, 5, 5], &Device::flex());
+        let obs = Tensor::<4>::ones([1, 3, 5, 5], &dmfb::rl::ppo::infer_device());
         let (logits, value) = t.model().valid().forward(obs);
         let mut out: Vec<f32> = logits.into_data().try_into_vec().expect("logits");
         out.extend(value.into_data().try_into_vec::<f32>().expect("value"));
