@@ -3,9 +3,9 @@
 //! iterations, and the share spent in the rollout (batched inference and environment steps)
 //! against the updates. `python3 scripts/sb3_reference.py --size N --steps S --eval-every 0`
 //! times stable-baselines3 on the same problem; `scripts/train-vs-sb3.sh` runs both.
-//! Then one minibatch's forward and backward, through burn's generic convolution gradients
-//! (`forward`) and through the training convolution (`forward_train`: libtorch's own gradients
-//! under `--features train-tch`), alternated so both see the same machine.
+//! Then one minibatch's forward and backward, through burn's layers and generic gradients
+//! (`forward`) and through the training blocks (`forward_train`: libtorch's own forward and
+//! gradients under `--features train-tch`), alternated so both see the same machine.
 //! A plain timing harness (not criterion): one 30×30 iteration takes tens of seconds.
 
 use burn::prelude::*;
@@ -45,7 +45,7 @@ fn compare_gradients(size: usize, reps: usize) {
     }
     let (generic, own) = (generic / reps as f64, own / reps as f64);
     println!(
-        "minibatch/{size}x{size}: forward+backward of 256, burn's generic gradients {:.1} ms, training convolution {:.1} ms ({:.2}x)",
+        "minibatch/{size}x{size}: forward+backward of 256, burn's layers {:.1} ms, training blocks {:.1} ms ({:.2}x)",
         generic * 1e3,
         own * 1e3,
         generic / own
