@@ -83,6 +83,10 @@ pub struct RouterSummary {
     pub violations: u64,
     /// Updates a learning router swapped in, per seed (`None` for one that does not learn).
     pub learning_updates: Option<f64>,
+    /// Updates a learning router discarded because they failed, in all seeds (only when some
+    /// were).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learning_discarded: Option<u64>,
     /// Frames the interlock refused, per seed (games only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refusals: Option<f64>,
@@ -175,6 +179,7 @@ fn summarise(runs: &[RunResult], buckets: &[[usize; 2]]) -> RouterSummary {
             .map(|r| r.learning_updates.map(|u| u as f64))
             .sum::<Option<f64>>()
             .map(|u| u / n),
+        learning_discarded: runs.iter().filter_map(|r| r.learning_discarded).reduce(|a, b| a + b),
         refusals: None,
         mean_lower_bound: None,
         mean_completed_makespan: None,
@@ -334,6 +339,14 @@ pub fn render_table(r: &EvalReport) -> String {
             let _ = write!(s, "{:>12}", f(&r.routers[name]));
         }
         s.push('\n');
+    }
+    for name in &r.order {
+        if let Some(d) = r.routers[name].learning_discarded {
+            let _ = writeln!(
+                s,
+                "{name}: {d} update(s) failed (weights not finite) and were discarded; it went on with the policy before each"
+            );
+        }
     }
     s
 }

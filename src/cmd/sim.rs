@@ -234,6 +234,9 @@ pub struct RunResult {
     /// For a learning router (`rl-online`, `rl-twin`): the updates it swapped in.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub learning_updates: Option<u64>,
+    /// For a learning router: the updates it discarded because they failed (only when some were).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learning_discarded: Option<u64>,
     /// The chip and run in the store, when the run was recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub store: Option<StoreSession>,
@@ -261,6 +264,7 @@ impl RunResult {
             avoidable_crossings: cfg.lowered.map(|_| Vec::new()),
             avoidable_now: false,
             learning_updates: None,
+            learning_discarded: None,
             store: None,
             incomplete_games: None,
         }
@@ -288,6 +292,7 @@ impl RunResult {
     pub(super) fn finish(&mut self, engine: &Engine, shortest_total: u64) {
         let n = self.tasks.max(1) as f64;
         self.learning_updates = engine.learning().map(|l| l.updates);
+        self.learning_discarded = engine.learning().map(|l| l.discarded).filter(|&d| d > 0);
         self.failed_moves = engine.stats().failed_moves;
         self.refusals = engine.stats().refusals;
         self.mean_cycles = self.cycles_total as f64 / n;

@@ -215,6 +215,10 @@ pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().unwrap_or_default()
 }
 
+/// The largest |log π_new − log π_old| a PPO ratio is computed from (e^20 ≈ 5·10⁸, far past
+/// the clip range, finite in f32).
+const MAX_LOG_RATIO: f32 = 20.0;
+
 /// Adam without weight decay, clipping each tensor's gradient to norm 0.5 unless `clip` is global
 /// (then [`Trainer`] clips before the step).
 fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
@@ -532,7 +536,12 @@ impl Trainer {
         let (logits, value) = self.model.forward_train(x);
         let logp_all = log_softmax(logits.clone(), 1);
         let logp = (logp_all.clone() * tensor2(onehot, [b, na], d)).sum_dim(1);
-        let ratio = (logp - tensor2(old, [b, 1], d)).exp();
+        // The log-ratio is bounded before exp: a move the behaviour policy had all but ruled
+        // out (the revisit guard's pick at log-probability −90) must not overflow f32 into an
+        // infinite ratio and NaN weights.
+        let ratio = (logp - tensor2(old, [b, 1], d))
+            .clamp(-MAX_LOG_RATIO, MAX_LOG_RATIO)
+            .exp();
         let adv = tensor2(a, [b, 1], d);
         let s1 = ratio.clone() * adv.clone();
         let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv;

@@ -19,6 +19,23 @@ pub enum LearnError {
     /// The exported policy could not be loaded back through tract.
     #[error(transparent)]
     Reload(#[from] RouteError),
+    /// An update failed (its weights not finite, or its export failed) and was discarded: the
+    /// learner goes on from the weights before it and the router keeps its current policy.
+    #[error("update discarded ({0}); routing goes on with the policy before it")]
+    Discarded(String),
+}
+
+/// Gives back `net` exported, or discards a failed update: the trainer returns to `before` (its
+/// optimiser's moments afresh) and the reply says why.
+pub(super) fn export_or_discard(
+    trainer: &mut crate::rl::ppo::Trainer,
+    before: PolicyNet,
+    export: impl FnOnce(&PolicyNet) -> Result<Policy, LearnError>,
+) -> Result<Policy, LearnError> {
+    export(trainer.model()).map_err(|e| {
+        trainer.set_model(before);
+        LearnError::Discarded(e.to_string())
+    })
 }
 
 /// What a learner thread answers for each job.
@@ -146,8 +163,9 @@ impl<J: Send + 'static, R: Send + 'static> Learner<J, R> {
     }
 
     /// The awaited update if it has come (in lockstep mode: once it comes), counted in the
-    /// statistics; `Ok(None)` when none is awaited or it is not there yet. A failed or stopped
-    /// learner is an error, after which it takes no more jobs.
+    /// statistics; `Ok(None)` when none is awaited, it is not there yet, or it was discarded
+    /// (counted). A failed or stopped learner is an
+    /// error, after which it takes no more jobs.
     pub fn take(&mut self) -> Result<Option<R>, RouteError> {
         if !self.in_flight {
             return Ok(None);
@@ -157,24 +175,26 @@ impl<J: Send + 'static, R: Send + 'static> Learner<J, R> {
         } else {
             self.replies.try_recv()
         };
-        let reply = match got {
+        let reason = match got {
             Err(TryRecvError::Empty) => return Ok(None),
-            Ok(r) => r.map_err(|e| e.to_string()),
-            Err(TryRecvError::Disconnected) => Err("the learner thread stopped".to_string()),
+            Ok(Ok(update)) => {
+                self.in_flight = false;
+                self.stats.updates += 1;
+                return Ok(Some(update));
+            }
+            Ok(Err(LearnError::Discarded(_))) => {
+                self.in_flight = false;
+                self.stats.discarded += 1;
+                return Ok(None);
+            }
+            Ok(Err(e)) => e.to_string(),
+            Err(TryRecvError::Disconnected) => "the learner thread stopped".to_string(),
         };
         self.in_flight = false;
-        match reply {
-            Ok(update) => {
-                self.stats.updates += 1;
-                Ok(Some(update))
-            }
-            Err(reason) => {
-                self.jobs = None;
-                Err(RouteError::Learner {
-                    router: self.router,
-                    reason,
-                })
-            }
-        }
+        self.jobs = None;
+        Err(RouteError::Learner {
+            router: self.router,
+            reason,
+        })
     }
 }

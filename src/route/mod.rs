@@ -56,6 +56,9 @@ pub struct LearningStats {
     pub enabled: bool,
     /// Updates swapped in (PPO updates, or twin rounds).
     pub updates: u64,
+    /// Updates discarded because they failed (weights not finite): learning went on from the
+    /// weights before each.
+    pub discarded: u64,
     /// Transitions learned from (recorded on the chip, or simulated on the twin).
     pub transitions: u64,
     /// Episodes (tasks) finished while learning (on the chip, or on the twin).

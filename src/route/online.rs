@@ -7,7 +7,7 @@
 //! It acts as `rl` does, revisit guard included.
 
 pub use super::learner::checkpoint_for;
-use super::learner::{Learner, Reply, export_policy, learner_checkpoint};
+use super::learner::{Learner, Reply, export_or_discard, export_policy, learner_checkpoint};
 use super::rl::{Policy, RevisitGuard, encode_droplet, legal_by_logit};
 use super::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::paths::bfs_distances;
@@ -333,10 +333,78 @@ fn learn(
     }
     let file = std::env::temp_dir().join(format!("dmfb-online-{}-{:p}.onnx", std::process::id(), &trainer));
     for batch in batches {
+        let before = trainer.model().clone();
         trainer.learn(&batch);
-        let result = export_policy(trainer.model(), channels, size, &file, &model);
+        let result = export_or_discard(&mut trainer, before, |net| {
+            export_policy(net, channels, size, &file, &model)
+        });
         if back.send(result).is_err() {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::env::WearMode;
+    use std::sync::mpsc::channel;
+
+    /// A batch of `n` transitions on a 5×5 chip whose advantages are `adv`.
+    fn batch(n: usize, adv: f32) -> Rollout {
+        let mut obs = vec![0f32; n * 3 * 25];
+        for k in 0..n {
+            obs[k * 75 + k % 25] = 1.0;
+            obs[k * 75 + 25 + (k + 7) % 25] = 1.0;
+        }
+        Rollout {
+            obs,
+            actions: (0..n).map(|k| k % 4).collect(),
+            logps: vec![-1.386; n],
+            adv: vec![adv; n],
+            ret: vec![0.5; n],
+        }
+    }
+
+    #[test]
+    fn a_failed_update_is_discarded_and_the_next_learns_from_the_weights_before_it() {
+        let dir = std::env::temp_dir().join(format!("dmfb-online-discard-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let model = dir.join("m.onnx");
+        let ckpt = checkpoint_for(&model);
+        let spec = TrainSpec {
+            size: 5,
+            channels: 3,
+            wear: WearMode::Healthy,
+            steps: 0,
+            seed: 1,
+            eval_every: u64::MAX,
+            imitate_steps: 0,
+            min_chip: 5,
+            modules: true,
+        };
+        Trainer::new(spec, PpoConfig::default())
+            .checkpoint(&ckpt)
+            .expect("checkpoint");
+        let (jobs, job_rx) = channel();
+        let (reply_tx, replies) = channel();
+        let (m, c) = (model.clone(), ckpt.clone());
+        let worker = std::thread::spawn(move || learn(m, c, 3, 5, job_rx, reply_tx));
+        jobs.send(batch(64, f32::NAN)).expect("send");
+        let first = replies.recv().expect("reply");
+        assert!(
+            matches!(&first, Err(super::super::learner::LearnError::Discarded(_))),
+            "NaN advantages poison the weights: {first:?}"
+        );
+        jobs.send(batch(64, 1.0)).expect("send");
+        let second = replies
+            .recv()
+            .expect("reply")
+            .expect("a finite update after the discarded one");
+        let logits = second.logits(&batch(1, 0.0).obs).expect("logits");
+        assert!(logits.iter().all(|l| l.is_finite()), "{logits:?}");
+        drop(jobs);
+        worker.join().expect("learner thread");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -7,7 +7,7 @@
 //! export that the router swaps in at the start of a cycle without waiting. In lockstep mode
 //! (`dmfb eval`) the router waits for each round, so results do not depend on timing.
 
-use super::learner::{Learner, Reply, export_policy, learner_checkpoint};
+use super::learner::{Learner, Reply, export_or_discard, export_policy, learner_checkpoint};
 use super::rl::{Policy, RlRouter};
 use super::{LearningStats, RouteError, RouteView, Router, RouterKind};
 use crate::chip::{Coord, Grid};
@@ -199,15 +199,16 @@ fn learn(model: PathBuf, ckpt: PathBuf, size: usize, jobs: Receiver<Job>, back: 
         }
         let Some((_, t)) = trainer.as_mut() else { return };
         t.set_health(&job.health);
-        let before = t.steps_done;
+        let (before, weights) = (t.steps_done, t.model().clone());
         t.iterate();
         let (episodes, mean_reward) = t.take_episodes();
-        let result = export_policy(t.model(), 4, size, &file, &model).map(|policy| Round {
-            policy,
-            steps: t.steps_done - before,
-            episodes,
-            mean_reward,
-        });
+        let result =
+            export_or_discard(t, weights, |net| export_policy(net, 4, size, &file, &model)).map(|policy| Round {
+                policy,
+                steps: t.steps_done - before,
+                episodes,
+                mean_reward,
+            });
         if back.send(result).is_err() {
             return;
         }

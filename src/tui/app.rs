@@ -132,10 +132,23 @@ impl App {
                     self.cursor.col.min(cols.saturating_sub(1)),
                 );
                 self.note_learning(&s);
+                self.note_discarded(&s);
                 self.snap = Some(*s);
             }
             Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
             Telemetry::Stopped => self.say("engine stopped; board all-off"),
+        }
+    }
+
+    /// Says so when the learning router discarded another update.
+    fn note_discarded(&mut self, s: &Snapshot) {
+        let before = self.snap.as_ref().and_then(|p| p.learning).map_or(0, |l| l.discarded);
+        if let Some(l) = s.learning.filter(|l| l.discarded > before) {
+            self.say(format!(
+                "learning: an update failed (weights not finite) and was discarded ({} so far); \
+                 routing goes on with the policy before it",
+                l.discarded
+            ));
         }
     }
 

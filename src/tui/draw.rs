@@ -650,11 +650,16 @@ fn learning_line(s: &crate::engine::worker::Snapshot) -> String {
     match s.learning {
         None => "learning: off".into(),
         Some(l) => format!(
-            "learning: {} upd {} ep {} r/ep {:.2}",
+            "learning: {} upd {} ep {} r/ep {:.2}{}",
             if l.enabled { "on" } else { "paused" },
             l.updates,
             l.episodes,
-            l.recent_reward
+            l.recent_reward,
+            if l.discarded > 0 {
+                format!(" discarded {}", l.discarded)
+            } else {
+                String::new()
+            }
         ),
     }
 }
