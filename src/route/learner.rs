@@ -164,8 +164,7 @@ impl<J: Send + 'static, R: Send + 'static> Learner<J, R> {
 
     /// The awaited update if it has come (in lockstep mode: once it comes), counted in the
     /// statistics; `Ok(None)` when none is awaited, it is not there yet, or it was discarded
-    /// (counted). A failed or stopped learner is an
-    /// error, after which it takes no more jobs.
+    /// (counted). A failed or stopped learner is an error, after which it takes no more jobs.
     pub fn take(&mut self) -> Result<Option<R>, RouteError> {
         if !self.in_flight {
             return Ok(None);
