@@ -244,7 +244,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
     }
     let last = crate::rl::train::train(spec, cfg, &args.out, args.resume, &command)?;
     println!(
-        "{}: {} steps, greedy success {:.1}%, path length x{:.3} of shortest",
+        "{}: {} steps, last evaluation: greedy success {:.1}%, path length x{:.3} of shortest",
         args.out.display(),
         last.steps,
         last.success * 100.0,

@@ -83,6 +83,10 @@ fn export(trainer: &Trainer, files: &RunFiles, last: &EvalPoint, command: &str) 
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
     eprintln!("scoring on {FINAL_EVAL_TASKS} held-out tasks");
     let (success, path_ratio) = trainer.evaluate(FINAL_EVAL_TASKS);
+    eprintln!(
+        "held out: greedy success {:.1}% of {FINAL_EVAL_TASKS} tasks, path length x{path_ratio:.3} of shortest",
+        success * 100.0
+    );
     let sidecar = Sidecar {
         input_shape: [1, spec.channels, spec.size, spec.size],
         channels: channel_names(spec.channels),
