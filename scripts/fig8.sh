@@ -2,8 +2,8 @@
 # The paper's Fig. 8 (mean cycles per task as the chip wears, 50% of electrodes degrading) for
 # the seven single-droplet routers at 5x5, 10x10, 20x20 and 30x30, with the shipped models;
 # models/comparisons/fig8.md holds the tables it gave. Each size is one `dmfb eval` (its routers
-# run in parallel threads on the same seeded tasks and wear); the 30x30 run takes about 80 minutes
-# of a core, most of it rl-online's PPO updates.
+# run in parallel threads on the same seeded tasks and wear); at 30x30 rl-online's PPO updates and
+# rl-twin's rounds take about 2 hours of a core each (the other sizes: minutes to half an hour).
 # Usage: scripts/fig8.sh [BINARY] [OUT_DIR] [SIZES...]   (defaults: target/release/dmfb, fig8, 5 10 20 30)
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
