@@ -17,7 +17,7 @@ use std::path::PathBuf;
 pub enum AssayAction {
     /// Check a protocol against a chip: names, volumes, reservoirs and modules.
     Check(CheckArgs),
-    /// Run a protocol on the chip (the simulator unless --backend pi).
+    /// Run a protocol on the simulated chip (on the bench, load it in the console: `dmfb tui --backend pi --protocol P`).
     Run(RunArgs),
     /// Convert an MFSim assay graph (NODE/EDGE lines) into a protocol file.
     Import(ImportArgs),

@@ -114,8 +114,13 @@ fn bench(profile: Profile, router: Box<dyn Router>) -> Result<Engine, BackendErr
             profile.source.display()
         ))
     })?;
-    let board = crate::board::pi::open(&profile).map_err(|e| hw(&e))?;
-    let source = V4l2Camera::open(&cam.device, cam.resolution).map_err(|e| hw(&e))?;
+    let board = crate::board::pi::open(&profile).map_err(|e| {
+        BackendError::Hardware(format!(
+            "backend 'pi': cannot open the relay board ({e}); run on the Raspberry Pi wired to the chip (SPI enabled when [wiring] uses it)"
+        ))
+    })?;
+    let source = V4l2Camera::open(&cam.device, cam.resolution)
+        .map_err(|e| BackendError::Hardware(format!("backend 'pi': cannot open the camera {} ({e})", cam.device)))?;
     let size = (profile.grid.rows, profile.grid.cols);
     let sensor = CameraSensor::new(source, cam.corners, size, None, cam.threshold).map_err(|e| hw(&e))?;
     Ok(Engine::new(profile, Box::new(board), Box::new(sensor), router)?)

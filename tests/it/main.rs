@@ -9,6 +9,7 @@ mod fuzz_corpora;
 mod games;
 mod golden;
 mod headless;
+mod help;
 mod hostile;
 mod import;
 mod interlock;

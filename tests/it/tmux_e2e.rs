@@ -456,3 +456,35 @@ fn camera_corners_are_nudged_and_written_into_the_profile_from_the_console() {
     assert_eq!(s.wait_file("rc").trim(), "0");
     restored(&s);
 }
+
+/// `--backend pi` where there is no bench: a build without the bench features refuses it as bad
+/// input (exit 2) and says how to build them; with them (CI's second pass), on a machine that is
+/// not the Pi, it fails (exit 1) naming the board it could not open. The terminal as it was.
+#[test]
+fn the_bench_backend_without_a_bench_is_a_clear_refusal() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("nobench");
+    let root = env!("CARGO_MANIFEST_DIR");
+    s.run_console_with(&format!(
+        "--backend pi --no-store --profile {root}/profiles/fabricated-6x6.toml"
+    ));
+    restored(&s);
+    let rc = s.wait_file("rc");
+    let err = std::fs::read_to_string(s.dir.join("stderr")).expect("stderr");
+    assert!(!err.contains("panicked"), "{err}");
+    if cfg!(all(feature = "pi", feature = "camera")) {
+        assert_eq!(rc.trim(), "1", "stderr: {err}");
+        assert!(
+            err.contains("backend 'pi': cannot open the relay board"),
+            "the failure should name the board: {err}"
+        );
+    } else {
+        assert_eq!(rc.trim(), "2", "stderr: {err}");
+        assert!(
+            err.contains("--features pi,camera"),
+            "the refusal should say how to build the bench: {err}"
+        );
+    }
+}
