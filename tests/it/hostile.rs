@@ -269,16 +269,13 @@ fn a_model_tract_panics_on_is_refused_with_a_message() {
     // reported), a wrapped value and a failed evaluation in a release build (reported too).
     let model = "fuzz/corpus/model/tract-shape-overflow.onnx";
     let sim = ["sim", "--router", "rl", "--model", model, "--tasks", "1"];
-    let (code, stderr) = run(&sim, &[]);
-    assert_eq!(code, Some(2), "{stderr}");
     let why = if cfg!(debug_assertions) {
         "tract could not analyse it"
     } else {
         "cannot run the model"
     };
-    assert!(stderr.contains(why), "expected '{why}' in:\n{stderr}");
-    assert!(stderr.contains("tract-shape-overflow.onnx"), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
+    refused(&sim, why);
+    refused(&sim, "tract-shape-overflow.onnx");
     // Also found by it: a convolution's `pads` renamed, so two shapes no longer broadcast; tract's
     // optimiser spent a second on it before failing. The model is run as written first.
     let slow = [
