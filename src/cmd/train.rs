@@ -37,7 +37,8 @@ pub struct TrainArgs {
     /// Evaluate and checkpoint every this many steps.
     #[arg(long, allow_negative_numbers = true, default_value_t = 20_000)]
     eval_every: u64,
-    /// Continue from the checkpoint beside --out.
+    /// Continue from the checkpoint beside --out (weights only; the resume is recorded in the
+    /// sidecar's `resumed_at`).
     #[arg(long)]
     resume: bool,
     /// Learning rate of PPO (the paper's default 2.5e-4).

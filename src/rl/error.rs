@@ -21,6 +21,14 @@ pub enum TrainError {
         /// burn-store's reason.
         reason: String,
     },
+    /// The record of a run's resumes holds a line that is not a step count.
+    #[error("{}: line {line:?} is not a step count (one per resume)", path.display())]
+    BadLegs {
+        /// The record (NAME.ckpt.legs).
+        path: PathBuf,
+        /// The offending line.
+        line: String,
+    },
     /// A checkpoint could not be written.
     #[error("{}: cannot save checkpoint: {reason}", path.display())]
     SaveCheckpoint {

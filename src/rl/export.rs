@@ -33,8 +33,14 @@ pub struct Sidecar {
     /// The final score on more held-out tasks (absent in older sidecars).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_out: Option<HeldOutScore>,
-    /// The command that trained it.
+    /// The command that trained it (the last leg's, for a resumed run).
     pub command: String,
+    /// Steps at which the run was resumed from its checkpoint (`--resume`), in order; empty for
+    /// a run in one go. A resume reloads the weights only (Adam's moments and the task stream
+    /// start afresh), so such a run reproduces by stopping at each of these (`--steps N`) and
+    /// resuming from there, not by the command alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumed_at: Vec<u64>,
 }
 
 /// The bare network's greedy score on held-out healthy tasks, taken once at export.

@@ -1,5 +1,5 @@
-//! The files of a training run beside its model: the sidecar, the learning-curve CSV and the
-//! checkpoint.
+//! The files of a training run beside its model: the sidecar, the learning-curve CSV, the
+//! checkpoint and the record of its resumes.
 
 use super::ppo::EvalPoint;
 use std::io::Write;
@@ -16,18 +16,46 @@ pub struct RunFiles {
     pub curve: PathBuf,
     /// The checkpoint.
     pub checkpoint: PathBuf,
+    /// The steps at which the run was resumed, one per line.
+    pub legs: PathBuf,
 }
 
 impl RunFiles {
-    /// Files beside `onnx`: NAME.json, NAME.curve.csv, NAME.ckpt.safetensors.
+    /// Files beside `onnx`: NAME.json, NAME.curve.csv, NAME.ckpt.safetensors, NAME.ckpt.legs.
     pub fn beside(onnx: &Path) -> Self {
         Self {
             onnx: onnx.to_path_buf(),
             sidecar: onnx.with_extension("json"),
             curve: onnx.with_extension("curve.csv"),
             checkpoint: onnx.with_extension("ckpt.safetensors"),
+            legs: onnx.with_extension("ckpt.legs"),
         }
     }
+}
+
+/// Records that the run was resumed at `steps`.
+pub fn append_leg(path: &Path, steps: u64) -> std::io::Result<()> {
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+    writeln!(f, "{steps}")
+}
+
+/// The steps at which the run was resumed (none when the record is absent); a line that is not
+/// a number is an error naming the file.
+pub fn read_legs(path: &Path) -> Result<Vec<u64>, super::TrainError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(super::TrainError::io(path)(e)),
+    };
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            l.trim().parse().map_err(|_| super::TrainError::BadLegs {
+                path: path.to_path_buf(),
+                line: l.to_string(),
+            })
+        })
+        .collect()
 }
 
 /// Appends one evaluation row to the learning-curve CSV (header on a new file).

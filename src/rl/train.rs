@@ -4,7 +4,7 @@
 use super::TrainError;
 use super::export::{HeldOutScore, Sidecar, channel_names, export_onnx, write_sidecar};
 use super::ppo::{EvalPoint, PpoConfig, TrainSpec, Trainer};
-use super::run_files::{RunFiles, append_curve, report_eval};
+use super::run_files::{RunFiles, append_curve, append_leg, read_legs, report_eval};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
@@ -31,8 +31,13 @@ pub fn train(
     if resume && files.checkpoint.exists() {
         let done = trainer.resume(&files.checkpoint)?;
         eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
-    } else if files.curve.exists() {
-        std::fs::remove_file(&files.curve).map_err(TrainError::io(&files.curve))?;
+        if done < spec.steps {
+            append_leg(&files.legs, done).map_err(TrainError::io(&files.legs))?;
+        }
+    } else {
+        for stale in [&files.curve, &files.legs].into_iter().filter(|p| p.exists()) {
+            std::fs::remove_file(stale).map_err(TrainError::io(stale))?;
+        }
     }
     let bar = ProgressBar::new(spec.steps);
     bar.set_style(
@@ -102,6 +107,7 @@ fn export(trainer: &Trainer, files: &RunFiles, last: &EvalPoint, command: &str) 
             path_ratio,
         }),
         command: command.to_string(),
+        resumed_at: read_legs(&files.legs)?,
     };
     write_sidecar(&files.sidecar, &sidecar)
 }

@@ -251,6 +251,37 @@ fn a_training_run_off_a_terminal_reports_each_evaluation_and_its_sidecar_says_ho
 }
 
 #[test]
+fn a_resumed_run_says_where_it_was_resumed_and_a_fresh_run_forgets_it() {
+    use dmfb::rl::export::Sidecar;
+    let out = temp("legs-5x5.onnx");
+    let train = |steps: &str, resume: bool| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"));
+        cmd.args(["train", "--size", "5", "--steps", steps, "--imitate-steps", "0"])
+            .args(["--eval-every", "1024", "--out"])
+            .arg(&out);
+        if resume {
+            cmd.arg("--resume");
+        }
+        let run = cmd.output().expect("run dmfb train");
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        let text = std::fs::read_to_string(out.with_extension("json")).expect("sidecar");
+        serde_json::from_str::<Sidecar>(&text).expect("sidecar JSON")
+    };
+    assert!(train("1024", false).resumed_at.is_empty());
+    let resumed = train("2048", true);
+    assert_eq!((resumed.steps, resumed.resumed_at.clone()), (2048, vec![1024]));
+    assert!(resumed.command.ends_with("--resume"), "{}", resumed.command);
+    let curve = std::fs::read_to_string(out.with_extension("curve.csv")).expect("curve");
+    assert_eq!(curve.lines().count(), 3, "header and one row per leg: {curve}");
+    // Resuming a finished run only re-exports it: no new leg.
+    assert_eq!(train("2048", true).resumed_at, vec![1024]);
+    assert!(
+        train("1024", false).resumed_at.is_empty(),
+        "a fresh run starts a new record"
+    );
+}
+
+#[test]
 fn the_revisit_guard_ranks_fresh_electrodes_first_and_forgets_on_a_new_task() {
     use dmfb::route::rl::RevisitGuard;
     let (a, b, c) = (Coord::new(2, 2), Coord::new(2, 3), Coord::new(3, 2));
