@@ -27,12 +27,22 @@ fn exit_code(e: &CmdError) -> i32 {
         | CmdError::Read { .. } => 2,
         CmdError::Run(r) => run_code(r),
         CmdError::Console(c) => console_code(c),
+        CmdError::Train(t) => train_code(t),
         CmdError::Engine(_)
         | CmdError::AssayIncomplete(_)
         | CmdError::Study(_)
-        | CmdError::Train(_)
         | CmdError::Write { .. }
         | CmdError::Json(_) => 1,
+    }
+}
+
+/// A file given to `dmfb train` that is not what it should be is bad input (2); the rest are
+/// failures of the run (1).
+fn train_code(e: &dmfb::rl::TrainError) -> i32 {
+    use dmfb::rl::TrainError as T;
+    match e {
+        T::LoadCheckpoint { .. } | T::BadLegs { .. } | T::Manifest { .. } | T::NoRoom { .. } => 2,
+        _ => 1,
     }
 }
 

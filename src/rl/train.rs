@@ -31,6 +31,8 @@ pub fn train(
     if resume && files.checkpoint.exists() {
         let done = trainer.resume(&files.checkpoint)?;
         eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
+        // A damaged record fails here, not at the export hours later.
+        read_legs(&files.legs)?;
         if done < spec.steps {
             append_leg(&files.legs, done).map_err(TrainError::io(&files.legs))?;
         }
