@@ -79,8 +79,10 @@ pub struct TrainArgs {
     /// How a team's agents share policies: one each (concurrent, the paper's) or one for all.
     #[arg(long, value_enum, default_value_t = Scheme::Concurrent)]
     scheme: Scheme,
-    /// Start every policy of a team from this single-droplet checkpoint of the same size (3
-    /// channels for a 5-channel team, 4 for 6), e.g. models/rl-10x10.ckpt.safetensors.
+    /// Start from this single-droplet checkpoint: every policy of a team from one of the same
+    /// size (3 channels for a 5-channel team, 4 for 6), e.g. models/rl-10x10.ckpt.safetensors;
+    /// a single policy's six convolutions from one of the same channels and any size (its heads
+    /// start fresh), e.g. a 30x30 run from models/rl-20x20.ckpt.safetensors.
     #[arg(long)]
     warm_start: Option<PathBuf>,
 }
@@ -94,17 +96,6 @@ impl TrainArgs {
     /// The team part of the run, checked, when --agents is given.
     fn team(&self) -> Result<Option<(usize, Scheme)>, CmdError> {
         let Some(agents) = self.agents else {
-            if self.warm_start.is_some() {
-                return Err(CmdError::BadArg {
-                    flag: "--warm-start",
-                    value: self
-                        .warm_start
-                        .as_ref()
-                        .map(|p| p.display().to_string())
-                        .unwrap_or_default(),
-                    reason: "starts a team's policies; give --agents too".into(),
-                });
-            }
             return Ok(None);
         };
         if !(2..=crate::cmd::games::MAX_AGENTS).contains(&agents) {
@@ -243,7 +234,8 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         );
         return Ok(());
     }
-    let last = crate::rl::train::train(spec, cfg, &args.out, args.resume, &command)?;
+    let start = (args.resume, args.warm_start.as_deref());
+    let last = crate::rl::train::train(spec, cfg, &args.out, start, &command)?;
     println!(
         "{}: {} steps, last evaluation: greedy success {:.1}%, path length x{:.3} of shortest",
         args.out.display(),

@@ -221,6 +221,9 @@ const MAX_LOG_RATIO: f32 = 20.0;
 
 /// Adam without weight decay, clipping each tensor's gradient to norm 0.5 unless `clip` is global
 /// (then [`Trainer`] clips before the step).
+/// Weights and biases of the Table 1 network's six convolutions.
+const CONV_TENSORS: usize = 12;
+
 fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
     let per_tensor =
         (clip == GradClip::PerTensor).then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM));
@@ -344,6 +347,37 @@ impl Trainer {
             .unwrap_or(0);
         self.steps_done = steps;
         Ok(steps)
+    }
+
+    /// Starts the network's six convolutions from a single-droplet checkpoint of the same
+    /// channels and any chip side (they do not depend on it); the two heads, whose width does,
+    /// keep their fresh weights.
+    pub fn warm_start_convolutions(&mut self, checkpoint: &Path) -> Result<(), super::TrainError> {
+        use burn_store::{ModuleSnapshot, SafetensorsStore};
+        let fail = |reason: String| super::TrainError::LoadCheckpoint {
+            path: checkpoint.to_path_buf(),
+            reason,
+        };
+        if !checkpoint.is_file() {
+            return Err(fail("no such checkpoint file".into()));
+        }
+        let mut store = SafetensorsStore::from_file(checkpoint)
+            .with_regex(r"^c[1-6]\.")
+            .allow_partial(true);
+        let mut model = self.model.clone();
+        let channels = self.spec.channels;
+        let applied = model
+            .load_from(&mut store)
+            .map_err(|e| fail(format!("not the convolutions of a {channels}-channel policy: {e:?}")))?;
+        if !applied.errors.is_empty() || applied.applied.len() != CONV_TENSORS {
+            return Err(fail(format!(
+                "not the convolutions of a {channels}-channel policy: {} of {CONV_TENSORS} tensors loaded{}",
+                applied.applied.len(),
+                applied.errors.first().map(|e| format!(" ({e:?})")).unwrap_or_default()
+            )));
+        }
+        self.set_model(model);
+        Ok(())
     }
 
     /// Writes a safetensors checkpoint and the step count beside it.

@@ -15,12 +15,13 @@ pub const EVAL_TASKS: usize = 200;
 pub const FINAL_EVAL_TASKS: usize = 1000;
 
 /// Trains per `spec` with PPO settings `cfg`, writing the model to `out` (and its sidecar, curve and checkpoint beside
-/// it); resumes from the checkpoint when `resume` is set and one exists.
+/// it); resumes from the checkpoint when `resume` is set and one exists, and otherwise starts
+/// the convolutions from `warm_start` when given.
 pub fn train(
     spec: TrainSpec,
     cfg: PpoConfig,
     out: &Path,
-    resume: bool,
+    (resume, warm_start): (bool, Option<&Path>),
     command: &str,
 ) -> Result<EvalPoint, TrainError> {
     let files = RunFiles::beside(out);
@@ -39,6 +40,10 @@ pub fn train(
     } else {
         for stale in [&files.curve, &files.legs].into_iter().filter(|p| p.exists()) {
             std::fs::remove_file(stale).map_err(TrainError::io(stale))?;
+        }
+        if let Some(ckpt) = warm_start {
+            trainer.warm_start_convolutions(ckpt)?;
+            eprintln!("convolutions started from {}", ckpt.display());
         }
     }
     let bar = ProgressBar::new(spec.steps);

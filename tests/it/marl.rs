@@ -174,8 +174,8 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
             "5 or 6",
         ),
         (
-            vec!["train", "--size", "10", "--warm-start", "a.ckpt", "--out", "x.onnx"],
-            "--agents",
+            vec!["train", "--size", "10", "--warm-start", "no-such.ckpt", "--out", out_s],
+            "no-such.ckpt: cannot load checkpoint: no such checkpoint file",
         ),
         (
             vec![

@@ -182,6 +182,53 @@ fn ppo_updates_change_the_policy() {
 }
 
 #[test]
+fn a_warm_start_carries_the_convolutions_across_chip_sides_and_refuses_other_channels() {
+    // rl-10x10's convolutions go into a 20x20 network, are checkpointed there, and go on into
+    // a 5x5 one: it must answer as the 5x5 network started from rl-10x10 directly (the same
+    // seeded heads), and unlike the same network started fresh.
+    let spec = |size: usize, channels: usize, seed: u64| TrainSpec {
+        size,
+        channels,
+        wear: WearMode::Healthy,
+        steps: 1024,
+        seed,
+        eval_every: 1024,
+        imitate_steps: 0,
+        min_chip: size,
+        modules: true,
+    };
+    let started = |size: usize, seed: u64, from: Option<&std::path::Path>| {
+        let mut t = Trainer::new(spec(size, 3, seed), PpoConfig::default());
+        if let Some(ckpt) = from {
+            t.warm_start_convolutions(ckpt).expect("warm start");
+        }
+        t
+    };
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/rl-10x10.ckpt.safetensors");
+    let via = temp("via-20x20.ckpt.safetensors");
+    started(20, 9, Some(&shipped)).checkpoint(&via).expect("checkpoint");
+    let answer = |t: &Trainer| {
+        let mut obs = vec![0.0f32; 3 * 25];
+        (obs[6], obs[25 + 18], obs[50 + 12]) = (1.0, 1.0, 1.0);
+        let x = Tensor::<4>::from_data(TensorData::new(obs, [1, 3, 5, 5]), &dmfb::rl::ppo::infer_device());
+        let logits = t.model().valid().forward(x).0;
+        logits.into_data().try_into_vec::<f32>().expect("logits")
+    };
+    let direct = answer(&started(5, 4, Some(&shipped)));
+    assert_eq!(answer(&started(5, 4, Some(&via))), direct);
+    assert_ne!(answer(&started(5, 4, None)), direct);
+    let mut health = Trainer::new(spec(5, 4, 1), PpoConfig::default());
+    let err = health
+        .warm_start_convolutions(&shipped)
+        .expect_err("3 channels into 4")
+        .to_string();
+    assert!(
+        err.contains("rl-10x10.ckpt.safetensors") && err.contains("4-channel"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_training_run_is_fixed_by_its_seed() {
     // The initial weights come from the run's seed, not burn's process-wide generator (which the
     // tests running beside this one also draw from), so a seed gives the same network after an
