@@ -329,13 +329,7 @@ fn a_resumed_run_says_where_it_was_resumed_and_a_fresh_run_forgets_it() {
     // A damaged record stops a resume before it trains, naming the file and the line.
     let legs = out.with_extension("ckpt.legs");
     std::fs::write(&legs, "1024\nabc\n").expect("write record");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
-        .args(["train", "--size", "5", "--steps", "2048", "--resume", "--out"])
-        .arg(&out)
-        .output()
-        .expect("run dmfb train");
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{err}");
+    let err = resume_refused(&out, "2048");
     assert!(err.contains("ckpt.legs") && err.contains("\"abc\""), "{err}");
     assert!(!err.contains("2048 / 2048"), "it stopped before training: {err}");
 }
@@ -344,17 +338,23 @@ fn a_resumed_run_says_where_it_was_resumed_and_a_fresh_run_forgets_it() {
 fn resuming_from_a_file_that_is_not_a_checkpoint_is_bad_input() {
     let out = temp("garbage-ckpt.onnx");
     std::fs::write(out.with_extension("ckpt.safetensors"), "garbage").expect("write");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
-        .args(["train", "--size", "5", "--steps", "1024", "--resume", "--out"])
-        .arg(&out)
-        .output()
-        .expect("run dmfb train");
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{err}");
+    let err = resume_refused(&out, "1024");
     assert!(
         err.contains("garbage-ckpt.ckpt.safetensors: cannot load checkpoint"),
         "{err}"
     );
+}
+
+/// `dmfb train --size 5 --steps STEPS --resume --out OUT`, which must exit 2; its stderr.
+fn resume_refused(out: &std::path::Path, steps: &str) -> String {
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["train", "--size", "5", "--steps", steps, "--resume", "--out"])
+        .arg(out)
+        .output()
+        .expect("run dmfb train");
+    let err = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    err
 }
 
 #[test]
