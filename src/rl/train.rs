@@ -38,12 +38,13 @@ pub fn train(
             append_leg(&files.legs, done).map_err(TrainError::io(&files.legs))?;
         }
     } else {
-        for stale in [&files.curve, &files.legs].into_iter().filter(|p| p.exists()) {
-            std::fs::remove_file(stale).map_err(TrainError::io(stale))?;
-        }
+        // The warm start first: a bad checkpoint must leave the earlier run's files as they were.
         if let Some(ckpt) = warm_start {
             trainer.warm_start_convolutions(ckpt)?;
             eprintln!("convolutions started from {}", ckpt.display());
+        }
+        for stale in [&files.curve, &files.legs].into_iter().filter(|p| p.exists()) {
+            std::fs::remove_file(stale).map_err(TrainError::io(stale))?;
         }
     }
     let bar = ProgressBar::new(spec.steps);

@@ -335,10 +335,27 @@ fn a_resumed_run_says_where_it_was_resumed_and_a_fresh_run_forgets_it() {
 }
 
 #[test]
-fn resuming_from_a_file_that_is_not_a_checkpoint_is_bad_input() {
+fn a_file_that_is_not_a_checkpoint_is_bad_input_and_loses_nothing() {
     let out = temp("garbage-ckpt.onnx");
     std::fs::write(out.with_extension("ckpt.safetensors"), "garbage").expect("write");
     let err = resume_refused(&out, "1024");
+    assert!(
+        err.contains("garbage-ckpt.ckpt.safetensors: cannot load checkpoint"),
+        "{err}"
+    );
+    // Nor does a fresh run whose warm start is not a checkpoint lose the earlier run's curve.
+    let curve = out.with_extension("curve.csv");
+    std::fs::write(&curve, "steps\n").expect("write curve");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["train", "--size", "5", "--warm-start"])
+        .arg(out.with_extension("ckpt.safetensors"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run dmfb train");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(curve.exists(), "the earlier curve is kept");
     assert!(
         err.contains("garbage-ckpt.ckpt.safetensors: cannot load checkpoint"),
         "{err}"
