@@ -219,11 +219,11 @@ pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// the clip range, finite in f32).
 const MAX_LOG_RATIO: f32 = 20.0;
 
-/// Adam without weight decay, clipping each tensor's gradient to norm 0.5 unless `clip` is global
-/// (then [`Trainer`] clips before the step).
 /// Weights and biases of the Table 1 network's six convolutions.
 const CONV_TENSORS: usize = 12;
 
+/// Adam without weight decay, clipping each tensor's gradient to norm 0.5 unless `clip` is global
+/// (then [`Trainer`] clips before the step).
 fn optimiser(clip: GradClip) -> burn::optim::ModuleOptimizer {
     let per_tensor =
         (clip == GradClip::PerTensor).then_some(burn::grad_clipping::GradientClippingConfig::Norm(MAX_GRAD_NORM));

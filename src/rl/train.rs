@@ -29,13 +29,15 @@ pub fn train(
         std::fs::create_dir_all(dir).map_err(TrainError::io(dir))?;
     }
     let mut trainer = Trainer::new(spec.clone(), cfg);
+    let mut resumed_at = Vec::new();
     if resume && files.checkpoint.exists() {
         let done = trainer.resume(&files.checkpoint)?;
         eprintln!("resumed from {} at {done} steps", files.checkpoint.display());
-        // A damaged record fails here, not at the export hours later.
-        read_legs(&files.legs)?;
+        // Read before training: a damaged record fails here, not at the export hours later.
+        resumed_at = read_legs(&files.legs)?;
         if done < spec.steps {
             append_leg(&files.legs, done).map_err(TrainError::io(&files.legs))?;
+            resumed_at.push(done);
         }
     } else {
         // The warm start first: a bad checkpoint must leave the earlier run's files as they were.
@@ -85,13 +87,19 @@ pub fn train(
         // export a run stopped early): score the loaded weights.
         last = score(&mut trainer, started, false);
     }
-    export(&trainer, &files, &last, command)?;
+    export(&trainer, &files, &last, (command, resumed_at))?;
     Ok(last)
 }
 
-/// Exports the trainer's network and writes its sidecar: the run's last curve point `last`, and
-/// the final score on [`FINAL_EVAL_TASKS`] held-out tasks.
-fn export(trainer: &Trainer, files: &RunFiles, last: &EvalPoint, command: &str) -> Result<(), TrainError> {
+/// Exports the trainer's network and writes its sidecar: the run's last curve point `last`, the
+/// final score on [`FINAL_EVAL_TASKS`] held-out tasks, and how it was run (its last command and
+/// the steps it was resumed at).
+fn export(
+    trainer: &Trainer,
+    files: &RunFiles,
+    last: &EvalPoint,
+    (command, resumed_at): (&str, Vec<u64>),
+) -> Result<(), TrainError> {
     let spec = &trainer.spec;
     export_onnx(trainer.model(), spec.channels, spec.size, &files.onnx)?;
     eprintln!("scoring on {FINAL_EVAL_TASKS} held-out tasks");
@@ -115,7 +123,7 @@ fn export(trainer: &Trainer, files: &RunFiles, last: &EvalPoint, command: &str) 
             path_ratio,
         }),
         command: command.to_string(),
-        resumed_at: read_legs(&files.legs)?,
+        resumed_at,
     };
     write_sidecar(&files.sidecar, &sidecar)
 }
