@@ -503,28 +503,42 @@ impl Worker {
         let _ = self.out.send(Telemetry::Log(lines));
     }
 
+    /// `t`: a random task for an idle droplet, dispensing one first when none is idle, so one
+    /// key both dispenses and routes.
     fn random_task(&mut self) {
-        let free = self.engine.droplets().iter().find(|d| d.dest.is_none()).map(|d| d.id);
-        let Some(id) = free else {
-            let n = self.engine.profile().reservoirs.len();
-            if n == 0 {
-                self.log("random task: no free droplet and no reservoir to dispense from".into());
-                return;
-            }
-            let r = self.rng.random_range(0..n);
-            self.log(format!(
-                "random task: dispensing from {}",
-                self.engine.profile().reservoirs[r].id
-            ));
-            if let Err(e) = self.engine.dispense(r) {
-                self.log(format!("dispense failed: {e}"));
-            }
+        let Some(id) = self.idle_droplet().or_else(|| self.dispense_for_task()) else {
             return;
         };
         match random_destination(&self.engine, id, &mut self.rng) {
             Some(dest) => self.handle(Command::Route(id, dest)),
             None => self.log("random task: no free destination".into()),
         }
+    }
+
+    /// The first droplet with no destination.
+    fn idle_droplet(&self) -> Option<DropletId> {
+        self.engine.droplets().iter().find(|d| d.dest.is_none()).map(|d| d.id)
+    }
+
+    /// Dispenses from a random source reservoir for a random task; the new droplet, or `None`
+    /// (logged) when there is no source or the dispense was refused or failed.
+    fn dispense_for_task(&mut self) -> Option<DropletId> {
+        let p = self.engine.profile();
+        let sources: Vec<usize> = (0..p.reservoirs.len()).filter(|&i| p.dispenses(i)).collect();
+        if sources.is_empty() {
+            self.log("random task: no free droplet and no reservoir to dispense from".into());
+            return None;
+        }
+        let r = sources[self.rng.random_range(0..sources.len())];
+        self.log(format!(
+            "random task: dispensing from {}",
+            self.engine.profile().reservoirs[r].id
+        ));
+        if let Err(e) = self.engine.dispense(r) {
+            self.log(format!("dispense failed: {e}"));
+            return None;
+        }
+        self.idle_droplet()
     }
 
     fn publish(&mut self) {

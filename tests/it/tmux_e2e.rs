@@ -270,8 +270,7 @@ fn signal_stops_the_console(tag: &str, signal: &str, num: i32) {
     let s = Session::start(tag);
     s.run_console();
     s.wait_for("console ready");
-    s.keys(&["t"]);
-    s.wait_for("appeared at");
+    // One `t` on an empty chip both dispenses and routes.
     s.keys(&["t"]);
     s.wait_for("routing droplet #1");
     let pid = console_pid(&s);

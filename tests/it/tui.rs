@@ -256,6 +256,28 @@ fn dispense_route_arrive_through_the_worker() {
 }
 
 #[test]
+fn one_random_task_key_on_an_empty_chip_dispenses_and_routes() {
+    // The console case: `t` with no droplet only dispensed one; a second `t` gave it its task.
+    let mut handle = worker::spawn(engine(default_profile()), 10);
+    let mut app = App::new(false);
+    pump(&mut handle, &mut app, |a| a.snap.is_some());
+    for c in app.on_key(key(KeyCode::Char('t'))) {
+        handle.commands.send(c).expect("send");
+    }
+    pump(&mut handle, &mut app, |a| {
+        a.snap.as_ref().is_some_and(|s| s.stats.tasks_completed == 1)
+    });
+    let s = app.snap.as_ref().expect("snap");
+    assert_eq!(s.droplets.len(), 1, "one droplet dispensed, not two");
+    assert!(app.log.iter().any(|l| l.contains("dispensing from")), "{:?}", app.log);
+    assert!(
+        app.log.iter().any(|l| l.contains("routing droplet #1")),
+        "{:?}",
+        app.log
+    );
+}
+
+#[test]
 fn the_failures_view_shades_the_electrode_that_failed() {
     let mut app = scene(default_profile(), false);
     app.view = View::Failures;
