@@ -13,6 +13,7 @@ pub mod profile;
 mod progress;
 pub mod render;
 pub mod runs;
+pub mod score;
 pub mod sim;
 pub mod store;
 pub mod study;
@@ -43,6 +44,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Train a routing policy with PPO and export it as ONNX.
     Train(train::TrainArgs),
+    /// Score a routing policy as training does: the bare network, greedy, on held-out tasks.
+    Score(score::ScoreArgs),
     /// Fire electrodes N times for degradation studies (counts before and after).
     Actuate(actuate::ActuateArgs),
     /// Detect droplets in one camera image.
@@ -85,6 +88,7 @@ pub fn run(cli: Cli) -> Result<(), CmdError> {
         Some(Command::Sim(a)) => sim::run(a),
         Some(Command::Eval(a)) => eval::run(a),
         Some(Command::Train(a)) => train::run(a),
+        Some(Command::Score(a)) => score::run(a),
         Some(Command::Actuate(a)) => actuate::run(a),
         Some(Command::Detect(a)) => detect::run(a),
         Some(Command::Render(a)) => render::run(a),

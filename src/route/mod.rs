@@ -7,6 +7,7 @@ pub mod marl;
 pub mod online;
 mod planners;
 pub mod rl;
+pub mod score;
 mod spacetime;
 mod suspect;
 pub mod twin;

@@ -91,6 +91,19 @@ fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
 }
 
 #[test]
+fn scoring_refuses_a_team_policy_a_missing_model_and_zero_tasks() {
+    let team = "models/marl-10x10-2.agent0.onnx";
+    refused(
+        &["score", "--model", team],
+        "scoring is for single-droplet policies (3 or 4 channels",
+    );
+    refused(&["score", "--model", "nope.onnx"], "model nope.onnx: no such file");
+    let args = ["score", "--model", "models/rl-10x10.onnx", "--tasks", "0"];
+    refused(&args, "--tasks '0': must be between 1 and");
+    refused(&["score", "--model", "models/rl-10x10.onnx", "--seed", "-1"], "--seed");
+}
+
+#[test]
 fn more_buckets_than_tasks_give_one_bucket_per_task_and_say_so() {
     for buckets in ["100", "18446744073709551615"] {
         let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))

@@ -5,12 +5,13 @@
 //! its 100 held-out games, re-measured through tract, matches its manifest.
 
 use dmfb::profile::Profile;
-use dmfb::rl::env::{RoutingEnv, WearMode};
+use dmfb::rl::env::WearMode;
 use dmfb::rl::export::Sidecar;
 use dmfb::rl::team::env::TeamEnv;
 use dmfb::rl::team::manifest::TeamManifest;
 use dmfb::route::marl::Team;
 use dmfb::route::rl::Policy;
+use dmfb::route::score::{ScoreSpec, score_policy};
 use dmfb::sim::stream_seed;
 use std::path::Path;
 
@@ -25,29 +26,14 @@ fn seed_of(command: &str) -> u64 {
 }
 
 /// The greedy share of the trainer's first `tasks` held-out healthy tasks (run `seed`) that
-/// `policy` completes on a `size`×`size` chip, through tract: the bare network, no guard.
-pub(crate) fn tract_success(policy: &Policy, size: usize, seed: u64, tasks: usize) -> f64 {
-    let mut env = RoutingEnv::new(
-        &Profile::minimal(size, size),
-        size,
-        WearMode::Healthy,
-        policy.shape.channels,
-        stream_seed(seed, 99),
-    );
-    let mut ok = 0;
-    for _ in 0..tasks {
-        env.reset();
-        loop {
-            let l = policy.logits(env.observation()).expect("run");
-            let a = (0..4).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
-            let step = env.step(a);
-            if step.done {
-                ok += usize::from(step.arrived);
-                break;
-            }
-        }
-    }
-    ok as f64 / tasks as f64
+/// `policy` completes, through tract (`dmfb score`'s scoring): the bare network, no guard.
+fn tract_success(policy: &Policy, seed: u64, tasks: usize) -> f64 {
+    let spec = ScoreSpec {
+        tasks,
+        seed,
+        modules: true,
+    };
+    score_policy(policy, spec, || ()).expect("scores").success()
 }
 
 /// The greedy share of `games` held-out healthy games in which every droplet of `team` arrived,
@@ -141,7 +127,7 @@ fn every_shipped_model_matches_its_sidecar() {
             "{}: the command that trained it",
             model.display()
         );
-        let success = tract_success(&policy, sidecar.board_size, seed_of(&sidecar.command), 200);
+        let success = tract_success(&policy, seed_of(&sidecar.command), 200);
         assert!(
             (success - sidecar.success).abs() <= 0.011,
             "{}: tract {success} vs sidecar {}",
@@ -174,4 +160,33 @@ fn the_shipped_rl_router_routes_healthy_tasks_like_shortest_paths() {
         rl.mean_cycles,
         shortest.mean_cycles
     );
+}
+
+#[test]
+fn dmfb_score_reproduces_the_held_out_score_in_the_shipped_sidecar() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let model = dir.join("rl-10x10.onnx");
+    if !model.exists() {
+        return;
+    }
+    let sidecar: Sidecar =
+        serde_json::from_str(&std::fs::read_to_string(model.with_extension("json")).expect("sidecar"))
+            .expect("sidecar JSON");
+    let held = sidecar.held_out.expect("a held-out score");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["score", "--model"])
+        .arg(&model)
+        .args(["--tasks", &held.tasks.to_string()])
+        .output()
+        .expect("run dmfb score");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let want = format!(
+        "greedy success {:.1}% of {} held-out 10x10 tasks (seed 1; 95% interval",
+        held.success * 100.0,
+        held.tasks
+    );
+    assert!(stdout.contains(&want), "want '{want}' in:\n{stdout}");
+    let failed = held.tasks - (held.success * held.tasks as f64).round() as usize;
+    assert!(stdout.contains(&format!("\n{failed} failed: ")), "{stdout}");
 }

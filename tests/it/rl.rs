@@ -287,9 +287,19 @@ fn a_training_run_off_a_terminal_reports_each_evaluation_and_its_sidecar_says_ho
     assert!(sidecar.command.starts_with("dmfb train --size 5 --steps 2048"));
     let held = sidecar.held_out.expect("the final score");
     assert_eq!(held.tasks, FINAL_EVAL_TASKS);
-    // The score is the exported network's own, re-measured through tract on the same tasks.
-    let policy = Policy::load(&out).expect("model loads");
-    let got = crate::models::tract_success(&policy, 5, 4, FINAL_EVAL_TASKS);
+    // The score is the exported network's own, re-measured through tract on the same tasks by
+    // `dmfb score`.
+    let model = out.to_str().expect("utf-8 path");
+    let tasks = FINAL_EVAL_TASKS.to_string();
+    let args = ["score", "--model", model, "--seed", "4", "--tasks", &tasks, "--json"];
+    let scored = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(args)
+        .output()
+        .expect("run dmfb");
+    assert!(scored.status.success(), "{}", String::from_utf8_lossy(&scored.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&scored.stdout).expect("json");
+    assert_eq!(v["tasks"], FINAL_EVAL_TASKS);
+    let got = v["success"].as_f64().expect("success");
     assert!(
         (got - held.success).abs() <= 0.003,
         "tract {got} vs sidecar {}",
