@@ -3,10 +3,11 @@
 
 use super::CmdError;
 use super::args::{JsonArg, to_json};
+use crate::rl::export::Sidecar;
 use crate::route::rl::Policy;
 use crate::route::score::{Score, ScoreSpec, score_policy};
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The most tasks one run scores.
 const MAX_TASKS: usize = 1_000_000;
@@ -20,11 +21,11 @@ pub struct ScoreArgs {
     /// Held-out tasks to run (the sidecar's `held_out` score is the first 1 000 of its seed).
     #[arg(long, allow_negative_numbers = true, default_value_t = 1000)]
     tasks: usize,
-    /// The training run's seed: its held-out tasks are drawn (1 unless the model's command
-    /// gave --seed).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
-    seed: u64,
-    /// Tasks without concurrent modules (for a model trained with --no-modules).
+    /// The training run's seed, whose held-out tasks are drawn (default: the seed in the
+    /// command of the sidecar beside the model, else 1).
+    #[arg(long, allow_negative_numbers = true)]
+    seed: Option<u64>,
+    /// Tasks without concurrent modules (default: as the sidecar's command trained).
     #[arg(long)]
     no_modules: bool,
     #[command(flatten)]
@@ -36,6 +37,7 @@ pub struct ScoreArgs {
 struct ScoreJson {
     model: String,
     seed: u64,
+    modules: bool,
     success: f64,
     interval95: [f64; 2],
     #[serde(flatten)]
@@ -52,11 +54,7 @@ pub fn run(args: ScoreArgs) -> Result<(), CmdError> {
         });
     }
     let policy = Policy::load(&args.model)?;
-    let spec = ScoreSpec {
-        tasks: args.tasks,
-        seed: args.seed,
-        modules: !args.no_modules,
-    };
+    let spec = spec(&args);
     let bar = super::progress::bar(args.tasks as u64, "tasks");
     let score = score_policy(&policy, spec, || bar.inc(1))?;
     bar.finish_and_clear();
@@ -64,31 +62,46 @@ pub fn run(args: ScoreArgs) -> Result<(), CmdError> {
         let (lo, hi) = score.interval95();
         let out = ScoreJson {
             model: args.model.display().to_string(),
-            seed: args.seed,
+            seed: spec.seed,
+            modules: spec.modules,
             success: score.success(),
             interval95: [lo, hi],
             score,
         };
         println!("{}", to_json(&out)?);
     } else {
-        print!("{}", report(&args, &score));
+        print!("{}", report(&args.model, &spec, &score));
     }
     Ok(())
 }
 
+/// The tasks asked for, the seed and module setting taken from the sidecar beside the model
+/// where the flags leave them open (a missing or unreadable sidecar gives the defaults).
+fn spec(args: &ScoreArgs) -> ScoreSpec {
+    let sidecar: Option<Sidecar> = std::fs::read_to_string(args.model.with_extension("json"))
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok());
+    ScoreSpec {
+        tasks: args.tasks,
+        seed: args.seed.or(sidecar.as_ref().map(Sidecar::seed)).unwrap_or(1),
+        modules: !(args.no_modules || sidecar.as_ref().is_some_and(Sidecar::without_modules)),
+    }
+}
+
 /// The score in words.
-fn report(args: &ScoreArgs, s: &Score) -> String {
+fn report(model: &Path, spec: &ScoreSpec, s: &Score) -> String {
     let (lo, hi) = s.interval95();
     let failed = s.tasks - s.arrived;
     format!(
-        "{}: greedy success {:.1}% of {} held-out {}x{} tasks (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest\n\
+        "{}: greedy success {:.1}% of {} held-out {}x{} tasks{} (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest\n\
          {failed} failed: {} looped among a few electrodes, {} pushed into a wall or module, {} wandered\n",
-        args.model.display(),
+        model.display(),
         s.success() * 100.0,
         s.tasks,
         s.size,
         s.size,
-        args.seed,
+        if spec.modules { "" } else { " without modules" },
+        spec.seed,
         lo * 100.0,
         hi * 100.0,
         s.path_ratio,

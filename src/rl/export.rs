@@ -43,6 +43,30 @@ pub struct Sidecar {
     pub resumed_at: Vec<u64>,
 }
 
+impl Sidecar {
+    /// The training run's seed, as its command gave it (`--seed`, else the default 1): the
+    /// held-out tasks are drawn from it.
+    pub fn seed(&self) -> u64 {
+        seed_in_command(&self.command)
+    }
+
+    /// Whether the run trained (and was scored) on tasks without concurrent modules.
+    pub fn without_modules(&self) -> bool {
+        self.command.split_whitespace().any(|w| w == "--no-modules")
+    }
+}
+
+/// The seed a `dmfb train` command line gave (`--seed S`), else the default 1.
+pub fn seed_in_command(command: &str) -> u64 {
+    let words: Vec<&str> = command.split_whitespace().collect();
+    words
+        .iter()
+        .position(|w| *w == "--seed")
+        .and_then(|i| words.get(i + 1))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1)
+}
+
 /// The bare network's greedy score on held-out healthy tasks, taken once at export.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HeldOutScore {

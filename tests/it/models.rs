@@ -6,7 +6,7 @@
 
 use dmfb::profile::Profile;
 use dmfb::rl::env::WearMode;
-use dmfb::rl::export::Sidecar;
+use dmfb::rl::export::{Sidecar, seed_in_command};
 use dmfb::rl::team::env::TeamEnv;
 use dmfb::rl::team::manifest::TeamManifest;
 use dmfb::route::marl::Team;
@@ -14,16 +14,6 @@ use dmfb::route::rl::Policy;
 use dmfb::route::score::{ScoreSpec, score_policy};
 use dmfb::sim::stream_seed;
 use std::path::Path;
-
-fn seed_of(command: &str) -> u64 {
-    let words: Vec<&str> = command.split_whitespace().collect();
-    words
-        .iter()
-        .position(|w| *w == "--seed")
-        .and_then(|i| words.get(i + 1))
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1)
-}
 
 /// The greedy share of the trainer's first `tasks` held-out healthy tasks (run `seed`) that
 /// `policy` completes, through tract (`dmfb score`'s scoring): the bare network, no guard.
@@ -90,7 +80,7 @@ fn every_shipped_team_matches_its_manifest() {
         assert!(m.command.starts_with("dmfb train "), "{}", path.display());
         let team = Team::load(path, m.board_size, m.board_size).expect("team loads");
         assert_eq!(team.agents, m.agents);
-        let got = team_success(&team, m.board_size, seed_of(&m.command), 100);
+        let got = team_success(&team, m.board_size, seed_in_command(&m.command), 100);
         assert!(
             (got - m.success).abs() <= 0.011,
             "{}: {got} through tract, {} in the manifest",
@@ -127,7 +117,7 @@ fn every_shipped_model_matches_its_sidecar() {
             "{}: the command that trained it",
             model.display()
         );
-        let success = tract_success(&policy, seed_of(&sidecar.command), 200);
+        let success = tract_success(&policy, sidecar.seed(), 200);
         assert!(
             (success - sidecar.success).abs() <= 0.011,
             "{}: tract {success} vs sidecar {}",

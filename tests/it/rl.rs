@@ -288,10 +288,10 @@ fn a_training_run_off_a_terminal_reports_each_evaluation_and_its_sidecar_says_ho
     let held = sidecar.held_out.expect("the final score");
     assert_eq!(held.tasks, FINAL_EVAL_TASKS);
     // The score is the exported network's own, re-measured through tract on the same tasks by
-    // `dmfb score`.
+    // `dmfb score`, which takes the run's seed from the sidecar.
     let model = out.to_str().expect("utf-8 path");
     let tasks = FINAL_EVAL_TASKS.to_string();
-    let args = ["score", "--model", model, "--seed", "4", "--tasks", &tasks, "--json"];
+    let args = ["score", "--model", model, "--tasks", &tasks, "--json"];
     let scored = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
         .args(args)
         .output()
@@ -299,6 +299,7 @@ fn a_training_run_off_a_terminal_reports_each_evaluation_and_its_sidecar_says_ho
     assert!(scored.status.success(), "{}", String::from_utf8_lossy(&scored.stderr));
     let v: serde_json::Value = serde_json::from_slice(&scored.stdout).expect("json");
     assert_eq!(v["tasks"], FINAL_EVAL_TASKS);
+    assert_eq!(v["seed"], 4, "the seed of the sidecar's command");
     let got = v["success"].as_f64().expect("success");
     assert!(
         (got - held.success).abs() <= 0.003,
