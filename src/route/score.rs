@@ -171,10 +171,10 @@ mod tests {
     fn the_wilson_interval_has_its_textbook_bounds() {
         // 0 of 100 and 100 of 100: the far bound is 3.7% from the edge (z = 1.96).
         let (lo, hi) = score(100, 0).interval95();
-        assert_eq!(lo, 0.0);
+        assert!(lo.abs() < 1e-12, "{lo}");
         assert!((hi - 0.0370).abs() < 5e-4, "{hi}");
         let (lo, hi) = score(100, 100).interval95();
-        assert!((lo - 0.9630).abs() < 5e-4 && hi == 1.0, "{lo} {hi}");
+        assert!((lo - 0.9630).abs() < 5e-4 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
         // 981 of 1 000: 97.05% to 98.78%, around the share, not centred on it.
         let (lo, hi) = score(1000, 981).interval95();
         assert!((lo - 0.9705).abs() < 5e-4 && (hi - 0.9878).abs() < 5e-4, "{lo} {hi}");
