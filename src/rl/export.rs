@@ -117,3 +117,34 @@ pub fn write_sidecar(path: &Path, s: &Sidecar) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(s)?;
     std::fs::write(path, text + "\n").map_err(TrainError::io(path))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sidecar(command: &str) -> Sidecar {
+        Sidecar {
+            input_shape: [1, 3, 5, 5],
+            channels: channel_names(3),
+            board_size: 5,
+            outputs: Vec::new(),
+            steps: 0,
+            imitation_steps: None,
+            success: 0.0,
+            path_ratio_vs_static: 1.0,
+            held_out: None,
+            command: command.into(),
+            resumed_at: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_seed_and_the_module_setting_are_read_from_the_training_command() {
+        let s = sidecar("dmfb train --size 5 --no-modules --seed 7 --out models/x.onnx");
+        assert_eq!((s.seed(), s.without_modules()), (7, true));
+        let s = sidecar("dmfb train --size 5 --out models/x.onnx");
+        assert_eq!((s.seed(), s.without_modules()), (1, false));
+        // A seed that is not a number leaves the default, as `dmfb train` would have refused it.
+        assert_eq!(seed_in_command("dmfb train --seed x"), 1);
+    }
+}
