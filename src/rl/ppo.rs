@@ -747,7 +747,7 @@ impl Trainer {
                 modules: self.spec.modules,
             },
             tasks,
-            stream_seed(self.spec.seed, 99),
+            self.spec.seed,
         )
     }
 }
@@ -764,19 +764,24 @@ pub struct Held {
     pub modules: bool,
 }
 
-/// Runs a network greedily on `tasks` healthy held-out tasks: (success share, mean policy-steps
-/// / shortest-path over the successes).
-pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -> (f64, f64) {
-    let Held {
-        size,
-        channels,
-        modules,
-    } = held;
-    let profile = Profile::minimal(size, size);
-    let mut env = RoutingEnv::new(&profile, size, WearMode::Healthy, channels, seed);
-    if !modules {
-        env.set_module_share(0.0);
+impl Held {
+    /// The environment that draws training seed `seed`'s held-out tasks, the same for the
+    /// trainer's evaluations and for `dmfb score`.
+    pub fn env(self, seed: u64) -> RoutingEnv {
+        let profile = Profile::minimal(self.size, self.size);
+        let stream = stream_seed(seed, 99);
+        let mut env = RoutingEnv::new(&profile, self.size, WearMode::Healthy, self.channels, stream);
+        if !self.modules {
+            env.set_module_share(0.0);
+        }
+        env
     }
+}
+
+/// Runs a network greedily on `tasks` of training seed `seed`'s healthy held-out tasks: (success
+/// share, mean policy-steps / shortest-path over the successes).
+pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -> (f64, f64) {
+    let mut env = held.env(seed);
     let shape = env.shape();
     let plain = infer_device();
     let (mut ok, mut ratio) = (0usize, 0f64);

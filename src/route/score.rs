@@ -3,9 +3,8 @@
 
 use super::RouteError;
 use super::rl::Policy;
-use crate::profile::Profile;
-use crate::rl::env::{RoutingEnv, WearMode};
-use crate::sim::stream_seed;
+use crate::rl::env::RoutingEnv;
+use crate::rl::ppo::Held;
 use serde::Serialize;
 use std::collections::HashMap;
 
@@ -78,17 +77,12 @@ pub fn score_policy(policy: &Policy, spec: ScoreSpec, mut tick: impl FnMut()) ->
         });
     }
     let size = s.height;
-    let profile = Profile::minimal(size, size);
-    let mut env = RoutingEnv::new(
-        &profile,
+    let held = Held {
         size,
-        WearMode::Healthy,
-        s.channels,
-        stream_seed(spec.seed, 99),
-    );
-    if !spec.modules {
-        env.set_module_share(0.0);
-    }
+        channels: s.channels,
+        modules: spec.modules,
+    };
+    let mut env = held.env(spec.seed);
     let mut score = Score {
         size,
         tasks: spec.tasks,
