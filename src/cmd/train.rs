@@ -3,7 +3,7 @@
 
 use super::CmdError;
 use crate::rl::env::WearMode;
-use crate::rl::ppo::{GradClip, PpoConfig, TrainSpec};
+use crate::rl::ppo::{GradClip, PpoConfig, Ties, TrainSpec};
 use crate::rl::team::env::TeamTeacher;
 use crate::rl::team::run::{TeamRun, train_team};
 use crate::rl::team::train::Scheme;
@@ -56,6 +56,14 @@ pub struct TrainArgs {
     /// imitation phase; default: constant.
     #[arg(long, allow_negative_numbers = true)]
     imitate_lr_end: Option<f64>,
+    /// Extra imitation weight on the states where the policy's greedy move is not one the
+    /// teacher allows (a state then counts 1 + this); default 0: all states weigh the same.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+    imitate_hard_weight: f32,
+    /// How the imitation label shares out between moves the teacher rates equally good:
+    /// evenly, or all on the first in N, S, E, W order.
+    #[arg(long, value_enum, default_value_t = Ties::Uniform)]
+    teacher_ties: Ties,
     /// Stop each PPO rollout's epochs once the policy's mean KL passes this (stable-baselines'
     /// target_kl); default: all epochs.
     #[arg(long, allow_negative_numbers = true)]
@@ -132,7 +140,7 @@ impl TrainArgs {
     }
 
     /// The learning rates and the KL target, each finite and positive (a NaN or negative rate
-    /// would train a broken network for as long as asked).
+    /// would train a broken network for as long as asked), and the hard-state weight.
     fn check_rates(&self) -> Result<(), CmdError> {
         let rates = [
             ("--lr", Some(self.lr)),
@@ -148,6 +156,14 @@ impl TrainArgs {
                     reason: "must be a number above 0 and at most 1".into(),
                 });
             }
+        }
+        let hard = self.imitate_hard_weight;
+        if !(hard.is_finite() && (0.0..=100.0).contains(&hard)) {
+            return Err(CmdError::BadArg {
+                flag: "--imitate-hard-weight",
+                value: hard.to_string(),
+                reason: "must be a number from 0 to 100".into(),
+            });
         }
         Ok(())
     }
@@ -209,6 +225,8 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         imitate_lr_end: args.imitate_lr_end,
         target_kl: args.target_kl,
         grad_clip: args.grad_clip,
+        hard_weight: args.imitate_hard_weight,
+        ties: args.teacher_ties,
         ..Default::default()
     };
     let command = command.join(" ");

@@ -46,6 +46,11 @@ pub struct PpoConfig {
     pub imitate_lr_end: Option<f64>,
     /// Share of imitation steps where the teacher, not the policy, picks the action taken.
     pub teacher_share: f64,
+    /// Extra cross-entropy weight on imitation states where the policy's greedy action is not
+    /// one of the teacher's (0: every state weighs the same).
+    pub hard_weight: f32,
+    /// How the teacher's label splits between equally good actions.
+    pub ties: Ties,
     /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
     /// (stable-baselines' `target_kl`); `None` runs every epoch.
     pub target_kl: Option<f32>,
@@ -61,6 +66,31 @@ pub enum GradClip {
     /// All of them by one factor, to a global norm (PyTorch's `clip_grad_norm_`, as
     /// stable-baselines3).
     Global,
+}
+
+/// How the imitation label shares out between actions the teacher rates equally good.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Ties {
+    /// Evenly among them.
+    Uniform,
+    /// All on the first of them in N, S, E, W order, so the label is one action every time.
+    First,
+}
+
+impl Ties {
+    /// The label for a teacher distribution.
+    pub fn label(self, teacher: [f32; ACTIONS]) -> [f32; ACTIONS] {
+        match (self, teacher.iter().position(|&p| p > 0.0)) {
+            (Ties::First, Some(k)) => std::array::from_fn(|j| if j == k { 1.0 } else { 0.0 }),
+            _ => teacher,
+        }
+    }
+}
+
+/// Whether the greedy choice of `logits` is one the teacher's distribution allows.
+fn greedy_agrees(logits: &[f32], teacher: &[f32; ACTIONS]) -> bool {
+    let best = (0..logits.len()).fold(0, |b, k| if logits[k] > logits[b] { k } else { b });
+    teacher.get(best).is_some_and(|&p| p > 0.0)
 }
 
 /// The gradient norm PPO clips to (stable-baselines' `max_grad_norm`).
@@ -82,6 +112,8 @@ impl Default for PpoConfig {
             imitate_lr: 1e-3,
             imitate_lr_end: None,
             teacher_share: 0.5,
+            hard_weight: 0.0,
+            ties: Ties::Uniform,
             target_kl: None,
             grad_clip: GradClip::PerTensor,
         }
@@ -458,13 +490,19 @@ impl Trainer {
             let (logits, value) = (to_vec(logits), to_vec(value));
             c.obs.extend_from_slice(&batch);
             for k in 0..e {
-                let (mut a, lp) = Self::sample(&mut self.rng, &logits[k * ACTIONS..(k + 1) * ACTIONS]);
+                let row = &logits[k * ACTIONS..(k + 1) * ACTIONS];
+                let (mut a, lp) = Self::sample(&mut self.rng, row);
                 if imitate {
-                    let teacher = self.envs[k].teacher();
+                    let teacher = self.cfg.ties.label(self.envs[k].teacher());
                     if self.rng.random_bool(self.cfg.teacher_share) {
                         a = Self::sample(&mut self.rng, &teacher.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
                     }
-                    c.targets.extend_from_slice(&teacher);
+                    let weight = if greedy_agrees(row, &teacher) {
+                        1.0
+                    } else {
+                        1.0 + self.cfg.hard_weight
+                    };
+                    c.targets.extend(teacher.map(|p| p * weight));
                 }
                 let s = self.envs[k].step(a);
                 self.record_reward(k, s.reward, s.done);
@@ -675,8 +713,9 @@ impl Trainer {
         total / actions.len().max(1) as f32
     }
 
-    /// One minibatch of imitation: cross-entropy to the teacher's distribution plus the value
-    /// loss on the rollout's returns (so PPO starts from a fitted critic).
+    /// One minibatch of imitation: cross-entropy to the teacher's distribution (each row scaled
+    /// by its state's weight) plus the value loss on the rollout's returns (so PPO starts from a
+    /// fitted critic).
     fn imitate(
         &mut self,
         idx: &[usize],
@@ -877,5 +916,34 @@ mod tests {
             assert!((t.imitation_lr() - want).abs() < 1e-12, "{done}: {}", t.imitation_lr());
             assert_eq!(constant.imitation_lr(), 1e-3);
         }
+    }
+
+    #[test]
+    fn first_ties_put_the_whole_label_on_the_first_good_move_and_uniform_ties_keep_the_teacher() {
+        assert_eq!(Ties::First.label([0.5, 0.0, 0.5, 0.0]), [1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(Ties::First.label([0.0, 0.0, 0.5, 0.5]), [0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(Ties::First.label([0.0, 1.0, 0.0, 0.0]), [0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(Ties::Uniform.label([0.0, 0.0, 0.5, 0.5]), [0.0, 0.0, 0.5, 0.5]);
+    }
+
+    #[test]
+    fn the_greedy_move_agrees_with_the_teacher_only_when_the_teacher_allows_it() {
+        assert!(greedy_agrees(&[0.1, 2.0, 0.3, 0.0], &[0.5, 0.5, 0.0, 0.0]));
+        assert!(!greedy_agrees(&[0.1, 2.0, 0.3, 0.0], &[0.5, 0.0, 0.5, 0.0]));
+    }
+
+    #[test]
+    fn hard_states_weigh_one_plus_the_hard_weight_in_the_imitation_labels() {
+        let mut t = trainer(None);
+        t.cfg.hard_weight = 4.0;
+        let c = t.collect(true);
+        let sums: Vec<f32> = c.targets.chunks(ACTIONS).map(|r| r.iter().sum()).collect();
+        let hard = sums.iter().filter(|s| (*s - 5.0).abs() < 1e-4).count();
+        let easy = sums.iter().filter(|s| (*s - 1.0).abs() < 1e-4).count();
+        assert_eq!(hard + easy, sums.len(), "every label sums to 1 or 5: {sums:?}");
+        assert!(
+            hard > 0 && easy > 0,
+            "an untrained policy is right in some states, wrong in others: {hard} hard, {easy} easy"
+        );
     }
 }

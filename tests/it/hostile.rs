@@ -87,6 +87,21 @@ fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
         refused(&args, &format!("{flag} '"));
         refused(&args, "must be a number above 0 and at most 1");
     }
+    for value in ["nan", "-1", "101"] {
+        let args = [
+            "train",
+            "--size",
+            "5",
+            "--steps",
+            "2048",
+            "--imitate-hard-weight",
+            value,
+            "--out",
+            out,
+        ];
+        refused(&args, "--imitate-hard-weight '");
+        refused(&args, "': must be a number from 0 to 100");
+    }
     assert!(!Path::new(out).exists(), "nothing trained, nothing written");
 }
 
