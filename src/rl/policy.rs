@@ -16,6 +16,13 @@ use rand_pcg::Pcg64Mcg;
 /// Number of actions (N, S, E, W).
 pub const ACTIONS: usize = 4;
 
+/// The greedy action for `logits`: the index of the largest (the last of exact ties; 0 for none).
+pub fn greedy_action(logits: &[f32]) -> usize {
+    (0..logits.len())
+        .max_by(|x, y| logits[*x].total_cmp(&logits[*y]))
+        .unwrap_or(0)
+}
+
 /// Side of the feature map after the three ceil-mode pools.
 pub fn pooled_side(size: usize) -> usize {
     size.div_ceil(2).div_ceil(2).div_ceil(2)
@@ -250,5 +257,12 @@ mod tests {
         for (a, b) in want.iter().zip(&got) {
             assert!((a - b).abs() < 1e-5, "{want:?} vs {got:?}");
         }
+    }
+
+    #[test]
+    fn the_greedy_action_is_the_largest_logit_the_last_of_ties_and_0_for_none() {
+        assert_eq!(greedy_action(&[0.1, 2.0, 0.3, -1.0]), 1);
+        assert_eq!(greedy_action(&[1.0, 0.0, 1.0, 0.0]), 2);
+        assert_eq!(greedy_action(&[]), 0);
     }
 }

@@ -4,7 +4,7 @@
 //! learning-curve CSV and resumable safetensors checkpoints.
 
 use super::env::{RoutingEnv, WearMode};
-use super::policy::{ACTIONS, PolicyNet};
+use super::policy::{ACTIONS, PolicyNet, greedy_action};
 use crate::profile::Profile;
 use crate::sim::stream_seed;
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -89,8 +89,7 @@ impl Ties {
 
 /// Whether the greedy choice of `logits` is one the teacher's distribution allows.
 fn greedy_agrees(logits: &[f32], teacher: &[f32; ACTIONS]) -> bool {
-    let best = (0..logits.len()).fold(0, |b, k| if logits[k] > logits[b] { k } else { b });
-    teacher.get(best).is_some_and(|&p| p > 0.0)
+    teacher.get(greedy_action(logits)).is_some_and(|&p| p > 0.0)
 }
 
 /// The gradient norm PPO clips to (stable-baselines' `max_grad_norm`).
@@ -835,7 +834,7 @@ pub fn evaluate_greedy(model: &PolicyNet, held: Held, tasks: usize, seed: u64) -
                 &plain,
             ));
             let l = to_vec(logits);
-            let a = (0..ACTIONS).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
+            let a = greedy_action(&l[..ACTIONS]);
             let s = env.step(a);
             steps += 1;
             if s.done {

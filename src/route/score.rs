@@ -4,6 +4,7 @@
 use super::RouteError;
 use super::rl::Policy;
 use crate::rl::env::RoutingEnv;
+use crate::rl::policy::greedy_action;
 use crate::rl::ppo::Held;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -120,9 +121,7 @@ fn run_task(policy: &Policy, env: &mut RoutingEnv) -> Result<Outcome, RouteError
     let mut visits: HashMap<crate::chip::Coord, u32> = HashMap::new();
     loop {
         let logits = policy.logits(env.observation())?;
-        let action = (0..logits.len().min(4))
-            .max_by(|x, y| logits[*x].total_cmp(&logits[*y]))
-            .unwrap_or(0);
+        let action = greedy_action(&logits[..logits.len().min(4)]);
         let before = env.task().0;
         let step = env.step(action);
         steps += 1;

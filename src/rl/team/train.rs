@@ -5,7 +5,7 @@
 
 use super::env::{AgentStep, TEAM_ACTIONS, TeamEnv, TeamTeacher};
 use crate::profile::Profile;
-use crate::rl::policy::PolicyNet;
+use crate::rl::policy::{PolicyNet, greedy_action};
 use crate::rl::ppo::{EvalPoint, PpoConfig, Rollout, TrainSpec, Trainer, tensor4, to_vec};
 use crate::sim::stream_seed;
 use burn::prelude::*;
@@ -381,7 +381,7 @@ pub fn evaluate_team(nets: &[PolicyNet], scheme: Scheme, held: &HeldGames, games
                 let (logits, _) =
                     nets[scheme.policy_of(a)].forward(tensor4(obs.clone(), dims, &crate::rl::ppo::infer_device()));
                 let l = to_vec(logits);
-                *act = (0..TEAM_ACTIONS).max_by(|x, y| l[*x].total_cmp(&l[*y])).unwrap_or(0);
+                *act = greedy_action(&l[..TEAM_ACTIONS]);
             }
             steps += 1;
             if env.step(&actions, &mut outcome) {
