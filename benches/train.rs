@@ -69,6 +69,7 @@ fn main() {
             imitate_steps: 0,
             min_chip: size,
             modules: true,
+            hidden: 0,
         };
         let mut trainer = Trainer::new(spec, PpoConfig::default());
         trainer.iterate(); // warm-up: first allocations and kernel selection

@@ -11,6 +11,9 @@ use crate::route::marl::PlannerTeacher;
 use clap::Args;
 use std::path::PathBuf;
 
+/// Most units `--hidden` takes (the layer's weights grow with it times the pooled features).
+const MAX_HIDDEN: usize = 4096;
+
 /// `dmfb train`.
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
@@ -58,12 +61,20 @@ pub struct TrainArgs {
     imitate_lr_end: Option<f64>,
     /// Extra imitation weight on the states where the policy's greedy move is not one the
     /// teacher allows (a state then counts 1 + this); default 0: all states weigh the same.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
-    imitate_hard_weight: f32,
+    /// Single-droplet policies only.
+    #[arg(long, allow_negative_numbers = true)]
+    imitate_hard_weight: Option<f32>,
     /// How the imitation label shares out between moves the teacher rates equally good:
-    /// evenly, or all on the first in N, S, E, W order.
-    #[arg(long, value_enum, default_value_t = Ties::Uniform)]
-    teacher_ties: Ties,
+    /// evenly (the default), or all on the first in N, S, E, W order. Single-droplet policies
+    /// only.
+    #[arg(long, value_enum)]
+    teacher_ties: Option<Ties>,
+    /// Units of a fully connected ReLU layer between the network's last pool and its heads
+    /// (Table 1's row 10); default 0: none, the network of the shipped Table 1 models. A resumed
+    /// run continues its checkpoint's layer (a --hidden that differs is refused). Single-droplet
+    /// policies only.
+    #[arg(long, allow_negative_numbers = true)]
+    hidden: Option<usize>,
     /// Stop each PPO rollout's epochs once the policy's mean KL passes this (stable-baselines'
     /// target_kl); default: all epochs.
     #[arg(long, allow_negative_numbers = true)]
@@ -129,10 +140,19 @@ impl TrainArgs {
                 reason: format!("a {0}x{0} chip has no room for {agents} droplets kept apart", self.size),
             });
         }
-        if let Some(m) = self.min_chip {
+        let single_only = [
+            ("--min-chip", self.min_chip.map(|m| m.to_string())),
+            ("--imitate-hard-weight", self.imitate_hard_weight.map(|w| w.to_string())),
+            (
+                "--teacher-ties",
+                self.teacher_ties.map(|t| format!("{t:?}").to_lowercase()),
+            ),
+            ("--hidden", self.hidden.filter(|h| *h > 0).map(|h| h.to_string())),
+        ];
+        if let Some((flag, Some(value))) = single_only.into_iter().find(|(_, v)| v.is_some()) {
             return Err(CmdError::BadArg {
-                flag: "--min-chip",
-                value: m.to_string(),
+                flag,
+                value,
                 reason: "is for single-droplet policies, not teams (--agents)".into(),
             });
         }
@@ -157,7 +177,7 @@ impl TrainArgs {
                 });
             }
         }
-        let hard = self.imitate_hard_weight;
+        let hard = self.imitate_hard_weight.unwrap_or(0.0);
         if !(hard.is_finite() && (0.0..=100.0).contains(&hard)) {
             return Err(CmdError::BadArg {
                 flag: "--imitate-hard-weight",
@@ -191,6 +211,10 @@ impl TrainArgs {
                 "must be 3 or 4 (5 or 6 with --agents)".into(),
             ));
         }
+        let hidden = self.hidden.unwrap_or(0);
+        if hidden > MAX_HIDDEN {
+            return Err(bad("--hidden", hidden, format!("must be at most {MAX_HIDDEN}")));
+        }
         let min_chip = self.min_chip.unwrap_or(self.size);
         if !(3..=self.size).contains(&min_chip) {
             return Err(bad(
@@ -209,6 +233,7 @@ impl TrainArgs {
             imitate_steps: self.imitate_steps,
             min_chip,
             modules: !self.no_modules,
+            hidden,
         })
     }
 }
@@ -225,8 +250,8 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         imitate_lr_end: args.imitate_lr_end,
         target_kl: args.target_kl,
         grad_clip: args.grad_clip,
-        hard_weight: args.imitate_hard_weight,
-        ties: args.teacher_ties,
+        hard_weight: args.imitate_hard_weight.unwrap_or(0.0),
+        ties: args.teacher_ties.unwrap_or(Ties::Uniform),
         ..Default::default()
     };
     let command = command.join(" ");
@@ -252,6 +277,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         );
         return Ok(());
     }
+    check_resumed_layout(&args)?;
     let start = (args.resume, args.warm_start.as_deref());
     let last = crate::rl::train::train(spec, cfg, &args.out, start, &command)?;
     println!(
@@ -262,4 +288,30 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         last.path_ratio
     );
     Ok(())
+}
+
+/// A `--resume` continues its checkpoint's network: a `--hidden` that says otherwise is refused
+/// rather than ignored.
+fn check_resumed_layout(args: &TrainArgs) -> Result<(), CmdError> {
+    let checkpoint = crate::rl::run_files::RunFiles::beside(&args.out).checkpoint;
+    let (Some(asked), true, true) = (args.hidden, args.resume, checkpoint.exists()) else {
+        return Ok(());
+    };
+    let saved = crate::rl::ppo::checkpoint_hidden_units(&checkpoint)?;
+    if saved == asked {
+        return Ok(());
+    }
+    Err(CmdError::BadArg {
+        flag: "--hidden",
+        value: asked.to_string(),
+        reason: format!(
+            "the checkpoint {} being resumed has {}",
+            checkpoint.display(),
+            if saved == 0 {
+                "no hidden layer".to_string()
+            } else {
+                format!("{saved} hidden units")
+            }
+        ),
+    })
 }

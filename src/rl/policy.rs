@@ -38,6 +38,8 @@ pub struct PolicyNet {
     c5: Conv2d,
     c6: Conv2d,
     pool: MaxPool2d,
+    /// The fully connected ReLU layer between the last pool and the heads, if any.
+    hidden: Option<Linear>,
     logits: Linear,
     value: Linear,
 }
@@ -108,6 +110,25 @@ impl PolicyNet {
     /// A freshly initialised network with `actions` action logits (a team's policies have a
     /// fifth, stay).
     pub fn with_action_count(channels: usize, size: usize, actions: usize, seed: u64, device: &Device) -> Self {
+        Self::with_layout(channels, size, actions, 0, seed, device)
+    }
+
+    /// A freshly initialised network with a fully connected ReLU layer of `hidden` units
+    /// between the last pool and the heads (0: none, the same network as [`Self::new`]).
+    pub fn with_hidden(channels: usize, size: usize, hidden: usize, seed: u64, device: &Device) -> Self {
+        Self::with_layout(channels, size, ACTIONS, hidden, seed, device)
+    }
+
+    /// A freshly initialised network with `actions` action logits and a hidden layer of
+    /// `hidden` units (0: none).
+    pub fn with_layout(
+        channels: usize,
+        size: usize,
+        actions: usize,
+        hidden: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
         let flat = 128 * pooled_side(size) * pooled_side(size);
         let mut draws = Draws(Pcg64Mcg::seed_from_u64(seed));
         let c1 = conv(channels, 32, &mut draws, device);
@@ -116,6 +137,15 @@ impl PolicyNet {
         let c4 = conv(64, 64, &mut draws, device);
         let c5 = conv(64, 128, &mut draws, device);
         let c6 = conv(128, 128, &mut draws, device);
+        // Drawn after the convolutions and only when asked for, so a network without it draws
+        // what it always drew. He-scaled like the convolutions, zero biases.
+        let hidden_layer = (hidden > 0).then(|| {
+            let std = std::f64::consts::SQRT_2 / (flat as f64).sqrt();
+            let mut layer = linear(flat, hidden, |n| vec![0.0; n], device);
+            layer.weight = param(draws.normal(flat * hidden, std), [flat, hidden], device);
+            layer
+        });
+        let flat = if hidden > 0 { hidden } else { flat };
         // As stable-baselines: a policy head with tiny weights, so the first policy is near
         // uniform and explores (normal weights and bias rather than SB3's orthogonal ones).
         let logits = linear(flat, actions, |n| draws.normal(n, 0.01), device);
@@ -133,6 +163,7 @@ impl PolicyNet {
                 .with_strides([2, 2])
                 .with_ceil_mode(true)
                 .init(),
+            hidden: hidden_layer,
             logits,
             value,
         }
@@ -167,7 +198,16 @@ impl PolicyNet {
     fn heads(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let [b, c, h, w] = x.dims();
         let x = x.reshape([b, c * h * w]);
+        let x = match &self.hidden {
+            Some(layer) => relu(layer.forward(x)),
+            None => x,
+        };
         (self.logits.forward(x.clone()), self.value.forward(x))
+    }
+
+    /// Units of the fully connected layer before the heads (0: none).
+    pub fn hidden_units(&self) -> usize {
+        self.hidden.as_ref().map_or(0, |l| l.weight.val().dims()[1])
     }
 
     /// Action logits the network gives.
@@ -264,5 +304,27 @@ mod tests {
         assert_eq!(greedy_action(&[0.1, 2.0, 0.3, -1.0]), 1);
         assert_eq!(greedy_action(&[1.0, 0.0, 1.0, 0.0]), 2);
         assert_eq!(greedy_action(&[]), 0);
+    }
+
+    #[test]
+    fn no_hidden_layer_is_the_table_1_network_and_a_hidden_one_changes_only_the_heads_input() {
+        let device = Device::flex();
+        let obs: Vec<f32> = (0..3 * 36).map(|i| ((i * 5) % 7) as f32 / 6.0).collect();
+        let run = |net: &PolicyNet| -> Vec<f32> {
+            let x = Tensor::<4>::from_data(TensorData::new(obs.clone(), [1, 3, 6, 6]), &device);
+            net.forward(x).0.into_data().try_into_vec().unwrap_or_default()
+        };
+        let plain = PolicyNet::new(3, 6, 4, &device);
+        assert_eq!(run(&PolicyNet::with_hidden(3, 6, 0, 4, &device)), run(&plain));
+        let wide = PolicyNet::with_hidden(3, 6, 16, 4, &device);
+        assert_eq!((plain.hidden_units(), wide.hidden_units()), (0, 16));
+        assert_eq!(wide.c1.weight.val().into_data(), plain.c1.weight.val().into_data());
+        assert_eq!(wide.logits.weight.val().dims(), [16, ACTIONS]);
+        let logits = run(&wide);
+        assert_eq!(logits.len(), ACTIONS);
+        assert!(
+            logits.iter().all(|l| l.is_finite()) && logits != run(&plain),
+            "{logits:?}"
+        );
     }
 }

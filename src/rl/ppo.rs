@@ -143,6 +143,9 @@ pub struct TrainSpec {
     /// Whether tasks draw concurrent modules (the paper's setting); without, every electrode
     /// of the chip is free, as in the authors' DMFB-Env.
     pub modules: bool,
+    /// Units of a fully connected ReLU layer between the last pool and the heads (0: none, the
+    /// Table 1 network as shipped).
+    pub hidden: usize,
 }
 
 impl TrainSpec {
@@ -279,6 +282,19 @@ pub fn infer_device() -> Device {
     Device::flex()
 }
 
+/// Units of the hidden layer of the network saved in `checkpoint` (0: none).
+pub fn checkpoint_hidden_units(checkpoint: &Path) -> Result<usize, super::TrainError> {
+    use burn_store::{ModuleStore, SafetensorsStore};
+    let mut store = SafetensorsStore::from_file(checkpoint);
+    let tensor = store
+        .get_tensor("hidden.weight")
+        .map_err(|e| super::TrainError::LoadCheckpoint {
+            path: checkpoint.to_path_buf(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok(tensor.and_then(|t| t.shape.get(1).copied()).unwrap_or(0))
+}
+
 impl Trainer {
     /// A fresh run for `spec` on a `size`×`size` simulated chip.
     pub fn new(spec: TrainSpec, cfg: PpoConfig) -> Self {
@@ -301,7 +317,13 @@ impl Trainer {
                 env
             })
             .collect();
-        let model = PolicyNet::new(spec.channels, spec.size, stream_seed(spec.seed, 5), &device);
+        let model = PolicyNet::with_hidden(
+            spec.channels,
+            spec.size,
+            spec.hidden,
+            stream_seed(spec.seed, 5),
+            &device,
+        );
         let optim = optimiser(cfg.grad_clip);
         Self {
             rng: Pcg64Mcg::seed_from_u64(stream_seed(spec.seed, 7)),
@@ -364,13 +386,26 @@ impl Trainer {
     /// Loads weights from a safetensors checkpoint; returns the steps recorded beside it.
     pub fn resume(&mut self, checkpoint: &Path) -> Result<u64, super::TrainError> {
         use burn_store::{ModuleSnapshot, SafetensorsStore};
+        let fail = |reason: String| super::TrainError::LoadCheckpoint {
+            path: checkpoint.to_path_buf(),
+            reason,
+        };
+        // The checkpoint's network is the one continued: with or without a hidden layer, and
+        // of its width (a run, the online learner and the twins resume whatever was trained).
+        let units = checkpoint_hidden_units(checkpoint)?;
+        if units != self.model.hidden_units() {
+            let (channels, size, actions) = (self.spec.channels, self.spec.size, self.model.actions());
+            self.spec.hidden = units;
+            self.set_model(PolicyNet::with_layout(channels, size, actions, units, 0, &self.device));
+        }
         let mut store = SafetensorsStore::from_file(checkpoint);
-        self.model
-            .load_from(&mut store)
-            .map_err(|e| super::TrainError::LoadCheckpoint {
-                path: checkpoint.to_path_buf(),
-                reason: format!("{e:?}"),
-            })?;
+        let applied = self.model.load_from(&mut store).map_err(|e| fail(format!("{e:?}")))?;
+        // Tensors this network has no place for: a checkpoint of another network, refused.
+        if let Some(extra) = applied.unused.first() {
+            return Err(fail(format!(
+                "holds tensor {extra}, which this network has no place for"
+            )));
+        }
         let steps_file = checkpoint.with_extension("steps");
         let steps = std::fs::read_to_string(&steps_file)
             .ok()
@@ -896,6 +931,7 @@ mod tests {
             imitate_steps: 1000,
             min_chip: 5,
             modules: false,
+            hidden: 0,
         };
         let cfg = PpoConfig {
             imitate_lr: 1e-3,
@@ -944,5 +980,36 @@ mod tests {
             hard > 0 && easy > 0,
             "an untrained policy is right in some states, wrong in others: {hard} hard, {easy} easy"
         );
+    }
+
+    #[test]
+    fn a_resumed_network_is_the_checkpoints_with_its_hidden_layer() {
+        let dir = std::env::temp_dir().join(format!("dmfb-hidden-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("wide.ckpt.safetensors");
+        let mut wide = trainer(None);
+        wide.spec.hidden = 16;
+        wide.model = PolicyNet::with_hidden(3, 5, 16, 9, &wide.device);
+        wide.checkpoint(&path).expect("save");
+        let mut same = trainer(None);
+        same.spec.hidden = 16;
+        same.model = PolicyNet::with_hidden(3, 5, 16, 1, &same.device);
+        same.resume(&path).expect("the same layout resumes");
+        assert_eq!(same.model().hidden_units(), 16);
+        assert_eq!(checkpoint_hidden_units(&path).expect("read"), 16);
+        // A network of another layout takes the checkpoint's: the same weights, the same logits.
+        let obs = vec![0.5f32; 3 * 25];
+        let logits = |t: &Trainer| -> Vec<f32> {
+            let x = Tensor::<4>::from_data(TensorData::new(obs.clone(), [1, 3, 5, 5]), &t.device);
+            t.model().forward(x).0.into_data().try_into_vec().unwrap_or_default()
+        };
+        for other in [0, 32] {
+            let mut t = trainer(None);
+            t.model = PolicyNet::with_hidden(3, 5, other, 1, &t.device);
+            t.resume(&path).expect("resumes as the checkpoint's layout");
+            assert_eq!((t.model().hidden_units(), t.spec.hidden), (16, 16));
+            assert_eq!(logits(&t), logits(&wide));
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -317,6 +317,7 @@ fn learn(
         imitate_steps: 0,
         min_chip: size,
         modules: true,
+        hidden: 0,
     };
     let cfg = PpoConfig {
         envs: 1,
@@ -382,6 +383,7 @@ mod tests {
             imitate_steps: 0,
             min_chip: 5,
             modules: true,
+            hidden: 0,
         };
         Trainer::new(spec, PpoConfig::default())
             .checkpoint(&ckpt)

@@ -167,6 +167,7 @@ pub fn twin_trainer(grid: &Grid, health: &[f64], size: usize) -> Trainer {
         imitate_steps: u64::MAX,
         min_chip: size,
         modules: true,
+        hidden: 0,
     };
     let cfg = PpoConfig {
         envs: TWIN_ENVS,

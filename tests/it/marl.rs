@@ -37,6 +37,7 @@ fn spec(size: usize, steps: u64, imitate: u64) -> TrainSpec {
         imitate_steps: imitate,
         min_chip: size,
         modules: true,
+        hidden: 0,
     }
 }
 
@@ -190,6 +191,40 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
                 out_s,
             ],
             "--min-chip",
+        ),
+        (
+            vec![
+                "train", "--size", "10", "--agents", "2", "--hidden", "64", "--out", out_s,
+            ],
+            "--hidden '64': is for single-droplet policies, not teams (--agents)",
+        ),
+        (
+            vec![
+                "train",
+                "--size",
+                "10",
+                "--agents",
+                "2",
+                "--teacher-ties",
+                "first",
+                "--out",
+                out_s,
+            ],
+            "--teacher-ties 'first': is for single-droplet policies",
+        ),
+        (
+            vec![
+                "train",
+                "--size",
+                "10",
+                "--agents",
+                "2",
+                "--imitate-hard-weight",
+                "4",
+                "--out",
+                out_s,
+            ],
+            "--imitate-hard-weight '4': is for single-droplet policies",
         ),
         // Found trying it as a user: this said "ONNX export failed" and exited 1.
         (

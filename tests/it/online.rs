@@ -38,6 +38,7 @@ fn spec(size: usize, steps: u64, imitate_steps: u64) -> TrainSpec {
         imitate_steps,
         min_chip: size,
         modules: true,
+        hidden: 0,
     }
 }
 

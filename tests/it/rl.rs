@@ -150,6 +150,7 @@ fn ppo_updates_change_the_policy() {
         imitate_steps: 0,
         min_chip: 5,
         modules: true,
+        hidden: 0,
     };
     let cfg = PpoConfig {
         n_steps: 32,
@@ -196,6 +197,7 @@ fn a_warm_start_carries_the_convolutions_across_chip_sides_and_refuses_other_cha
         imitate_steps: 0,
         min_chip: size,
         modules: true,
+        hidden: 0,
     };
     let started = |size: usize, seed: u64, from: Option<&std::path::Path>| {
         let mut t = Trainer::new(spec(size, 3, seed), PpoConfig::default());
@@ -244,6 +246,7 @@ fn a_training_run_is_fixed_by_its_seed() {
             imitate_steps: 0,
             min_chip: 5,
             modules: true,
+            hidden: 0,
         };
         let cfg = PpoConfig {
             n_steps: 32,
@@ -326,6 +329,20 @@ fn a_resumed_run_says_where_it_was_resumed_and_a_fresh_run_forgets_it() {
         serde_json::from_str::<Sidecar>(&text).expect("sidecar JSON")
     };
     assert!(train("1024", false).resumed_at.is_empty());
+    // A resume continues the checkpoint's network: asking for another layout is refused.
+    let wide = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args([
+            "train", "--size", "5", "--steps", "2048", "--resume", "--hidden", "8", "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("run dmfb train");
+    let err = String::from_utf8_lossy(&wide.stderr);
+    assert_eq!(wide.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--hidden '8': the checkpoint") && err.contains("has no hidden layer"),
+        "{err}"
+    );
     let resumed = train("2048", true);
     assert_eq!((resumed.steps, resumed.resumed_at.clone()), (2048, vec![1024]));
     assert!(resumed.command.ends_with("--resume"), "{}", resumed.command);
@@ -428,6 +445,7 @@ fn ppo_from_scratch_routes_every_5x5_task_within_80_000_steps() {
         imitate_steps: 0,
         min_chip: 5,
         modules: false,
+        hidden: 0,
     };
     let mut t = Trainer::new(spec, PpoConfig::default());
     let mut curve = Vec::new();
