@@ -178,65 +178,32 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
             vec!["train", "--size", "10", "--warm-start", "no-such.ckpt", "--out", out_s],
             "no-such.ckpt: cannot load checkpoint: no such checkpoint file",
         ),
-        (
-            vec![
-                "train",
-                "--size",
-                "10",
-                "--agents",
-                "2",
-                "--min-chip",
-                "5",
-                "--out",
-                out_s,
-            ],
-            "--min-chip",
-        ),
-        (
-            vec![
-                "train", "--size", "10", "--agents", "2", "--hidden", "64", "--out", out_s,
-            ],
-            "--hidden '64': is for single-droplet policies, not teams (--agents)",
-        ),
-        (
-            vec![
-                "train",
-                "--size",
-                "10",
-                "--agents",
-                "2",
-                "--teacher-ties",
-                "first",
-                "--out",
-                out_s,
-            ],
-            "--teacher-ties 'first': is for single-droplet policies",
-        ),
-        (
-            vec![
-                "train",
-                "--size",
-                "10",
-                "--agents",
-                "2",
-                "--imitate-hard-weight",
-                "4",
-                "--out",
-                out_s,
-            ],
-            "--imitate-hard-weight '4': is for single-droplet policies",
-        ),
         // Found trying it as a user: this said "ONNX export failed" and exited 1.
         (
             vec!["train", "--size", "5", "--agents", "8", "--out", out_s],
             "no room for 8 droplets",
         ),
     ];
+    let single_only = [
+        ("--min-chip", "5"),
+        ("--hidden", "64"),
+        ("--teacher-ties", "first"),
+        ("--imitate-hard-weight", "4"),
+    ];
+    let single_only: Vec<(Vec<&str>, String)> = single_only
+        .iter()
+        .map(|(flag, value)| {
+            let args = vec!["train", "--size", "10", "--agents", "2", flag, value, "--out", out_s];
+            let needle = format!("{flag} '{value}': is for single-droplet policies, not teams (--agents)");
+            (args, needle)
+        })
+        .collect();
+    let cases = cases.into_iter().map(|(a, n)| (a, n.to_string())).chain(single_only);
     for (args, needle) in cases {
         let o = dmfb(&args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(err.contains(&needle), "{args:?}: {err}");
     }
     assert!(!out.exists());
     let missing = d.join("missing.json");
