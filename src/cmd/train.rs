@@ -145,7 +145,7 @@ impl TrainArgs {
             ("--imitate-hard-weight", self.imitate_hard_weight.map(|w| w.to_string())),
             (
                 "--teacher-ties",
-                self.teacher_ties.map(|t| format!("{t:?}").to_lowercase()),
+                self.teacher_ties.and_then(|t| possible_value_name(&t)),
             ),
             ("--hidden", self.hidden.filter(|h| *h > 0).map(|h| h.to_string())),
         ];
@@ -314,4 +314,9 @@ fn check_resumed_layout(args: &TrainArgs) -> Result<(), CmdError> {
             }
         ),
     })
+}
+
+/// A flag value as the user types it (clap's spelling of the variant), for echoing in an error.
+fn possible_value_name<V: clap::ValueEnum>(value: &V) -> Option<String> {
+    value.to_possible_value().map(|v| v.get_name().to_string())
 }
