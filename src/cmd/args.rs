@@ -1,5 +1,5 @@
 //! Flags shared by several subcommands, as `#[command(flatten)]` groups: the profile, the
-//! models of the learned routers, and JSON output.
+//! models of the learned routers, JSON output, and the check of an image output's name.
 
 use super::CmdError;
 use crate::profile::{Profile, ProfileError};
@@ -81,4 +81,17 @@ pub struct JsonArg {
 /// Pretty JSON of `v`.
 pub fn to_json<T: serde::Serialize>(v: &T) -> Result<String, CmdError> {
     Ok(serde_json::to_string_pretty(v)?)
+}
+
+/// Checks, before any work is done, that an image output flag names a format this build writes:
+/// PNG, or JPEG for `.jpg`/`.jpeg` (any case), as `image` picks it from the name.
+pub fn check_image_out(flag: &'static str, path: &Path) -> Result<(), CmdError> {
+    match image::ImageFormat::from_path(path) {
+        Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg) => Ok(()),
+        _ => Err(CmdError::BadArg {
+            flag,
+            value: path.display().to_string(),
+            reason: "must end in .png, .jpg or .jpeg (the image formats dmfb writes)".into(),
+        }),
+    }
 }

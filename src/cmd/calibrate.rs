@@ -133,6 +133,9 @@ pub fn with_calibration(
 
 /// Runs `dmfb calibrate`.
 pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
+    if let Some(o) = &args.overlay {
+        super::args::check_image_out("--overlay", o)?;
+    }
     let p = Profile::load(&args.profile)?;
     let frame = load_image(&args.image)?;
     let corners = match args.corners {

@@ -109,6 +109,7 @@ pub fn render_frame(
 
 /// Runs `dmfb render`.
 pub fn run(args: RenderArgs) -> Result<(), CmdError> {
+    super::args::check_image_out("--out", &args.out)?;
     let profile = args.profile.load()?;
     let grid = profile.grid();
     if let Some(c) = args.droplets.iter().find(|c| !grid.is_electrode(**c)) {

@@ -204,6 +204,34 @@ fn corners_that_are_not_a_clockwise_quadrilateral_are_refused() {
     }
 }
 
+/// Found trying `dmfb render --out frame.bmp` as a user: it rendered, then failed to save with
+/// exit 1. An image output in a format dmfb does not write is bad input, refused before any work.
+#[test]
+fn an_image_output_that_is_not_png_or_jpeg_is_refused_before_anything_is_written() {
+    let dir = temp_dir();
+    let frame = dir.join("formats-frame.png").display().to_string();
+    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
+    assert_eq!(run(&args, &[]).0, Some(0));
+    let bmp = dir.join("frame.bmp");
+    let bmp = bmp.display().to_string();
+    refused(&["render", "--droplet", "1,1", "--out", &bmp], "--out '");
+    refused(&["render", "--out", "no-extension"], "must end in .png, .jpg or .jpeg");
+    let calibrate = [
+        "calibrate",
+        "--profile",
+        "profiles/fabricated-6x6.toml",
+        "--image",
+        &frame,
+        "--overlay",
+        &bmp,
+    ];
+    refused(&calibrate, "--overlay '");
+    assert!(!dir.join("frame.bmp").exists(), "a refused output was written");
+    // Upper-case names are the formats they name.
+    let upper = dir.join("FRAME.JPG").display().to_string();
+    assert_eq!(run(&["render", "--out", &upper], &[]).0, Some(0));
+}
+
 #[test]
 fn files_that_are_not_what_they_claim_are_clear_errors() {
     refused(&["profile", "check", "/dev/zero"], "larger than 1048576 bytes");
