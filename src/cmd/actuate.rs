@@ -57,14 +57,8 @@ pub fn actuate(
     period: Duration,
     store: Option<&crate::store::StoreChoice>,
 ) -> Result<ActuateReport, CmdError> {
+    super::args::check_electrodes("--electrode", electrodes, profile)?;
     let grid = profile.grid();
-    if let Some(c) = electrodes.iter().find(|c| !grid.is_electrode(**c)) {
-        return Err(CmdError::NotAnElectrode {
-            flag: "--electrode",
-            at: *c,
-            chip: profile.name.clone(),
-        });
-    }
     let router = RouterKind::Static.build(None, grid.rows(), grid.cols(), true)?;
     let (engine, chip) = backend::simulated(profile.clone(), &profile.simulator, profile.simulator.seed, router)?;
     let mut engine = match store {

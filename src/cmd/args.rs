@@ -1,7 +1,9 @@
 //! Flags shared by several subcommands, as `#[command(flatten)]` groups: the profile, the
-//! models of the learned routers, JSON output, and the check of an image output's name.
+//! models of the learned routers, JSON output, and the checks of an image output's name and of
+//! a list of electrodes.
 
 use super::CmdError;
+use crate::chip::Coord;
 use crate::profile::{Profile, ProfileError};
 use crate::route::{ModelFamily, RouterKind};
 use clap::Args;
@@ -94,4 +96,26 @@ pub fn check_image_out(flag: &'static str, path: &Path) -> Result<(), CmdError> 
             reason: "must end in .png, .jpg or .jpeg (the image formats dmfb writes)".into(),
         }),
     }
+}
+
+/// Refuses a list of electrodes given by a repeatable flag (`flag`) unless each is an electrode
+/// of `profile`'s chip and none is named twice: a repeated coordinate is a slip, and the frame
+/// or picture it makes would not be the one the operator counts.
+pub fn check_electrodes(flag: &'static str, coords: &[Coord], profile: &Profile) -> Result<(), CmdError> {
+    let grid = profile.grid();
+    if let Some(c) = coords.iter().find(|c| !grid.is_electrode(**c)) {
+        return Err(CmdError::NotAnElectrode {
+            flag,
+            at: *c,
+            chip: profile.name.clone(),
+        });
+    }
+    if let Some((_, c)) = coords.iter().enumerate().find(|(k, c)| coords[..*k].contains(c)) {
+        return Err(CmdError::BadArg {
+            flag,
+            value: c.to_string(),
+            reason: "named twice; name each electrode once".into(),
+        });
+    }
+    Ok(())
 }

@@ -111,14 +111,7 @@ pub fn render_frame(
 pub fn run(args: RenderArgs) -> Result<(), CmdError> {
     super::args::check_image_out("--out", &args.out)?;
     let profile = args.profile.load()?;
-    let grid = profile.grid();
-    if let Some(c) = args.droplets.iter().find(|c| !grid.is_electrode(**c)) {
-        return Err(CmdError::NotAnElectrode {
-            flag: "--droplet",
-            at: *c,
-            chip: profile.name.clone(),
-        });
-    }
+    super::args::check_electrodes("--droplet", &args.droplets, &profile)?;
     let looks = Looks {
         board: args.board,
         droplet: args.look,

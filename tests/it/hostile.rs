@@ -232,6 +232,36 @@ fn an_image_output_that_is_not_png_or_jpeg_is_refused_before_anything_is_written
     assert_eq!(run(&["render", "--out", &upper], &[]).0, Some(0));
 }
 
+/// Found trying `dmfb actuate --electrode 0,0 --electrode 0,0` as a user: the frame fired and
+/// the electrode was listed twice, and `render` counted "2 droplets" where it drew one. A repeated
+/// electrode is refused before the chip (or its store) is touched.
+#[test]
+fn an_electrode_named_twice_is_refused_before_anything_fires() {
+    let dir = temp_dir();
+    let store = dir.join("twice.sqlite");
+    let store_arg = store.display().to_string();
+    let actuate = [
+        "actuate",
+        "--electrode",
+        "2,2",
+        "--electrode",
+        "2,3",
+        "--electrode",
+        "2,2",
+    ];
+    let with_store = [&actuate[..], &["--store", &store_arg]].concat();
+    refused(&with_store, "--electrode '(2,2)': named twice");
+    assert!(!store.exists(), "a refused frame opened the store");
+    let out = dir.join("twice.png");
+    let out_arg = out.display().to_string();
+    let render = ["render", "--droplet", "1,1", "--droplet", "1,1", "--out", &out_arg];
+    refused(&render, "--droplet '(1,1)': named twice");
+    assert!(!out.exists(), "a refused frame was written");
+    // Distinct electrodes, adjacent or not, are still one frame.
+    let distinct = ["actuate", "--electrode", "2,2", "--electrode", "2,3", "--times", "2"];
+    assert_eq!(run(&distinct, &[]).0, Some(0));
+}
+
 #[test]
 fn files_that_are_not_what_they_claim_are_clear_errors() {
     refused(&["profile", "check", "/dev/zero"], "larger than 1048576 bytes");
