@@ -277,6 +277,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         );
         return Ok(());
     }
+    check_model_out(&args.out)?;
     check_resumed_layout(&args)?;
     let start = (args.resume, args.warm_start.as_deref());
     let last = crate::rl::train::train(spec, cfg, &args.out, start, &command)?;
@@ -288,6 +289,20 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         last.path_ratio
     );
     Ok(())
+}
+
+/// A single policy's `--out` names its ONNX file: the sidecar, curve and checkpoint are named
+/// from it, so another extension (`x.json`, which the sidecar would overwrite) is refused.
+fn check_model_out(out: &std::path::Path) -> Result<(), CmdError> {
+    if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("onnx")) {
+        return Ok(());
+    }
+    Err(CmdError::BadArg {
+        flag: "--out",
+        value: out.display().to_string(),
+        reason: "names the ONNX model, e.g. models/rl-10x10.onnx (its .json, .curve.csv and .ckpt files go beside it)"
+            .into(),
+    })
 }
 
 /// A `--resume` continues its checkpoint's network: a `--hidden` that says otherwise is refused

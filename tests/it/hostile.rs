@@ -107,6 +107,25 @@ fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
     assert!(!Path::new(out).exists(), "nothing trained, nothing written");
 }
 
+/// Found trying `dmfb train --out m.txt` as a user: it trained and wrote the model there, and
+/// `--out m.json` would have had its model overwritten by its own sidecar. A single policy's
+/// `--out` names an .onnx file, checked before training starts.
+#[test]
+fn a_model_output_that_is_not_onnx_is_refused_before_training() {
+    let dir = temp_dir();
+    for name in ["policy.json", "policy.txt", "policy"] {
+        let out = dir.join(name);
+        let out_arg = out.display().to_string();
+        let args = ["train", "--size", "5", "--steps", "1024", "--out", &out_arg];
+        refused(&args, &format!("--out '{out_arg}': names the ONNX model"));
+        assert!(!out.exists(), "{name}: a refused run wrote its model");
+        assert!(
+            !dir.join("policy.ckpt.safetensors").exists(),
+            "{name}: a refused run wrote a checkpoint"
+        );
+    }
+}
+
 #[test]
 fn scoring_refuses_a_team_policy_a_missing_model_and_zero_tasks() {
     let team = "models/marl-10x10-2.agent0.onnx";
