@@ -321,6 +321,10 @@ impl App {
                     },
                     Prompt::Voltage(c) => match text.parse::<f64>() {
                         Ok(v) if v.is_finite() => vec![Command::SetVoltage(c, v)],
+                        _ if text.is_empty() => {
+                            self.say("voltage refused: no digits typed (the drive in Vpp, e.g. 150; Esc cancels)");
+                            Vec::new()
+                        }
                         _ => {
                             self.say(format!("voltage refused: '{text}' is not a number"));
                             Vec::new()

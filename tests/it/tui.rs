@@ -161,6 +161,19 @@ fn keys_map_to_commands() {
         app.on_key(key(KeyCode::Enter)),
         vec![Command::SetVoltage(Coord::new(3, 3), 150.0)]
     );
+    // Letters are not typed into the voltage prompt; an empty or malformed value says why.
+    for (typed, said) in [("ab", "no digits typed"), ("1..5", "'1..5' is not a number")] {
+        assert_eq!(app.on_key(key(KeyCode::Char('v'))), vec![]);
+        for ch in typed.chars() {
+            assert_eq!(app.on_key(key(KeyCode::Char(ch))), vec![]);
+        }
+        assert_eq!(app.on_key(key(KeyCode::Enter)), vec![], "{typed}");
+        assert!(
+            app.log.back().is_some_and(|l| l.contains(said)),
+            "{typed}: {:?}",
+            app.log.back()
+        );
+    }
     assert_eq!(app.on_key(key(KeyCode::Char('x'))), vec![Command::AllOff]);
     assert!(app.manual.is_empty(), "the panic key clears the manual frame");
     assert_eq!(
