@@ -218,8 +218,9 @@ fn summarise_games(summary: &mut RouterSummary, runs: &[RunResult]) {
     summary.incomplete_games = Some(incomplete);
 }
 
-/// Runs every router on the same seeded tasks and wear, in parallel threads per router.
-pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunError> {
+/// Checks an evaluation before it runs: counts in range, no router twice, each router (and
+/// its model) buildable on this chip.
+pub fn check(profile: &Profile, cfg: &EvalConfig) -> Result<(), RunError> {
     if cfg.tasks == 0 || cfg.seeds == 0 || cfg.buckets == 0 {
         return Err(RunError::ZeroCount);
     }
@@ -237,6 +238,12 @@ pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunEr
     for r in &cfg.routers {
         r.build(cfg.models.for_router(*r), profile.grid.rows, profile.grid.cols, true)?;
     }
+    Ok(())
+}
+
+/// Runs every router on the same seeded tasks and wear, in parallel threads per router.
+pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunError> {
+    check(profile, cfg)?;
     let buckets = bucket_ranges(cfg.tasks, cfg.buckets.min(cfg.tasks));
     let results: Vec<Result<Vec<RunResult>, RunError>> = std::thread::scope(|s| {
         let handles: Vec<_> = cfg
@@ -369,6 +376,7 @@ pub fn run(args: EvalArgs) -> Result<(), CmdError> {
         progress: progress::bar(total, if args.agents > 1 { "games" } else { "tasks" }),
         agents: args.agents,
     };
+    check(&profile, &cfg)?;
     if args.buckets > args.tasks && args.tasks > 0 {
         eprintln!(
             "dmfb: --buckets {} is more than --tasks {}: one bucket per task",

@@ -297,11 +297,18 @@ fn check_model_out(out: &std::path::Path) -> Result<(), CmdError> {
     if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("onnx")) {
         return Ok(());
     }
+    let team = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
     Err(CmdError::BadArg {
         flag: "--out",
         value: out.display().to_string(),
-        reason: "names the ONNX model, e.g. models/rl-10x10.onnx (its .json, .curve.csv and .ckpt files go beside it)"
-            .into(),
+        reason: format!(
+            "names the ONNX model, e.g. models/rl-10x10.onnx (its .json, .curve.csv and .ckpt files go beside it){}",
+            if team {
+                "; a team's .json manifest needs --agents"
+            } else {
+                ""
+            }
+        ),
     })
 }
 

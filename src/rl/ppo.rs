@@ -434,7 +434,7 @@ impl Trainer {
         let channels = self.spec.channels;
         let applied = model
             .load_from(&mut store)
-            .map_err(|e| fail(format!("not the convolutions of a {channels}-channel policy: {e:?}")))?;
+            .map_err(|e| fail(format!("not the convolutions of a {channels}-channel policy: {e}")))?;
         if !applied.errors.is_empty() || applied.applied.len() != CONV_TENSORS {
             return Err(fail(format!(
                 "not the convolutions of a {channels}-channel policy: {} of {CONV_TENSORS} tensors loaded{}",

@@ -153,6 +153,13 @@ fn more_buckets_than_tasks_give_one_bucket_per_task_and_say_so() {
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
         assert_eq!(v["buckets"], serde_json::json!([[0, 0], [1, 1], [2, 2]]));
     }
+    // Found trying `dmfb eval --tasks 3 --agents 9`: the bucket warning came first, as if the
+    // run were going ahead, then the refusal. A refused evaluation says only why.
+    let args = ["eval", "--tasks", "3", "--seeds", "1", "--agents", "9"];
+    let (code, stderr) = run(&args, &[]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--agents '9' must be between 1 and 8"), "{stderr}");
+    assert!(!stderr.contains("one bucket per task"), "{stderr}");
 }
 
 #[test]

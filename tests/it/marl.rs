@@ -175,8 +175,23 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
             "5 or 6",
         ),
         (
-            vec!["train", "--size", "10", "--warm-start", "no-such.ckpt", "--out", out_s],
+            vec![
+                "train",
+                "--size",
+                "10",
+                "--agents",
+                "2",
+                "--warm-start",
+                "no-such.ckpt",
+                "--out",
+                out_s,
+            ],
             "no-such.ckpt: cannot load checkpoint: no such checkpoint file",
+        ),
+        // A team's manifest without --agents is a single policy's --out of the wrong kind.
+        (
+            vec!["train", "--size", "10", "--out", out_s],
+            "a team's .json manifest needs --agents",
         ),
         // Found trying it as a user: this said "ONNX export failed" and exited 1.
         (

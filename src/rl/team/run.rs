@@ -119,11 +119,19 @@ fn start(trainer: &mut TeamTrainer, run: &TeamRun, files: &TeamFiles) -> Result<
 /// Loads a single-droplet checkpoint of `channels` input channels and side `size`.
 fn single_droplet_net(ckpt: &Path, channels: usize, size: usize) -> Result<PolicyNet, TrainError> {
     use burn_store::{ModuleSnapshot, SafetensorsStore};
+    let fail = |reason: String| TrainError::LoadCheckpoint {
+        path: ckpt.to_path_buf(),
+        reason,
+    };
+    if !ckpt.is_file() {
+        return Err(fail("no such checkpoint file".into()));
+    }
     let mut net = PolicyNet::new(channels, size, 0, &train_device());
     let mut store = SafetensorsStore::from_file(ckpt);
-    net.load_from(&mut store).map_err(|e| TrainError::LoadCheckpoint {
-        path: ckpt.to_path_buf(),
-        reason: format!("not a {channels}-channel {size}x{size} single-droplet checkpoint: {e:?}"),
+    net.load_from(&mut store).map_err(|e| {
+        fail(format!(
+            "not a {channels}-channel {size}x{size} single-droplet checkpoint: {e}"
+        ))
     })?;
     Ok(net)
 }
