@@ -367,6 +367,13 @@ fn nuip_runs_to_the_end_in_the_console() {
         "the detector reading:\n{screen}"
     );
     assert!(!screen.contains("failed  "), "no step failed:\n{screen}");
+    // Each step once by its operation: a label of the file's own after it, "mix" not twice.
+    assert!(screen.contains("10 dispense: detection complex"), "{screen}");
+    assert!(screen.contains("12 incubate with detection complex"), "{screen}");
+    assert!(
+        !screen.contains("incubate incubate") && !screen.contains("mix: mix"),
+        "{screen}"
+    );
     s.keys(&["q"]);
     assert_eq!(s.wait_file("rc").trim(), "0");
     restored(&s);

@@ -61,12 +61,7 @@ impl crate::engine::worker::Driver for Executor {
                 .steps
                 .iter()
                 .zip(&self.runs)
-                .map(|(p, r)| {
-                    (
-                        r.state.name().to_string(),
-                        format!("{:>2} {} {}", p.number, p.op.name(), p.label),
-                    )
-                })
+                .map(|(p, r)| (r.state.name().to_string(), step_line(p)))
                 .collect(),
             summary,
             labels,
@@ -84,4 +79,24 @@ fn short_mix(d: &DropletSpec) -> String {
         .map(|c| c.to_ascii_uppercase())
         .take(3)
         .collect()
+}
+
+/// A step's line in the console: its number and label, with the operation before a label of
+/// the file's own that does not already begin with it ("3 mix m1_1", "1 dispense: capture
+/// complex").
+fn step_line(step: &crate::assay::plan::PlannedStep) -> String {
+    let op = step.op.name();
+    let names_op = step
+        .label
+        .get(..op.len())
+        .is_some_and(|head| head.eq_ignore_ascii_case(op))
+        && step.label[op.len()..]
+            .chars()
+            .next()
+            .is_none_or(|c| c == ' ' || c == ':');
+    if names_op {
+        format!("{:>2} {}", step.number, step.label)
+    } else {
+        format!("{:>2} {op}: {}", step.number, step.label)
+    }
 }
