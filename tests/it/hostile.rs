@@ -36,6 +36,14 @@ fn run(args: &[&str], env: &[(&str, &str)]) -> (Option<i32>, String) {
     }
 }
 
+/// Renders the fabricated 6x6 chip's frame to `dir/name` with `dmfb render`; its path.
+fn fabricated_frame(dir: &Path, name: &str) -> String {
+    let frame = dir.join(name).display().to_string();
+    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
+    assert_eq!(run(&args, &[]).0, Some(0), "render {frame}");
+    frame
+}
+
 fn refused(args: &[&str], expect: &str) {
     refused_with(args, &[], expect);
 }
@@ -207,9 +215,7 @@ fn corners_that_are_not_finite_are_refused() {
 #[test]
 fn corners_that_are_not_a_clockwise_quadrilateral_are_refused() {
     let dir = temp_dir();
-    let frame = dir.join("corners-frame.png").display().to_string();
-    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
-    assert_eq!(run(&args, &[]).0, Some(0));
+    let frame = fabricated_frame(&dir, "corners-frame.png");
     // A bow-tie (TR and BR swapped), three corners in a line, and the order reversed.
     for corners in [
         "0,0;100,100;100,0;0,100",
@@ -235,9 +241,7 @@ fn corners_that_are_not_a_clockwise_quadrilateral_are_refused() {
 #[test]
 fn an_image_output_that_is_not_png_or_jpeg_is_refused_before_anything_is_written() {
     let dir = temp_dir();
-    let frame = dir.join("formats-frame.png").display().to_string();
-    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &frame];
-    assert_eq!(run(&args, &[]).0, Some(0));
+    let frame = fabricated_frame(&dir, "formats-frame.png");
     let bmp = dir.join("frame.bmp");
     let bmp = bmp.display().to_string();
     refused(&["render", "--droplet", "1,1", "--out", &bmp], "--out '");
@@ -356,11 +360,8 @@ fn a_missing_health_model_names_the_health_model_flag() {
 #[test]
 fn a_reference_of_another_size_than_the_frame_is_refused() {
     let dir = temp_dir();
-    let frame = dir.join("frame.png");
+    let f = fabricated_frame(&dir, "frame.png");
     let small = dir.join("small.png");
-    let f = frame.display().to_string();
-    let args = ["render", "--profile", "profiles/fabricated-6x6.toml", "--out", &f];
-    assert_eq!(run(&args, &[]).0, Some(0));
     image::RgbImage::new(10, 10).save(&small).expect("save");
     let s = small.display().to_string();
     let args = [
