@@ -152,6 +152,13 @@ impl Policy {
     }
 
     fn parse(bytes: &[u8], path: &Path) -> Result<Self, RouteError> {
+        if bytes.trim_ascii_start().starts_with(b"{") {
+            return Err(bad(
+                path,
+                "is JSON (a model's sidecar or a team's manifest?), not an ONNX model: pass the \
+                 policy's .onnx file (a team's manifest goes to --team-model)",
+            ));
+        }
         let model = tract_onnx::onnx()
             .model_for_read(&mut &bytes[..])
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;

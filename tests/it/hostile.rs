@@ -142,6 +142,18 @@ fn scoring_refuses_a_team_policy_a_missing_model_and_zero_tasks() {
         "scoring is for single-droplet policies (3 or 4 channels",
     );
     refused(&["score", "--model", "nope.onnx"], "model nope.onnx: no such file");
+    // Found trying `dmfb score --model models/rl-10x10.json` (the sidecar) as a user: it said
+    // "not a readable ONNX model: Reading proto model". A JSON file is named as one.
+    for json in ["models/rl-10x10.json", "models/marl-10x10-2.json"] {
+        refused(
+            &["score", "--model", json],
+            "is JSON (a model's sidecar or a team's manifest?)",
+        );
+        refused(
+            &["sim", "--router", "rl", "--model", json],
+            "pass the policy's .onnx file",
+        );
+    }
     let args = ["score", "--model", "models/rl-10x10.onnx", "--tasks", "0"];
     refused(&args, "--tasks '0': must be between 1 and");
     refused(&["score", "--model", "models/rl-10x10.onnx", "--seed", "-1"], "--seed");
