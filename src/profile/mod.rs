@@ -3,6 +3,7 @@
 
 mod edit;
 pub mod import;
+mod pins;
 mod validate;
 
 use crate::chip::{Coord, Grid, Rect};

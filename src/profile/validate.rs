@@ -299,7 +299,8 @@ fn check_wiring(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(
     };
     let next_bit = check_electrode_bits(w, &mut bits, grid)?;
     check_reservoir_bits(p, w, &mut bits, next_bit)?;
-    check_rail_bits(p, w, &mut bits, grid)
+    check_rail_bits(p, w, &mut bits, grid)?;
+    super::pins::check_interface(&w.interface, |key, value, reason| ck.fail(key, value, reason))
 }
 
 /// Claims the electrodes' bits (row-major from 0 by default); returns the bit after the last.
