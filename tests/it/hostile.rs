@@ -66,6 +66,12 @@ fn counts_without_bound_are_refused() {
     );
     refused(&["sim", "--tasks", "1000000000000"], "--tasks");
     refused(&["sim", "--tasks", "0"], "--tasks '0' must be between 1");
+    // Found trying `dmfb tui --period-ms 99999999`: a 27-hour cycle, the console looking frozen
+    // (and 0 ran at 1 ms), where `+`/`-` keep it within 10 ms to 60 s.
+    for period in ["0", "9", "60001", "99999999"] {
+        refused(&["tui", "--period-ms", period], "is not in 10..=60000");
+    }
+    refused(&["tui", "--period-ms", "-5"], "invalid value '-5' for '--period-ms");
     refused(&["eval", "--tasks", "1000000000000"], "--tasks");
     refused(
         &["eval", "--routers", "static,static"],
