@@ -37,14 +37,14 @@ pub enum ProfileAction {
     },
 }
 
-/// A `--resolution` that is not `WxH` with sides from 16 to 16384.
+/// A `--resolution` that is not `WxH` with sides from 16 to 8192.
 #[derive(Debug, Clone, Copy, thiserror::Error)]
-#[error("expected WxH with whole numbers from 16 to 16384, e.g. 640x480")]
+#[error("expected WxH with whole numbers from 16 to 8192, e.g. 640x480")]
 pub struct ResolutionError;
 
 fn parse_resolution(s: &str) -> Result<[u32; 2], ResolutionError> {
     let (w, h) = s.split_once(['x', 'X']).ok_or(ResolutionError)?;
-    let n = |v: &str| v.trim().parse::<u32>().ok().filter(|n| (16..=16384).contains(n));
+    let n = |v: &str| v.trim().parse::<u32>().ok().filter(|n| (16..=8192).contains(n));
     match (n(w), n(h)) {
         (Some(w), Some(h)) => Ok([w, h]),
         _ => Err(ResolutionError),

@@ -234,6 +234,19 @@ fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
         assert!(err.contains(expect), "case {k}: {err}");
         assert!(!dir.join(format!("out{k}.toml")).exists(), "case {k} wrote nothing");
     }
+    // The flag takes what camera.resolution takes: 10000x10000 is refused at the flag, where it
+    // used to pass it and fail the imported profile's check.
+    let board = fixture("board-4x5.json");
+    let run = import(
+        &board,
+        "purpledrop",
+        &dir.join("big.toml"),
+        &["--resolution", "10000x10000"],
+    );
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(err.contains("invalid value '10000x10000' for '--resolution"), "{err}");
+    assert!(err.contains("from 16 to 8192"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
