@@ -93,6 +93,11 @@ pub enum EditError {
     Encode(#[from] toml::ser::Error),
 }
 
+/// The corners to a tenth of a pixel, as the profile keeps them.
+fn rounded(corners: [[f64; 2]; 4]) -> [[f64; 2]; 4] {
+    corners.map(|c| c.map(|v| (v * 10.0).round() / 10.0))
+}
+
 /// Rewrites `[camera].corners` (creating `[camera]` if needed) in the profile text, keeping
 /// everything else as written.
 pub fn with_corners(text: &str, corners: [[f64; 2]; 4], resolution: [u32; 2]) -> Result<String, EditError> {
@@ -114,10 +119,9 @@ pub fn with_calibration(
         toml::Value::Table(t)
     });
     let table = camera.as_table_mut().ok_or(EditError::CameraNotTable)?;
-    let round = |v: f64| toml::Value::Float((v * 10.0).round() / 10.0);
-    let pts: Vec<toml::Value> = corners
+    let pts: Vec<toml::Value> = rounded(corners)
         .iter()
-        .map(|c| toml::Value::Array(vec![round(c[0]), round(c[1])]))
+        .map(|c| toml::Value::Array(vec![toml::Value::Float(c[0]), toml::Value::Float(c[1])]))
         .collect();
     let size = resolution.iter().map(|v| toml::Value::Integer(i64::from(*v))).collect();
     table.insert("corners".into(), toml::Value::Array(pts));
@@ -172,7 +176,11 @@ pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
     match args.out {
         Some(o) => {
             std::fs::write(&o, &updated).map_err(CmdError::write(&o))?;
-            println!("corners {corners:?} written to {}", o.display());
+            let shown: Vec<String> = rounded(corners)
+                .iter()
+                .map(|c| format!("[{:.1}, {:.1}]", c[0], c[1]))
+                .collect();
+            println!("corners [{}] written to {}", shown.join(", "), o.display());
         }
         None => print!("{updated}"),
     }

@@ -357,6 +357,14 @@ fn calibrate_learns_a_gold_boards_threshold_that_detect_then_uses() {
         t < 1.0,
         "a clear droplet on gold needs a threshold under the dyed default: {t}"
     );
+    // What it says it wrote is what it wrote (it printed the unrounded f32 corners before).
+    let corners = profile.camera.as_ref().map(|c| c.corners).expect("corners written");
+    let shown: Vec<String> = corners.iter().map(|c| format!("[{:.1}, {:.1}]", c[0], c[1])).collect();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.starts_with(&format!("corners [{}] written to", shown.join(", "))),
+        "{stdout}"
+    );
     let out = dmfb(&[
         "detect",
         "--profile",
