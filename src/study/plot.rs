@@ -119,12 +119,41 @@ fn draw(plot: &Plot, buf: &mut [u8], size: (u32, u32), text: bool) -> Result<(),
     if text {
         chart
             .configure_series_labels()
+            .position(legend_corner(plot, x_max, y_max))
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
             .map_err(|e| err(&e))?;
     }
     root.present().map_err(|e| err(&e))
+}
+
+/// Where the legend covers least: of the right-hand top, bottom and middle (the legend is
+/// about a fifth of the width and an eighth of the height), the one with the fewest points and
+/// curve vertices. A decay from the top left leaves the top right free; a slight one, the
+/// bottom right.
+fn legend_corner(plot: &Plot, x_max: f64, y_max: f64) -> SeriesLabelPosition {
+    let marks: Vec<(f64, f64)> = plot
+        .points
+        .iter()
+        .copied()
+        .chain(plot.curve.iter().flat_map(|&(x, y)| y.map(|v| (x, v))))
+        .filter(|&(x, _)| x >= 0.72 * x_max)
+        .collect();
+    let inside = |lo: f64, hi: f64| {
+        marks
+            .iter()
+            .filter(|&&(_, y)| y >= lo * y_max && y <= hi * y_max)
+            .count()
+    };
+    [
+        (SeriesLabelPosition::UpperRight, inside(0.78, 1.0)),
+        (SeriesLabelPosition::LowerRight, inside(0.0, 0.22)),
+        (SeriesLabelPosition::MiddleRight, inside(0.39, 0.61)),
+    ]
+    .into_iter()
+    .min_by_key(|&(_, n)| n)
+    .map_or(SeriesLabelPosition::UpperRight, |(corner, _)| corner)
 }
 
 /// The axes' ends: a little past the data.
@@ -181,5 +210,33 @@ mod tests {
         let blue = img.pixels().filter(|p| p.0 == [0, 0, 255]).count();
         let red = img.pixels().filter(|p| p.0 == [255, 0, 0]).count();
         assert!(blue > 200 && red > 20, "blue {blue}, red {red}");
+    }
+
+    /// Found looking at `study measurements --out`'s fit.png: the legend sat mid-right, over the
+    /// last reading and the fitted curve's end.
+    #[test]
+    fn the_legend_goes_where_the_data_is_not() {
+        let decay = |k: f64| Plot {
+            points: (0..=10)
+                .map(|i| (i as f64 * 300.0, (-k * i as f64 * 300.0).exp()))
+                .collect(),
+            curve: (0..=30)
+                .map(|i| {
+                    let (x, y) = (i as f64 * 100.0, (-k * i as f64 * 100.0).exp());
+                    (x, [y, y * 0.9, (y * 1.1).min(1.0)])
+                })
+                .collect(),
+            ..Plot::default()
+        };
+        let corner = |plot: &Plot| {
+            let (x, y) = extent(plot);
+            legend_corner(plot, x, y)
+        };
+        // The measurement study's shape: from 1.0 down to about 0.55 at the right.
+        assert!(matches!(corner(&decay(0.0002)), SeriesLabelPosition::UpperRight));
+        // Worn fast: down to the floor well before the right edge.
+        assert!(matches!(corner(&decay(0.003)), SeriesLabelPosition::UpperRight));
+        // Hardly worn: the data stays near the top, so the legend goes to the bottom.
+        assert!(matches!(corner(&decay(0.00001)), SeriesLabelPosition::LowerRight));
     }
 }

@@ -220,6 +220,12 @@ fn a_measurement_study_plots_and_writes_its_law_into_a_profile() {
     assert!(0.5 < lo && lo <= hi && hi < 0.7, "{lo} {hi}");
     assert_eq!(p.simulator.c_range, [600.0, 600.0]);
     assert_eq!(p.simulator.degradation, dmfb::profile::DegradationModel::Continuous);
+    // One electrode is one electrode (it said "11 readings of 1 electrodes").
+    let one = dir.join("one.csv");
+    std::fs::write(&one, simulated_readings(3, &[0])).expect("write");
+    let out = measurements(&one, &["--c", "600"]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains(": 11 readings of 1 electrode\n"), "{said}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -162,10 +162,10 @@ fn print(s: &MeasurementStudy, json: bool) -> Result<(), CmdError> {
         return Ok(());
     }
     println!(
-        "{}: {} readings of {} electrodes",
+        "{}: {} of {}",
         s.file.display(),
-        s.readings,
-        s.electrodes.len()
+        counted(s.readings, "reading"),
+        counted(s.electrodes.len(), "electrode")
     );
     for e in &s.electrodes {
         println!(
@@ -192,7 +192,10 @@ fn write_outputs(dir: &Path, readings: &[Reading], s: &MeasurementStudy) -> Resu
     let top = readings.iter().map(|r| r.count - base[&r.electrode]).max().unwrap_or(0);
     output::write_fit_csv(dir, &s.pooled, 1.0, top)?;
     let plot = Plot {
-        title: format!("Measurement study: {} electrodes, pooled fit", s.electrodes.len()),
+        title: format!(
+            "Measurement study: {}, pooled fit",
+            counted(s.electrodes.len(), "electrode")
+        ),
         x_label: "actuations since the healthy reading".into(),
         y_label: "relative EWOD force (V/Va)^2".into(),
         points: readings
@@ -221,4 +224,9 @@ fn write_points(
         )?;
     }
     out.flush()
+}
+
+/// "1 electrode", "3 electrodes".
+fn counted(n: usize, noun: &str) -> String {
+    format!("{n} {noun}{}", if n == 1 { "" } else { "s" })
 }
