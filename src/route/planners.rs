@@ -69,7 +69,7 @@ const CROWD_PENALTY: f64 = 4.0;
 /// grid costs, so a longer detour is still decided by the expected cycles alone.
 pub(super) const SUSPECT_PREMIUM: f64 = 0.5;
 
-/// Minimum expected cycles Σ 1/d̂ to the destination (plus [`SUSPECT_PREMIUM`] per suspect electrode), replanned every cycle.
+/// Minimum expected cycles Σ 1/d̂ to the destination (plus `SUSPECT_PREMIUM` per suspect electrode), replanned every cycle.
 #[derive(Debug)]
 pub struct CostRouter {
     source: HealthSource,

@@ -48,7 +48,7 @@ thread_local! {
     static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// Whether this thread is inside [`tract_guarded`], where a panic is caught and reported as an
+/// Whether this thread is inside `tract_guarded`, where a panic is caught and reported as an
 /// error (a panic hook can stay quiet then).
 pub fn in_tract_guard() -> bool {
     GUARDED.with(std::cell::Cell::get)
@@ -146,7 +146,7 @@ impl Policy {
     }
 
     /// Parses an ONNX policy from `bytes` and checks its contract; `path` names it in errors.
-    /// A panic inside tract on a malformed file is an error too (see [`tract_guarded`]).
+    /// A panic inside tract on a malformed file is an error too (see `tract_guarded`).
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, RouteError> {
         tract_guarded(path, || Self::parse(bytes, path))
     }

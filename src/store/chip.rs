@@ -97,7 +97,7 @@ pub const TASK_HISTORY: usize = 5000;
 
 impl Store {
     /// Cycles each finished routing task took on `chip`, oldest first, over every run the store
-    /// kept (the last [`TASK_HISTORY`]): the console's "cycles per task over the chip's life".
+    /// kept (the last `TASK_HISTORY`): the console's "cycles per task over the chip's life".
     pub fn task_history(&self, chip: &OpenedChip) -> Result<Vec<u64>, StoreError> {
         let mut stmt = self
             .conn

@@ -18,7 +18,7 @@ pub struct Contrast {
 }
 
 impl Contrast {
-    /// Whether the droplet stands out by [`MIN_CONTRAST`].
+    /// Whether the droplet stands out by `MIN_CONTRAST`.
     pub fn distinct(&self) -> bool {
         self.signal >= self.noise * MIN_CONTRAST && self.signal > 0.0
     }

@@ -27,7 +27,7 @@ const WIDEST_SPACING: f32 = 1.5;
 
 /// Rectified pixels between a cell's ring samples in `reg`: 1 (every pixel of the 16×16 cell)
 /// unless its electrodes are so small in the camera that every second or fourth still lands
-/// within [`WIDEST_SPACING`] camera pixels of the next (a 35×35 array in a 640×480 frame: 10 px
+/// within `WIDEST_SPACING` camera pixels of the next (a 35×35 array in a 640×480 frame: 10 px
 /// per electrode, sampled every 1.3 px). Denser samples there only re-read the same camera
 /// pixels, at a cost that grows with the electrodes.
 pub fn sample_step(reg: &Registration) -> u32 {
