@@ -124,7 +124,7 @@ impl TrainArgs {
                 reason: format!("must be between 2 and {}", crate::cmd::games::MAX_AGENTS),
             });
         }
-        if self.out.extension().is_none_or(|e| e != "json") {
+        if self.out.extension().is_none_or(|e| !e.eq_ignore_ascii_case("json")) {
             return Err(CmdError::BadArg {
                 flag: "--out",
                 value: self.out.display().to_string(),
@@ -269,11 +269,11 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         };
         let last = train_team(spec, cfg, &run)?;
         println!(
-            "{}: {} joint steps, every droplet arrived in {:.1}% of held-out games, makespan x{:.3} of the lower bound",
+            "{}: {} joint steps, every droplet arrived in {:.1}% of held-out games, {}",
             args.out.display(),
             last.steps,
             last.success * 100.0,
-            last.path_ratio
+            crate::rl::team::run::makespan_text(last.path_ratio)
         );
         return Ok(());
     }

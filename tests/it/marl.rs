@@ -145,6 +145,24 @@ fn dmfb(args: &[&str]) -> std::process::Output {
         .expect("run dmfb")
 }
 
+/// Found training an untrained team as a user (`--steps 0 --out T.JSON`): the upper-case name
+/// was refused as not a manifest, and with it accepted, a team that completed no game was told
+/// "makespan xNaN of the lower bound".
+#[test]
+fn an_untrained_team_is_said_plainly_and_its_manifest_name_may_be_upper_case() {
+    let dir = scratch("untrained");
+    let out = dir.join("T.JSON");
+    let out_s = out.to_str().expect("utf-8");
+    let o = dmfb(&["train", "--size", "5", "--agents", "2", "--steps", "0", "--out", out_s]);
+    let (said, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{err}");
+    assert!(out.exists() && dir.join("T.agent1.onnx").exists(), "{said}");
+    assert!(!said.contains("NaN"), "{said}");
+    if said.contains("arrived in 0.0%") {
+        assert!(said.contains("no makespan (no game completed)"), "{said}");
+    }
+}
+
 #[test]
 fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
     let dir = scratch("bad");

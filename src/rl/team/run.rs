@@ -67,9 +67,9 @@ pub fn train_team(spec: TrainSpec, cfg: PpoConfig, run: &TeamRun) -> Result<Eval
             append_curve(&files.curve, &p).map_err(TrainError::io(&files.curve))?;
             save(&mut trainer, &files)?;
             let line = format!(
-                "all arrive {:.1}% makespan x{:.3} score {:.2}",
+                "all arrive {:.1}% {} score {:.2}",
                 p.success * 100.0,
-                p.path_ratio,
+                makespan_text(p.path_ratio),
                 p.mean_reward
             );
             report_eval(&bar, trainer.steps_done, spec.steps, "joint steps", p.wall_s, line);
@@ -114,6 +114,16 @@ fn start(trainer: &mut TeamTrainer, run: &TeamRun, files: &TeamFiles) -> Result<
         }
     }
     Ok(())
+}
+
+/// The held-out makespan against the lower bound, or that there is none when no game completed
+/// (the ratio is then NaN).
+pub fn makespan_text(ratio: f64) -> String {
+    if ratio.is_finite() {
+        format!("makespan x{ratio:.3} of the lower bound")
+    } else {
+        "no makespan (no game completed)".into()
+    }
 }
 
 /// Loads a single-droplet checkpoint of `channels` input channels and side `size`.
