@@ -122,6 +122,12 @@ pub enum StoreError {
     },
 }
 
+/// Whether SQLite said a table or column the schema has is not there.
+fn missing_schema(e: &rusqlite::Error) -> bool {
+    let said = e.to_string();
+    said.starts_with("no such table") || said.starts_with("no such column")
+}
+
 impl StoreError {
     /// The error for SQLite's `e` on `path`, by its kind.
     pub(crate) fn sql(path: &Path, e: rusqlite::Error) -> Self {
@@ -131,6 +137,11 @@ impl StoreError {
             Some(ErrorCode::ReadOnly | ErrorCode::CannotOpen) if path.exists() => StoreError::ReadOnly { path },
             Some(ErrorCode::DiskFull) => StoreError::Full { path },
             Some(ErrorCode::NotADatabase | ErrorCode::DatabaseCorrupt) => StoreError::Corrupt {
+                path,
+                detail: e.to_string(),
+            },
+            // A dmfb schema with a table or column gone: damaged, not a bug of the query.
+            _ if missing_schema(&e) => StoreError::Corrupt {
                 path,
                 detail: e.to_string(),
             },

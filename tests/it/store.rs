@@ -363,6 +363,18 @@ fn bad_stores_are_refused_before_anything_is_energised() {
         std::fs::read(&other).expect("read") == before,
         "not a byte of the other database changed"
     );
+    // A dmfb store with a table gone (found by hand: it said only "no such table: runs").
+    let dropped = dir.join("dropped.sqlite");
+    drop(Store::open(&dropped).expect("create"));
+    let conn = rusqlite::Connection::open(&dropped).expect("open");
+    conn.execute_batch("DROP TABLE runs").expect("drop");
+    drop(conn);
+    let (code, err, sent) = run(&dropped, "dropped");
+    assert_eq!((code, sent.as_str()), (Some(2), ""), "{err}");
+    assert!(
+        err.contains("not a dmfb store or damaged (no such table: runs)"),
+        "{err}"
+    );
     // Written by a newer dmfb.
     let newer = dir.join("newer.sqlite");
     drop(Store::open(&newer).expect("create"));
