@@ -32,6 +32,9 @@ pub enum SensorError {
     /// Detection could not decide where droplets are.
     #[error("detection ambiguous: {0}")]
     Ambiguous(String),
+    /// The frame shows nothing a droplet could be seen in (dark or overexposed).
+    #[error("camera sees nothing usable: {0}")]
+    Blind(String),
     /// The sensor has no camera to register (the simulator seen directly).
     #[error("this sensor has no camera (start the console with --camera, or on the bench with --backend pi)")]
     NoCamera,

@@ -65,6 +65,15 @@ pub fn detect(profile: &Profile, image: &Path, reference_path: Option<&Path>) ->
             want: frame.dimensions(),
         });
     }
+    let frames = std::iter::once((image, &frame)).chain(reference_path.zip(reference.as_ref()));
+    for (path, f) in frames {
+        if let Some(problem) = crate::vision::exposure::problem(f) {
+            eprintln!(
+                "dmfb: warning: {}: {problem}; what follows cannot be trusted",
+                path.display()
+            );
+        }
+    }
     Ok(detector(profile, reference.as_ref())?.detect(&frame))
 }
 

@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod corners;
 pub mod detect;
+pub mod exposure;
 pub mod register;
 pub mod sample;
 pub mod sensor;

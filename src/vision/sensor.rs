@@ -1,5 +1,6 @@
 //! The camera as the engine's droplet sensor: grab a frame, detect, report positions. A lost
-//! camera or an ambiguous detection is an error, and the engine pauses actuation on it. The
+//! camera, a frame too dark or too bright to show droplets, or an ambiguous detection is an
+//! error, and the engine pauses actuation on it. The
 //! operator can move the registration's corners while it runs (the console's camera view).
 
 use super::VisionError;
@@ -66,6 +67,10 @@ impl<S: FrameSource> CameraSensor<S> {
 impl<S: FrameSource> DropletSensor for CameraSensor<S> {
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError> {
         let frame = self.source.grab().map_err(|e| SensorError::Lost(e.to_string()))?;
+        if let Some(problem) = super::exposure::problem(&frame) {
+            self.last_frame = Some(frame);
+            return Err(SensorError::Blind(problem));
+        }
         let d = self.detector.detect(&frame);
         self.last_frame = Some(frame);
         let result = if d.ambiguous.is_empty() {

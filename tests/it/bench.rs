@@ -212,3 +212,28 @@ fn an_unreadable_camera_pauses_with_a_reason() {
     let mut sensor = CameraSensor::new(source, cam.corners, (10, 10), None, None).expect("sensor");
     assert!(matches!(sensor.observe(), Err(SensorError::Lost(_))));
 }
+
+/// Found feeding `dmfb detect` a black frame: it read as an empty chip, so a camera whose light
+/// failed would have reported every droplet lost. A frame too dark or too bright to show a
+/// droplet is a sensor error (the engine pauses, board all-off), named for what it is.
+#[test]
+fn a_dark_or_overexposed_frame_pauses_with_a_reason_not_lost_droplets() {
+    use dmfb::board::{DropletSensor, SensorError};
+    use dmfb::vision::source::ImageFiles;
+    let profile = Profile::default_embedded();
+    let cam = camera_or_default(&profile);
+    let [w, h] = cam.resolution;
+    for (name, level, said) in [("dark", 3u8, "the frame is dark"), ("white", 255, "overexposed")] {
+        let dir = temp(&format!("frames-{name}"));
+        std::fs::create_dir_all(&dir).expect("dir");
+        image::RgbImage::from_pixel(w, h, image::Rgb([level; 3]))
+            .save(format!("{dir}/a.png"))
+            .expect("save");
+        let source = ImageFiles::open(std::path::Path::new(&dir)).expect("source");
+        let mut sensor = CameraSensor::new(source, cam.corners, (10, 10), None, None).expect("sensor");
+        match sensor.observe() {
+            Err(SensorError::Blind(why)) => assert!(why.contains(said), "{name}: {why}"),
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+}

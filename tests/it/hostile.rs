@@ -375,6 +375,30 @@ fn a_missing_health_model_names_the_health_model_flag() {
     refused_with(&["sim", "--router", "rl", "--tasks", "1"], &env, "pass --model");
 }
 
+/// Found feeding `dmfb detect` a black frame: it printed an empty chip and nothing else. A frame
+/// too dark or too bright to show a droplet is said to be so (the detection still printed).
+#[test]
+fn a_dark_or_overexposed_image_is_named_beside_its_detection() {
+    let dir = temp_dir();
+    for (name, level, said) in [("black", 0u8, "the frame is dark"), ("white", 255, "overexposed")] {
+        let path = dir.join(format!("{name}.png"));
+        image::RgbImage::from_pixel(640, 480, image::Rgb([level; 3]))
+            .save(&path)
+            .expect("save");
+        let (code, stderr) = run(&["detect", "--image", &path.display().to_string()], &[]);
+        assert_eq!(code, Some(0), "{stderr}");
+        assert!(stderr.contains("warning") && stderr.contains(said), "{name}: {stderr}");
+    }
+    let frame = fabricated_frame(&dir, "exposed-ok.png");
+    let args = ["detect", "--profile", "profiles/fabricated-6x6.toml", "--image", &frame];
+    let (code, stderr) = run(&args, &[]);
+    assert_eq!(
+        (code, stderr.as_str()),
+        (Some(0), ""),
+        "a rendered chip is well exposed"
+    );
+}
+
 #[test]
 fn a_reference_of_another_size_than_the_frame_is_refused() {
     let dir = temp_dir();
