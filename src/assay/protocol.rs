@@ -273,7 +273,7 @@ fn parse_step(mut t: toml::Table, file: &str, n: usize) -> Result<Step, AssayErr
                 format!("must be {}, not {}", article(want), value.type_str()),
             ));
         }
-        if let Some(n) = value.as_integer().filter(|n| *n < 1) {
+        if let Some(n) = value.as_integer().filter(|n| key == "cycles" && *n < 1) {
             return Err(fail(key, format!("{n}: must be between 1 and {MAX_STEP_CYCLES}")));
         }
     }

@@ -110,7 +110,11 @@ pub fn check_electrodes(flag: &'static str, coords: &[Coord], profile: &Profile)
             chip: profile.name.clone(),
         });
     }
-    if let Some((_, c)) = coords.iter().enumerate().find(|(k, c)| coords[..*k].contains(c)) {
+    if let Some(c) = coords
+        .iter()
+        .enumerate()
+        .find_map(|(k, c)| coords[..k].contains(c).then_some(c))
+    {
         return Err(CmdError::BadArg {
             flag,
             value: c.to_string(),

@@ -244,6 +244,11 @@ pub fn check(profile: &Profile, cfg: &EvalConfig) -> Result<(), RunError> {
 /// Runs every router on the same seeded tasks and wear, in parallel threads per router.
 pub fn evaluate(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunError> {
     check(profile, cfg)?;
+    evaluate_checked(profile, cfg)
+}
+
+/// [`evaluate`] of a configuration [`check`] has passed.
+fn evaluate_checked(profile: &Profile, cfg: &EvalConfig) -> Result<EvalReport, RunError> {
     let buckets = bucket_ranges(cfg.tasks, cfg.buckets.min(cfg.tasks));
     let results: Vec<Result<Vec<RunResult>, RunError>> = std::thread::scope(|s| {
         let handles: Vec<_> = cfg
@@ -383,7 +388,7 @@ pub fn run(args: EvalArgs) -> Result<(), CmdError> {
             args.buckets, args.tasks
         );
     }
-    let report = evaluate(&profile, &cfg)?;
+    let report = evaluate_checked(&profile, &cfg)?;
     cfg.progress.finish_and_clear();
     if args.json.json {
         println!("{}", to_json(&report)?);
