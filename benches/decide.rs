@@ -1,5 +1,5 @@
-//! Policy decision latency per cycle through tract (batch 1, the Table 1 network) at 10×10,
-//! 20×20, 30×30 and 35×35, and a team's for 3 droplets at 10×10 and 30×30 (three calls, or one
+//! Policy decision latency per cycle (batch 1, the Table 1 network) at 10×10, 20×20, 30×30 and
+//! 35×35, natively (what the routers run) and through tract, and a team's for 3 droplets at 10×10 and 30×30 (three calls, or one
 //! batched call). The models are written to target/bench-models/ so that
 //! `python3 scripts/bench_ort.py target/bench-models/*.onnx` times onnxruntime on the same files
 //! in the same session.
@@ -15,16 +15,30 @@ use std::path::Path;
 fn decide(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-models");
     std::fs::create_dir_all(&dir).expect("dir");
-    let mut group = c.benchmark_group("decide_tract");
+    let mut policies = Vec::new();
     for size in [10usize, 20, 30, 35] {
         let path = dir.join(format!("table1-{size}x{size}.onnx"));
         export_onnx(&PolicyNet::new(3, size, 1, &Device::flex()), 3, size, &path).expect("export");
         let policy = Policy::load(&path).expect("load");
+        assert!(policy.is_native(), "the Table 1 network runs natively");
         let mut obs = vec![0.0f32; policy.shape.len()];
         obs[0] = 1.0;
         obs[size * size + size * size - 1] = 1.0;
+        policies.push((size, policy, obs));
+    }
+    // What a router calls: the native network.
+    let mut group = c.benchmark_group("decide_native");
+    for (size, policy, obs) in &policies {
         group.bench_function(format!("{size}x{size}"), |b| {
-            b.iter(|| black_box(policy.logits(&obs).expect("run")))
+            b.iter(|| black_box(policy.logits(obs).expect("run")))
+        });
+    }
+    group.finish();
+    // The same files through tract.
+    let mut group = c.benchmark_group("decide_tract");
+    for (size, policy, obs) in &policies {
+        group.bench_function(format!("{size}x{size}"), |b| {
+            b.iter(|| black_box(policy.evaluate_tract(obs).expect("run")))
         });
     }
     group.finish();

@@ -4,6 +4,7 @@
 mod kind;
 mod learner;
 pub mod marl;
+mod native;
 pub mod online;
 mod planners;
 pub mod rl;

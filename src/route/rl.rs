@@ -10,6 +10,7 @@
 //! guard); `rl-raw` is the bare policy. Any ONNX file with the same contract runs: one float input
 //! `[1, C, H, W]` (C = 3, or 4 with the wear channel; 5 or 6 for the `marl` router's team policies), first output `[1, 4]` logits N, S, E, W (`[1, 5]` with stay for a team's policy).
 
+use super::native::{self, NativeNet};
 use super::{DropletView, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::{Coord, Dir, DropletId};
 use crate::rl::encode::{ObsInput, ObsShape, encode};
@@ -25,6 +26,8 @@ type Plan = Arc<TypedRunnableModel>;
 #[derive(Clone)]
 pub struct Policy {
     plan: Plan,
+    /// The same network run natively, when it is the Table 1 network and agrees with tract.
+    native: Option<Arc<NativeNet>>,
     /// The model's observation shape.
     pub shape: ObsShape,
     /// Where it was loaded from.
@@ -180,13 +183,42 @@ impl Policy {
             .into_optimized()
             .and_then(|m| m.into_runnable())
             .map_err(|e| bad(path, format!("cannot prepare the model: {e}")))?;
-        let policy = Self {
+        let mut policy = Self {
             plan,
+            native: None,
             shape,
             path: path.to_path_buf(),
         };
         policy.check_outputs()?;
+        policy.native = native::recognise(bytes, shape)
+            .ok()
+            .filter(|net| policy.agrees(net))
+            .map(Arc::new);
         Ok(policy)
+    }
+
+    /// Whether `net` gives tract's logits and value, to within float rounding, on a few
+    /// observations of the policy's shape (an empty chip and some filled ones).
+    fn agrees(&self, net: &NativeNet) -> bool {
+        let n = self.shape.len();
+        let observations = [
+            vec![0.0; n],
+            (0..n).map(|i| ((i * 7919) % 13) as f32 / 12.0).collect(),
+            (0..n).map(|i| f32::from(u8::from(i % 5 == 0))).collect::<Vec<f32>>(),
+        ];
+        observations.iter().all(|obs| match self.evaluate_tract(obs) {
+            Ok((logits, value)) => {
+                let (nl, nv) = net.evaluate(obs);
+                let close = |a: f32, b: f32| (a - b).abs() <= 1e-3 * (1.0 + a.abs().max(b.abs()));
+                nl.len() == logits.len() && nl.iter().zip(&logits).all(|(a, b)| close(*a, *b)) && close(nv, value)
+            }
+            Err(_) => false,
+        })
+    }
+
+    /// Whether decisions run natively (the Table 1 network) rather than through tract.
+    pub fn is_native(&self) -> bool {
+        self.native.is_some()
     }
 
     /// The contract's outputs on an empty chip: 4 finite logits (5 with stay for a team's policy).
@@ -219,6 +251,14 @@ impl Policy {
 
     /// Action logits and the state value (second output; 0 for a model without one).
     pub fn evaluate(&self, obs: &[f32]) -> Result<(Vec<f32>, f32), RouteError> {
+        match &self.native {
+            Some(net) if obs.len() == self.shape.len() => Ok(net.evaluate(obs)),
+            _ => self.evaluate_tract(obs),
+        }
+    }
+
+    /// [`Policy::evaluate`] through tract, whether or not the network also runs natively.
+    pub fn evaluate_tract(&self, obs: &[f32]) -> Result<(Vec<f32>, f32), RouteError> {
         let s = self.shape;
         let fail = |e: &dyn std::fmt::Display| bad(&self.path, e);
         let input = tract_ndarray::Array4::from_shape_vec((1, s.channels, s.height, s.width), obs.to_vec())

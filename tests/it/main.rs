@@ -16,6 +16,7 @@ mod interlock;
 mod interop;
 mod marl;
 mod models;
+mod native;
 mod online;
 mod profiles;
 mod real_look;
