@@ -68,9 +68,9 @@ fn every_shipped_policy_runs_natively_and_gives_tracts_outputs() {
 #[test]
 fn fresh_networks_with_ragged_tiles_and_pools_agree_with_tract() {
     let dir = tempfile_dir();
-    // Odd sides give half-empty Winograd tiles and ceil-mode pools over the edge; 5 and 6 run
-    // every layer through im2col, 13 and 35 mix both methods; 4 to 6 channels are the wear
-    // channel and a team's policies (5 actions).
+    // Odd sides give half-empty Winograd tiles and ceil-mode pools over the edge; maps of side 5
+    // and up go through Winograd, smaller ones and every first layer through im2col; 4 to 6
+    // channels are the wear channel and a team's policies (5 actions).
     for (channels, size, actions) in [(3, 5, 4), (4, 6, 4), (3, 7, 4), (5, 13, 5), (6, 13, 5), (4, 35, 4)] {
         let net = PolicyNet::with_action_count(channels, size, actions, 7 + size as u64, &Device::flex());
         let path = dir.join(format!("fresh-{channels}-{size}.onnx"));

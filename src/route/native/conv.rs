@@ -11,8 +11,9 @@ use pulp::Simd;
 /// Winograd's filter transform `G` (4×3).
 const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
 
-/// Smallest map side at which Winograd beats im2col here (`cargo bench --bench decide`).
-const WINOGRAD_MIN_SIDE: usize = 6;
+/// Smallest map side at which Winograd beats im2col (`cargo bench --bench decide`: of 3 to 11,
+/// 5 gave the fastest decisions on an AVX-512 machine; 6 and 8 were 5–9% slower at 10×10 and 20×20).
+const WINOGRAD_MIN_SIDE: usize = 5;
 
 /// How a layer computes its product.
 #[derive(Debug, Clone)]

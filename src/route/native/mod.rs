@@ -138,3 +138,49 @@ impl Head {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outputs<S: Simd>(simd: S, net: &NativeNet, obs: &[f32]) -> (Vec<f32>, f32) {
+        let buffers = &mut Buffers::default();
+        simd.vectorize(Forward { net, obs, buffers })
+    }
+
+    /// The scalar path (a machine without AVX2 or NEON) and each x86 path this machine has give
+    /// the same outputs, with the weights packed for each one's width.
+    #[test]
+    fn every_instruction_set_gives_the_same_outputs() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/rl-10x10.onnx");
+        let bytes = std::fs::read(path).expect("the shipped 10x10 model");
+        let shape = ObsShape {
+            channels: 3,
+            height: 10,
+            width: 10,
+        };
+        let obs: Vec<f32> = (0..shape.len()).map(|i| f32::from(u8::from(i % 7 == 0))).collect();
+        let scalar = onnx::recognise_for(&bytes, shape, 1).expect("recognised");
+        let (want, want_value) = outputs(pulp::Scalar::new(), &scalar, &obs);
+        let dispatched = recognise(&bytes, shape).expect("recognised");
+        let mut others = vec![("dispatched", dispatched.evaluate(&obs))];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                let net = onnx::recognise_for(&bytes, shape, 8).expect("recognised");
+                others.push(("AVX2", outputs(v3, &net, &obs)));
+            }
+            if let Some(v4) = pulp::x86::V4::try_new() {
+                let net = onnx::recognise_for(&bytes, shape, 16).expect("recognised");
+                others.push(("AVX-512", outputs(v4, &net, &obs)));
+            }
+        }
+        for (name, (logits, value)) in others {
+            let close = |a: f32, b: f32| (a - b).abs() < 1e-4 * (1.0 + b.abs());
+            assert!(
+                logits.iter().zip(&want).all(|(a, b)| close(*a, *b)) && close(value, want_value),
+                "{name}: {logits:?} {value} against scalar {want:?} {want_value}"
+            );
+        }
+    }
+}

@@ -15,6 +15,11 @@ type Refusal = String;
 
 /// The network in `bytes` for observations of `shape`, or why it is not the Table 1 network.
 pub fn recognise(bytes: &[u8], shape: ObsShape) -> Result<NativeNet, Refusal> {
+    recognise_for(bytes, shape, lanes())
+}
+
+/// [`recognise`] with the weights packed for SIMD vectors of `lanes` floats.
+pub(super) fn recognise_for(bytes: &[u8], shape: ObsShape, lanes: usize) -> Result<NativeNet, Refusal> {
     let proto = tract_onnx::onnx()
         .proto_model_for_read(&mut &bytes[..])
         .map_err(|e| format!("unreadable: {e}"))?;
@@ -24,7 +29,6 @@ pub fn recognise(bytes: &[u8], shape: ObsShape) -> Result<NativeNet, Refusal> {
     if nodes.len() != 15 + 1 + 6 {
         return Err(format!("{} nodes, not the Table 1 network's 22", nodes.len()));
     }
-    let lanes = lanes();
     let (mut h, mut w, mut channels) = (shape.height, shape.width, shape.channels);
     let mut flowing = graph.input.first().ok_or("no input")?.name.clone();
     let mut convs = Vec::new();
