@@ -1,8 +1,8 @@
-//! Policy decision latency per cycle (batch 1, the Table 1 network) at 10×10, 20×20, 30×30 and
-//! 35×35, natively (what the routers run) and through tract, and a team's for 3 droplets at 10×10 and 30×30 (three calls, or one
-//! batched call). The models are written to target/bench-models/ so that
-//! `python3 scripts/bench_ort.py target/bench-models/*.onnx` times onnxruntime on the same files
-//! in the same session.
+//! Policy decision latency per cycle (batch 1) on the shipped `models/rl-{10x10,20x20,30x30,35x35}.onnx`,
+//! natively (what the routers run) and through tract; and a team's for 3 droplets at 10×10 and
+//! 30×30 (three calls, or one batched call through tract), on models written to
+//! target/bench-models/. `scripts/decide-vs-ort.sh` runs this beside onnxruntime on the same files
+//! and the same core.
 
 use burn::prelude::*;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -13,13 +13,10 @@ use std::hint::black_box;
 use std::path::Path;
 
 fn decide(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-models");
-    std::fs::create_dir_all(&dir).expect("dir");
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let mut policies = Vec::new();
     for size in [10usize, 20, 30, 35] {
-        let path = dir.join(format!("table1-{size}x{size}.onnx"));
-        export_onnx(&PolicyNet::new(3, size, 1, &Device::flex()), 3, size, &path).expect("export");
-        let policy = Policy::load(&path).expect("load");
+        let policy = Policy::load(&models.join(format!("rl-{size}x{size}.onnx"))).expect("a shipped model");
         assert!(policy.is_native(), "the Table 1 network runs natively");
         let mut obs = vec![0.0f32; policy.shape.len()];
         obs[0] = 1.0;
