@@ -36,6 +36,8 @@ pub struct ScoreArgs {
 #[derive(serde::Serialize)]
 struct ScoreJson {
     model: String,
+    /// What ran the network: `native` (the Table 1 network) or `tract`.
+    runtime: &'static str,
     seed: u64,
     modules: bool,
     success: f64,
@@ -62,6 +64,7 @@ pub fn run(args: ScoreArgs) -> Result<(), CmdError> {
         let (lo, hi) = score.interval95();
         let out = ScoreJson {
             model: args.model.display().to_string(),
+            runtime: policy.runtime(),
             seed: spec.seed,
             modules: spec.modules,
             success: score.success(),
@@ -70,7 +73,7 @@ pub fn run(args: ScoreArgs) -> Result<(), CmdError> {
         };
         println!("{}", to_json(&out)?);
     } else {
-        print!("{}", report(&args.model, &spec, &score));
+        print!("{}", report(&args.model, policy.runtime(), &spec, &score));
     }
     Ok(())
 }
@@ -89,11 +92,11 @@ fn spec(args: &ScoreArgs) -> ScoreSpec {
 }
 
 /// The score in words.
-fn report(model: &Path, spec: &ScoreSpec, s: &Score) -> String {
+fn report(model: &Path, runtime: &str, spec: &ScoreSpec, s: &Score) -> String {
     let (lo, hi) = s.interval95();
     let failed = s.tasks - s.arrived;
     format!(
-        "{}: greedy success {:.1}% of {} held-out {}x{} tasks{} (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest\n\
+        "{}: greedy success {:.1}% of {} held-out {}x{} tasks{} (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest; run by {runtime}\n\
          {failed} failed: {} looped among a few electrodes, {} pushed into a wall or module, {} wandered\n",
         model.display(),
         s.success() * 100.0,

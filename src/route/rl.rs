@@ -1,4 +1,5 @@
-//! The `rl`, `rl-raw` and `rl-health` routers: an ONNX policy run by tract. The model is loaded
+//! The `rl`, `rl-raw` and `rl-health` routers: an ONNX policy run by tract, or natively when it
+//! is the Table 1 network and gives tract's outputs (`route::native`). The model is loaded
 //! once (input fact, optimised, runnable); each cycle every routed droplet's observation is
 //! encoded with the shared encoder (padded to the model's size with blocked cells) and the
 //! droplet takes the highest-scoring legal action. `rl` and `rl-health` add a revisit guard:
@@ -49,6 +50,14 @@ pub const MAX_MODEL_SIDE: usize = 256;
 
 thread_local! {
     static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The environment variable that keeps every policy on tract (`DMFB_TRACT_ONLY=1`), to compare
+/// the native network with it or to rule it out.
+pub const TRACT_ONLY_VAR: &str = "DMFB_TRACT_ONLY";
+
+fn tract_only() -> bool {
+    std::env::var_os(TRACT_ONLY_VAR).is_some_and(|v| v == "1")
 }
 
 /// Whether this thread is inside `tract_guarded`, where a panic is caught and reported as an
@@ -190,10 +199,12 @@ impl Policy {
             path: path.to_path_buf(),
         };
         policy.check_outputs()?;
-        policy.native = native::recognise(bytes, shape)
-            .ok()
-            .filter(|net| policy.agrees(net))
-            .map(Arc::new);
+        if !tract_only() {
+            policy.native = native::recognise(bytes, shape)
+                .ok()
+                .filter(|net| policy.agrees(net))
+                .map(Arc::new);
+        }
         Ok(policy)
     }
 
@@ -219,6 +230,11 @@ impl Policy {
     /// Whether decisions run natively (the Table 1 network) rather than through tract.
     pub fn is_native(&self) -> bool {
         self.native.is_some()
+    }
+
+    /// What runs the decisions, in words: `native` or `tract`.
+    pub fn runtime(&self) -> &'static str {
+        if self.is_native() { "native" } else { "tract" }
     }
 
     /// The contract's outputs on an empty chip: 4 finite logits (5 with stay for a team's policy).

@@ -1,4 +1,4 @@
-//! Scoring an ONNX policy as its trainer scored it: the bare network through tract, greedy, on
+//! Scoring an ONNX policy as its trainer scored it: the bare network (as the routers run it), greedy, on
 //! seeded held-out healthy tasks (no revisit guard), with where the failed tasks ended.
 
 use super::RouteError;

@@ -110,3 +110,45 @@ fn tempfile_dir() -> std::path::PathBuf {
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
 }
+
+/// `dmfb` run with `args`, natively or (`tract_only`) with every policy on tract: its stdout.
+fn dmfb(args: &[&str], tract_only: bool) -> String {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"));
+    cmd.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
+    if tract_only {
+        cmd.env(dmfb::route::rl::TRACT_ONLY_VAR, "1");
+    } else {
+        cmd.env_remove(dmfb::route::rl::TRACT_ONLY_VAR);
+    }
+    let out = cmd.output().expect("dmfb runs");
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("UTF-8")
+}
+
+#[test]
+fn scores_and_routes_are_the_same_natively_and_through_tract() {
+    for model in ["models/rl-20x20.onnx", "models/rl-health-10x10.onnx"] {
+        let score = ["score", "--model", model, "--tasks", "100", "--json"];
+        let (native, tract) = (dmfb(&score, false), dmfb(&score, true));
+        assert!(native.contains(r#""runtime": "native""#), "{native}");
+        assert!(tract.contains(r#""runtime": "tract""#), "{tract}");
+        assert_eq!(native.replace("native", "tract"), tract, "{model}: the same score");
+    }
+    let sim = [
+        "sim",
+        "--profile",
+        "profiles/sim-10x10.toml",
+        "--router",
+        "rl-health",
+        "--tasks",
+        "40",
+        "--seed",
+        "3",
+        "--json",
+    ];
+    assert_eq!(dmfb(&sim, false), dmfb(&sim, true), "the same run on a wearing chip");
+}
