@@ -42,6 +42,27 @@ pub struct Scratch {
     product: Vec<f32>,
 }
 
+/// A channels-last activation `[h][w][c]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Map<'a> {
+    /// The values, `h · w · c` of them.
+    pub data: &'a [f32],
+    /// Rows.
+    pub h: usize,
+    /// Columns.
+    pub w: usize,
+}
+
+/// One Winograd tile: its row in the 16 transformed matrices (padded to `rows`) and its tile
+/// coordinates on the map.
+#[derive(Debug, Clone, Copy)]
+struct Tile {
+    row: usize,
+    rows: usize,
+    ty: usize,
+    tx: usize,
+}
+
 /// The side after the 2×2 ceil-mode pool.
 pub fn pooled(side: usize) -> usize {
     side.div_ceil(2)
@@ -83,70 +104,50 @@ impl Conv3x3 {
         self.cout
     }
 
-    /// `x` `[h][w][cin]` through the layer into `y`: `[h][w][cout]`, or pooled
+    /// `x` (`cin` channels) through the layer into `y`: `[h][w][cout]`, or pooled
     /// `[⌈h/2⌉][⌈w/2⌉][cout]` when `pool`.
     #[inline(always)]
-    pub fn run<S: Simd>(&self, simd: S, x: &[f32], h: usize, w: usize, scratch: &mut Scratch, y: &mut Vec<f32>) {
+    pub fn run<S: Simd>(&self, simd: S, x: Map<'_>, scratch: &mut Scratch, y: &mut Vec<f32>) {
         match &self.method {
-            Method::Winograd(filters) => self.winograd(simd, filters, x, h, w, scratch, y),
-            Method::Im2col(filters) => self.im2col(simd, filters, x, h, w, scratch, y),
+            Method::Winograd(filters) => self.winograd(simd, filters, x, scratch, y),
+            Method::Im2col(filters) => self.im2col(simd, filters, x, scratch, y),
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn winograd<S: Simd>(
-        &self,
-        simd: S,
-        filters: &[PackedB],
-        x: &[f32],
-        h: usize,
-        w: usize,
-        scratch: &mut Scratch,
-        y: &mut Vec<f32>,
-    ) {
+    fn winograd<S: Simd>(&self, simd: S, filters: &[PackedB], x: Map<'_>, scratch: &mut Scratch, y: &mut Vec<f32>) {
         let (c, k) = (self.cin, self.cout);
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let (th, tw) = (x.h.div_ceil(2), x.w.div_ceil(2));
         let rows = (th * tw).div_ceil(MR) * MR;
+        let tiles = (0..th * tw).map(|row| Tile {
+            row,
+            rows,
+            ty: row / tw,
+            tx: row % tw,
+        });
         scratch.lhs.resize(16 * rows * c, 0.0);
         scratch.product.resize(16 * rows * k, 0.0);
-        for t in 0..th * tw {
-            input_tile(simd, x, h, w, c, t / tw, t % tw, rows, t, &mut scratch.lhs);
+        for tile in tiles.clone() {
+            input_tile(simd, x, c, tile, &mut scratch.lhs);
         }
         for (p, filter) in filters.iter().enumerate() {
             let a = &scratch.lhs[p * rows * c..(p + 1) * rows * c];
-            gemm(
-                simd,
-                a,
-                c,
-                rows,
-                filter,
-                &mut scratch.product[p * rows * k..(p + 1) * rows * k],
-                k,
-            );
+            let product = &mut scratch.product[p * rows * k..(p + 1) * rows * k];
+            gemm(simd, a, c, rows, filter, product, k);
         }
-        let (oh, ow) = if self.pool { (th, tw) } else { (h, w) };
+        let (oh, ow) = if self.pool { (th, tw) } else { (x.h, x.w) };
         y.clear();
         y.resize(oh * ow * k, 0.0);
-        for t in 0..th * tw {
-            self.output_tile(simd, &scratch.product, rows, t, (t / tw, t % tw), (h, w), y);
+        for tile in tiles {
+            self.output_tile(simd, &scratch.product, tile, (x.h, x.w), y);
         }
     }
 
-    /// The inverse transform of tile `t` at tile coordinates `(ty, tx)`, with bias, ReLU and,
-    /// when pooling, the max over the tile's outputs that lie on the map.
-    #[allow(clippy::too_many_arguments)]
+    /// The inverse transform of `tile` on an `h × w` map, with bias, ReLU and, when pooling,
+    /// the max over the tile's outputs that lie on the map.
     #[inline(always)]
-    fn output_tile<S: Simd>(
-        &self,
-        simd: S,
-        product: &[f32],
-        rows: usize,
-        t: usize,
-        (ty, tx): (usize, usize),
-        (h, w): (usize, usize),
-        y: &mut [f32],
-    ) {
+    fn output_tile<S: Simd>(&self, simd: S, product: &[f32], tile: Tile, (h, w): (usize, usize), y: &mut [f32]) {
+        let Tile { row: t, rows, ty, tx } = tile;
         let k = self.cout;
         let lanes = S::F32_LANES;
         let zero = simd.splat_f32s(0.0);
@@ -192,18 +193,9 @@ impl Conv3x3 {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn im2col<S: Simd>(
-        &self,
-        simd: S,
-        filters: &PackedB,
-        x: &[f32],
-        h: usize,
-        w: usize,
-        scratch: &mut Scratch,
-        y: &mut Vec<f32>,
-    ) {
+    fn im2col<S: Simd>(&self, simd: S, filters: &PackedB, x: Map<'_>, scratch: &mut Scratch, y: &mut Vec<f32>) {
+        let Map { data: x, h, w } = x;
         let (c, k) = (self.cin, self.cout);
         let width = 9 * c;
         let rows = (h * w).div_ceil(MR) * MR;
@@ -240,22 +232,12 @@ impl Conv3x3 {
     }
 }
 
-/// Gathers the 4×4×c input tile at tile coordinates `(ty, tx)` (zero off the map) and writes
-/// `Bᵀ d B` into row `t` of the 16 matrices `lhs[p]` `[rows × c]`.
-#[allow(clippy::too_many_arguments)]
+/// Gathers `tile`'s 4×4×c input (zero off the map) and writes `Bᵀ d B` into its row of the 16
+/// matrices `lhs[p]` `[rows × c]`.
 #[inline(always)]
-fn input_tile<S: Simd>(
-    simd: S,
-    x: &[f32],
-    h: usize,
-    w: usize,
-    c: usize,
-    ty: usize,
-    tx: usize,
-    rows: usize,
-    t: usize,
-    lhs: &mut [f32],
-) {
+fn input_tile<S: Simd>(simd: S, x: Map<'_>, c: usize, tile: Tile, lhs: &mut [f32]) {
+    let Map { data: x, h, w } = x;
+    let Tile { row: t, rows, ty, tx } = tile;
     let lanes = S::F32_LANES;
     let zero = simd.splat_f32s(0.0);
     for v in 0..c / lanes {

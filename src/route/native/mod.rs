@@ -10,7 +10,7 @@ mod gemm;
 mod onnx;
 
 use crate::rl::encode::ObsShape;
-use conv::{Conv3x3, Scratch, pooled};
+use conv::{Conv3x3, Map, Scratch, pooled};
 use pulp::{Arch, Simd, WithSimd};
 use std::cell::RefCell;
 
@@ -106,7 +106,7 @@ impl WithSimd for Forward<'_> {
         }
         let (mut h, mut w) = (height, width);
         for conv in &net.convs {
-            conv.run(simd, a, h, w, scratch, b);
+            conv.run(simd, Map { data: a, h, w }, scratch, b);
             std::mem::swap(a, b);
             if conv.pool {
                 (h, w) = (pooled(h), pooled(w));
