@@ -19,6 +19,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::TractErrorContext;
 use tract_onnx::tract_hir::infer::Factoid;
 
 type Plan = Arc<TypedRunnableModel>;
@@ -171,8 +172,17 @@ impl Policy {
                  policy's .onnx file (a team's manifest goes to --team-model)",
             ));
         }
-        let model = tract_onnx::onnx()
-            .model_for_read(&mut &bytes[..])
+        // Decoded once: tract builds its model from it, and the native network reads it.
+        let onnx = tract_onnx::onnx();
+        let (proto, model) = onnx
+            .proto_model_for_read(&mut &bytes[..])
+            .context("Reading proto model")
+            .and_then(|proto| {
+                let model = onnx
+                    .model_for_proto_model(&proto)
+                    .context("Translating proto model to model")?;
+                Ok((proto, model))
+            })
             .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
         let shape = input_shape(&model, path)?;
         let (c, h, w) = (shape.channels, shape.height, shape.width);
@@ -200,7 +210,7 @@ impl Policy {
         };
         policy.check_outputs()?;
         if !tract_only() {
-            policy.native = native::recognise(bytes, shape)
+            policy.native = native::recognise(&proto, shape)
                 .ok()
                 .filter(|net| policy.agrees(net))
                 .map(Arc::new);

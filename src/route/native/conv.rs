@@ -35,7 +35,7 @@ pub struct Conv3x3 {
     pub pool: bool,
 }
 
-/// Buffers a layer writes into, kept between calls so a decision allocates nothing.
+/// Buffers a layer writes into, kept between calls so a decision allocates none.
 #[derive(Debug, Default)]
 pub struct Scratch {
     lhs: Vec<f32>,

@@ -2,8 +2,9 @@
 //! blocks of two 3×3 convolutions with ReLU and a 2×2 pool, then the logits and value heads),
 //! its weights are taken out of the file and run here on channels-last maps with weights packed
 //! once, Winograd convolutions on the large maps and the pools fused into them, in one SIMD
-//! dispatch per decision and no allocation after the first. Anything else stays with tract, and
-//! so does this path unless it agrees with tract on the loaded file (`Policy::parse` checks).
+//! dispatch per decision; after the first, a decision allocates only the logits it returns.
+//! Anything else stays with tract, and so does this path unless it agrees with tract on the
+//! loaded file (`Policy::parse` checks).
 
 mod conv;
 mod gemm;
@@ -114,19 +115,19 @@ impl WithSimd for Forward<'_> {
         }
         let flat: &[f32] = a;
         let logits = net.logits.apply(simd, flat);
-        let value = net.value.apply(simd, flat).first().copied().unwrap_or(0.0);
-        (logits, value)
+        let value = net.value.apply(simd, flat).next().unwrap_or(0.0);
+        (logits.collect(), value)
     }
 }
 
 impl Head {
     #[inline(always)]
-    fn apply<S: Simd>(&self, simd: S, flat: &[f32]) -> Vec<f32> {
+    fn apply<'a, S: Simd>(&'a self, simd: S, flat: &'a [f32]) -> impl Iterator<Item = f32> + 'a {
         let (xs, x_tail) = S::as_simd_f32s(flat);
         self.weight
             .chunks_exact(flat.len())
             .zip(&self.bias)
-            .map(|(row, b)| {
+            .map(move |(row, b)| {
                 let (ws, w_tail) = S::as_simd_f32s(row);
                 let mut acc = simd.splat_f32s(0.0);
                 for (x, w) in xs.iter().zip(ws) {
@@ -135,13 +136,13 @@ impl Head {
                 let tail: f32 = x_tail.iter().zip(w_tail).map(|(x, w)| x * w).sum();
                 simd.reduce_sum_f32s(acc) + tail + b
             })
-            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tract_onnx::prelude::Framework;
 
     fn outputs<S: Simd>(simd: S, net: &NativeNet, obs: &[f32]) -> (Vec<f32>, f32) {
         let buffers = &mut Buffers::default();
@@ -154,24 +155,27 @@ mod tests {
     fn every_instruction_set_gives_the_same_outputs() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/rl-10x10.onnx");
         let bytes = std::fs::read(path).expect("the shipped 10x10 model");
+        let proto = tract_onnx::onnx()
+            .proto_model_for_read(&mut &bytes[..])
+            .expect("decodes");
         let shape = ObsShape {
             channels: 3,
             height: 10,
             width: 10,
         };
         let obs: Vec<f32> = (0..shape.len()).map(|i| f32::from(u8::from(i % 7 == 0))).collect();
-        let scalar = onnx::recognise_for(&bytes, shape, 1).expect("recognised");
+        let scalar = onnx::recognise_for(&proto, shape, 1).expect("recognised");
         let (want, want_value) = outputs(pulp::Scalar::new(), &scalar, &obs);
-        let dispatched = recognise(&bytes, shape).expect("recognised");
+        let dispatched = recognise(&proto, shape).expect("recognised");
         let mut others = vec![("dispatched", dispatched.evaluate(&obs))];
         #[cfg(target_arch = "x86_64")]
         {
             if let Some(v3) = pulp::x86::V3::try_new() {
-                let net = onnx::recognise_for(&bytes, shape, 8).expect("recognised");
+                let net = onnx::recognise_for(&proto, shape, 8).expect("recognised");
                 others.push(("AVX2", outputs(v3, &net, &obs)));
             }
             if let Some(v4) = pulp::x86::V4::try_new() {
-                let net = onnx::recognise_for(&bytes, shape, 16).expect("recognised");
+                let net = onnx::recognise_for(&proto, shape, 16).expect("recognised");
                 others.push(("AVX-512", outputs(v4, &net, &obs)));
             }
         }

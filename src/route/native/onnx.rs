@@ -7,22 +7,19 @@ use super::conv::{Conv3x3, pooled};
 use super::{Head, NativeNet, lanes};
 use crate::rl::encode::ObsShape;
 use std::collections::HashMap;
-use tract_onnx::pb::{GraphProto, NodeProto, TensorProto};
-use tract_onnx::prelude::*;
+use tract_onnx::pb::{GraphProto, ModelProto, NodeProto, TensorProto};
 
 /// Why a file is not run natively (it then runs through tract, which is always correct).
 type Refusal = String;
 
-/// The network in `bytes` for observations of `shape`, or why it is not the Table 1 network.
-pub fn recognise(bytes: &[u8], shape: ObsShape) -> Result<NativeNet, Refusal> {
-    recognise_for(bytes, shape, lanes())
+/// The network in the decoded ONNX file `proto` for observations of `shape`, or why it is not
+/// the Table 1 network.
+pub fn recognise(proto: &ModelProto, shape: ObsShape) -> Result<NativeNet, Refusal> {
+    recognise_for(proto, shape, lanes())
 }
 
 /// [`recognise`] with the weights packed for SIMD vectors of `lanes` floats.
-pub(super) fn recognise_for(bytes: &[u8], shape: ObsShape, lanes: usize) -> Result<NativeNet, Refusal> {
-    let proto = tract_onnx::onnx()
-        .proto_model_for_read(&mut &bytes[..])
-        .map_err(|e| format!("unreadable: {e}"))?;
+pub(super) fn recognise_for(proto: &ModelProto, shape: ObsShape, lanes: usize) -> Result<NativeNet, Refusal> {
     let graph = proto.graph.as_ref().ok_or("no graph")?;
     let weights: HashMap<&str, &TensorProto> = graph.initializer.iter().map(|t| (t.name.as_str(), t)).collect();
     let nodes = &graph.node;
@@ -55,7 +52,6 @@ pub(super) fn recognise_for(bytes: &[u8], shape: ObsShape, lanes: usize) -> Resu
     let reshape = &nodes[15];
     expect(reshape, "Reshape", &flowing)?;
     let flat = output(reshape)?;
-    let flat_len = channels * h * w;
     let mut heads = nodes[16..]
         .chunks_exact(3)
         .map(|head| read_head(head, flat, &weights, (channels, h, w)));
@@ -63,10 +59,10 @@ pub(super) fn recognise_for(bytes: &[u8], shape: ObsShape, lanes: usize) -> Resu
     let value = heads.next().ok_or("no value head")??;
     let outputs: Vec<&str> = graph.output.iter().map(|o| o.name.as_str()).collect();
     let heads_out = [output(&nodes[18])?, output(&nodes[21])?];
-    if outputs != heads_out || value.bias.len() != 1 || logits.weight.len() != logits.bias.len() * flat_len {
+    if outputs != heads_out || value.bias.len() != 1 {
         return Err("the heads are not the graph's outputs (logits, value)".into());
     }
-    check_unused(graph)?;
+    check_io(graph)?;
     Ok(NativeNet {
         shape,
         convs,
@@ -149,14 +145,12 @@ fn read_head(
         return Err("a head is not three nodes".into());
     };
     expect(matmul, "MatMul", flat)?;
-    let weight = weights
-        .get(matmul.input.get(1).map(String::as_str).unwrap_or(""))
-        .ok_or("a head's weight is not a constant")?;
-    let outputs = match weight.dims.as_slice() {
-        [rows, cols] if *rows == (c * h * w) as i64 && *cols > 0 => *cols as usize,
-        dims => return Err(format!("a head's weight is {dims:?}")),
-    };
-    let weight = floats(weights, matmul.input.get(1), &[(c * h * w) as i64, outputs as i64])?;
+    let flat_len = c * h * w;
+    let weight = floats(weights, matmul.input.get(1), &[flat_len as i64, 0])?;
+    let outputs = weight.len() / flat_len;
+    if outputs == 0 {
+        return Err("a head has no outputs".into());
+    }
     let bias_name = reshape.input.first().ok_or("a head's bias is missing")?;
     if reshape.op_type != "Reshape" || add.op_type != "Add" {
         return Err("a head is not MatMul, Reshape, Add".into());
@@ -169,7 +163,7 @@ fn read_head(
     for ch in 0..c {
         for pos in 0..h * w {
             for o in 0..outputs {
-                moved[o * c * h * w + pos * c + ch] = weight[(ch * h * w + pos) * outputs + o];
+                moved[o * flat_len + pos * c + ch] = weight[(ch * h * w + pos) * outputs + o];
             }
         }
     }
@@ -194,8 +188,8 @@ fn floats(weights: &HashMap<&str, &TensorProto>, name: Option<&String>, dims: &[
     Ok(values.iter().copied().collect())
 }
 
-/// The graph has nothing beyond what was read: one input, two outputs.
-fn check_unused(graph: &GraphProto) -> Result<(), Refusal> {
+/// The graph has one input (besides its constants) and two outputs.
+fn check_io(graph: &GraphProto) -> Result<(), Refusal> {
     let inputs = graph
         .input
         .iter()
