@@ -1,5 +1,6 @@
 //! `dmfb score`: a routing policy's greedy success on held-out healthy tasks, as `dmfb train`
-//! scored it (the same tasks for the same seed), with a 95% interval and how the failures ended.
+//! scored it (the same tasks for the same seed), with a 95% interval and how the failures ended;
+//! `--symmetric` averages each move over the chip's eight symmetries.
 
 use super::CmdError;
 use super::args::{JsonArg, to_json};
@@ -28,6 +29,10 @@ pub struct ScoreArgs {
     /// Tasks without concurrent modules (default: as the sidecar's command trained).
     #[arg(long)]
     no_modules: bool,
+    /// Average each move's logits over the chip's eight rotations and mirror images (eight
+    /// passes of the network per move) instead of one pass.
+    #[arg(long)]
+    symmetric: bool,
     #[command(flatten)]
     json: JsonArg,
 }
@@ -40,6 +45,8 @@ struct ScoreJson {
     runtime: &'static str,
     seed: u64,
     modules: bool,
+    /// Whether each move averaged the network over the eight symmetries.
+    symmetric: bool,
     success: f64,
     interval95: [f64; 2],
     #[serde(flatten)]
@@ -67,6 +74,7 @@ pub fn run(args: ScoreArgs) -> Result<(), CmdError> {
             runtime: policy.runtime(),
             seed: spec.seed,
             modules: spec.modules,
+            symmetric: spec.symmetric,
             success: score.success(),
             interval95: [lo, hi],
             score,
@@ -88,6 +96,7 @@ fn spec(args: &ScoreArgs) -> ScoreSpec {
         tasks: args.tasks,
         seed: args.seed.or(sidecar.as_ref().map(Sidecar::seed)).unwrap_or(1),
         modules: !(args.no_modules || sidecar.as_ref().is_some_and(Sidecar::without_modules)),
+        symmetric: args.symmetric,
     }
 }
 
@@ -96,7 +105,7 @@ fn report(model: &Path, runtime: &str, spec: &ScoreSpec, s: &Score) -> String {
     let (lo, hi) = s.interval95();
     let failed = s.tasks - s.arrived;
     format!(
-        "{}: greedy success {:.1}% of {} held-out {}x{} tasks{} (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest; run by {runtime}\n\
+        "{}: greedy success {:.1}% of {} held-out {}x{} tasks{} (seed {}; 95% interval {:.1}-{:.1}%), path length x{:.3} of shortest; run by {runtime}{}\n\
          {failed} failed: {} looped among a few electrodes, {} pushed into a wall or module, {} wandered\n",
         model.display(),
         s.success() * 100.0,
@@ -108,6 +117,11 @@ fn report(model: &Path, runtime: &str, spec: &ScoreSpec, s: &Score) -> String {
         lo * 100.0,
         hi * 100.0,
         s.path_ratio,
+        if spec.symmetric {
+            ", averaged over the 8 symmetries"
+        } else {
+            ""
+        },
         s.looped,
         s.stuck,
         s.wandered

@@ -11,6 +11,7 @@ pub mod rl;
 pub mod score;
 mod spacetime;
 mod suspect;
+pub mod symmetry;
 pub mod twin;
 
 use crate::chip::{Coord, DropletId, Grid, rules};

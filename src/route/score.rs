@@ -3,6 +3,7 @@
 
 use super::RouteError;
 use super::rl::Policy;
+use super::symmetry::symmetric_logits;
 use crate::rl::env::RoutingEnv;
 use crate::rl::policy::greedy_action;
 use crate::rl::ppo::Held;
@@ -19,6 +20,9 @@ pub struct ScoreSpec {
     pub seed: u64,
     /// Whether the tasks draw concurrent modules, as training does unless `--no-modules`.
     pub modules: bool,
+    /// Whether each move is the network's logits averaged over the chip's eight symmetries
+    /// ([`symmetric_logits`]) rather than one pass.
+    pub symmetric: bool,
 }
 
 /// A policy's greedy score.
@@ -95,7 +99,7 @@ pub fn score_policy(policy: &Policy, spec: ScoreSpec, mut tick: impl FnMut()) ->
     };
     for _ in 0..spec.tasks {
         env.reset();
-        match run_task(policy, &mut env)? {
+        match run_task(policy, &mut env, spec.symmetric)? {
             Outcome::Arrived { steps, shortest } => {
                 score.arrived += 1;
                 score.path_ratio += f64::from(steps) / f64::from(shortest.max(1));
@@ -115,12 +119,16 @@ pub fn score_policy(policy: &Policy, spec: ScoreSpec, mut tick: impl FnMut()) ->
 }
 
 /// Runs the policy's greedy moves on the task `env` has just drawn until the episode ends.
-fn run_task(policy: &Policy, env: &mut RoutingEnv) -> Result<Outcome, RouteError> {
+fn run_task(policy: &Policy, env: &mut RoutingEnv, symmetric: bool) -> Result<Outcome, RouteError> {
     let shortest = env.distance();
     let (mut steps, mut refused) = (0u32, 0u32);
     let mut visits: HashMap<crate::chip::Coord, u32> = HashMap::new();
     loop {
-        let logits = policy.logits(env.observation())?;
+        let logits = if symmetric {
+            symmetric_logits(policy, env.observation())?
+        } else {
+            policy.logits(env.observation())?
+        };
         let action = greedy_action(&logits[..logits.len().min(4)]);
         let before = env.task().0;
         let step = env.step(action);

@@ -25,6 +25,7 @@ mod shift_register;
 mod stall;
 mod store;
 mod study;
+mod symmetry;
 mod tmux_e2e;
 mod tui;
 mod twin;

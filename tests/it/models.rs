@@ -22,6 +22,7 @@ fn tract_success(policy: &Policy, seed: u64, tasks: usize) -> f64 {
         tasks,
         seed,
         modules: true,
+        symmetric: false,
     };
     score_policy(policy, spec, || ()).expect("scores").success()
 }
