@@ -65,8 +65,9 @@ pub struct TrainArgs {
     #[arg(long, allow_negative_numbers = true)]
     imitate_hard_weight: Option<f32>,
     /// How the imitation label shares out between moves the teacher rates equally good:
-    /// evenly (the default), or all on the first in N, S, E, W order. Single-droplet policies
-    /// only.
+    /// evenly (the default), all on the first in N, S, E, W order, or `any`: the loss is on the
+    /// probability they get together, so the network may favour any one of them.
+    /// Single-droplet policies only.
     #[arg(long, value_enum)]
     teacher_ties: Option<Ties>,
     /// Units of a fully connected ReLU layer between the network's last pool and its heads

@@ -75,6 +75,9 @@ pub enum Ties {
     Uniform,
     /// All on the first of them in N, S, E, W order, so the label is one action every time.
     First,
+    /// Shared evenly as in `Uniform`, but the loss is the log of the probability the good
+    /// actions get together, so the network may favour any one of them.
+    Any,
 }
 
 impl Ties {
@@ -85,6 +88,21 @@ impl Ties {
             _ => teacher,
         }
     }
+}
+
+/// The imitation loss of a batch of action `logits` against the teacher's `labels` (each row
+/// sums to the state's weight): the cross-entropy to the labels, or with [`Ties::Any`] minus the
+/// log of the probability the labelled actions get together, times the state's weight.
+fn imitation_loss(logits: Tensor<2>, labels: Tensor<2>, ties: Ties) -> Tensor<1> {
+    let log_p = log_softmax(logits, 1);
+    if ties != Ties::Any {
+        return (log_p * labels).sum_dim(1).mean().neg();
+    }
+    let weight = labels.clone().sum_dim(1);
+    let good = log_p.mask_fill(labels.lower_equal_elem(0.0), -1e4);
+    let top = good.clone().max_dim(1);
+    let log_good = (good - top.clone()).exp().sum_dim(1).log() + top;
+    (log_good * weight).mean().neg()
 }
 
 /// Whether the greedy choice of `logits` is one the teacher's distribution allows.
@@ -771,10 +789,7 @@ impl Trainer {
         }
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
         let (logits, value) = self.model.forward_train(x);
-        let ce = (log_softmax(logits, 1) * tensor2(t, [b, na], d))
-            .sum_dim(1)
-            .mean()
-            .neg();
+        let ce = imitation_loss(logits, tensor2(t, [b, na], d), self.cfg.ties);
         let value_loss = (value - tensor2(r, [b, 1], d)).powf_scalar(2.0).mean();
         let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
         let grads = self.gradients(loss);
@@ -959,6 +974,19 @@ mod tests {
         assert_eq!(Ties::First.label([0.0, 0.0, 0.5, 0.5]), [0.0, 0.0, 1.0, 0.0]);
         assert_eq!(Ties::First.label([0.0, 1.0, 0.0, 0.0]), [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(Ties::Uniform.label([0.0, 0.0, 0.5, 0.5]), [0.0, 0.0, 0.5, 0.5]);
+    }
+
+    #[test]
+    fn any_ties_cost_nothing_for_a_sure_good_move_where_uniform_ties_cost_the_split() {
+        let d = infer_device();
+        let logits = || tensor2(vec![20.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [2, 4], &d);
+        let labels = || tensor2(vec![0.5, 0.5, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0], [2, 4], &d);
+        let loss = |ties| to_vec(imitation_loss(logits(), labels(), ties))[0];
+        // Row 1: all on a good move. Row 2 (weight 2): uniform over four, one of them good.
+        let any = (0.0 + 2.0 * 4f32.ln()) / 2.0;
+        assert!((loss(Ties::Any) - any).abs() < 1e-4, "{} against {any}", loss(Ties::Any));
+        let uniform = (0.5 * 20.0 + 2.0 * 4f32.ln()) / 2.0;
+        assert!((loss(Ties::Uniform) - uniform).abs() < 1e-3, "{}", loss(Ties::Uniform));
     }
 
     #[test]
