@@ -984,7 +984,11 @@ mod tests {
         let loss = |ties| to_vec(imitation_loss(logits(), labels(), ties))[0];
         // Row 1: all on a good move. Row 2 (weight 2): uniform over four, one of them good.
         let any = (0.0 + 2.0 * 4f32.ln()) / 2.0;
-        assert!((loss(Ties::Any) - any).abs() < 1e-4, "{} against {any}", loss(Ties::Any));
+        assert!(
+            (loss(Ties::Any) - any).abs() < 1e-4,
+            "{} against {any}",
+            loss(Ties::Any)
+        );
         let uniform = (0.5 * 20.0 + 2.0 * 4f32.ln()) / 2.0;
         assert!((loss(Ties::Uniform) - uniform).abs() < 1e-3, "{}", loss(Ties::Uniform));
     }
