@@ -26,11 +26,14 @@ use clap::{Parser, Subcommand};
 
 /// Bench console for digital microfluidic biochips.
 #[derive(Debug, Parser)]
-#[command(name = "dmfb", version, about)]
+#[command(name = "dmfb", version, about, args_conflicts_with_subcommands = true)]
 pub struct Cli {
     /// What to do; without a subcommand the console opens on the simulator.
     #[command(subcommand)]
     pub command: Option<Command>,
+    /// Without a subcommand, the console's flags (`dmfb --no-store` is `dmfb tui --no-store`).
+    #[command(flatten)]
+    pub console: tui::TuiArgs,
 }
 
 /// The subcommands.
@@ -83,7 +86,7 @@ pub enum Command {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), CmdError> {
     match cli.command {
-        None => tui::run(tui::TuiArgs::default()),
+        None => tui::run(cli.console),
         Some(Command::Tui(a)) => tui::run(a),
         Some(Command::Sim(a)) => sim::run(a),
         Some(Command::Eval(a)) => eval::run(a),

@@ -39,22 +39,6 @@ pub struct TuiArgs {
     store: StoreArgs,
 }
 
-impl Default for TuiArgs {
-    /// What `dmfb` alone opens: the simulator, the embedded profile, `adaptive`.
-    fn default() -> Self {
-        Self {
-            profile: ProfileArg::default(),
-            backend: BackendKind::Sim,
-            router: RouterKind::Adaptive,
-            model: None,
-            period_ms: None,
-            protocol: None,
-            camera: false,
-            store: StoreArgs::default(),
-        }
-    }
-}
-
 /// Runs the console.
 pub fn run(args: TuiArgs) -> Result<(), CmdError> {
     if args.model.is_some() && args.router.model_family().is_none() {

@@ -203,7 +203,7 @@ fn headless_runs_keep_stdout_to_the_result() {
 #[test]
 fn the_console_without_a_terminal_is_a_clear_error_not_a_panic() {
     // As from a cron job or a pipe: stdin and stdout are not a terminal.
-    for args in [&[][..], &["tui"][..]] {
+    for args in [&[][..], &["tui"][..], &["--no-store"][..]] {
         let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
             .args(args)
             .stdin(std::process::Stdio::null())
@@ -214,4 +214,25 @@ fn the_console_without_a_terminal_is_a_clear_error_not_a_panic() {
         assert!(stderr.contains("needs a terminal"), "{stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
+}
+
+#[test]
+fn dmfb_alone_takes_the_consoles_flags_and_refuses_them_beside_a_subcommand() {
+    let dmfb = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run dmfb");
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    // The console's own check, so the flags reached it (before it looks for a terminal).
+    let (code, stderr) = dmfb(&["--router", "static", "--model", "x.onnx"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--model") && stderr.contains("static"), "{stderr}");
+    assert!(!stderr.contains("needs a terminal"), "{stderr}");
+    // A console flag before a subcommand is a usage error, not silently dropped.
+    let (code, stderr) = dmfb(&["--no-store", "runs"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("runs"), "{stderr}");
 }
