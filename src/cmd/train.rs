@@ -64,6 +64,12 @@ pub struct TrainArgs {
     /// Single-droplet policies only.
     #[arg(long, allow_negative_numbers = true)]
     imitate_hard_weight: Option<f32>,
+    /// Chance that an imitation episode in which the policy's greedy move left the teacher's
+    /// is started over on the same task, modules and wear (at most 4 times in a row), so the
+    /// network sees the tasks it gets wrong again; default 0: every episode draws a new task.
+    /// Single-droplet policies only.
+    #[arg(long, allow_negative_numbers = true)]
+    imitate_replay: Option<f64>,
     /// How the imitation label shares out between moves the teacher rates equally good:
     /// evenly (the default), all on the first in N, S, E, W order, or `any`: the loss is on the
     /// probability they get together, so the network may favour any one of them.
@@ -144,6 +150,7 @@ impl TrainArgs {
         let single_only = [
             ("--min-chip", self.min_chip.map(|m| m.to_string())),
             ("--imitate-hard-weight", self.imitate_hard_weight.map(|w| w.to_string())),
+            ("--imitate-replay", self.imitate_replay.map(|r| r.to_string())),
             (
                 "--teacher-ties",
                 self.teacher_ties.and_then(|t| possible_value_name(&t)),
@@ -161,7 +168,8 @@ impl TrainArgs {
     }
 
     /// The learning rates and the KL target, each finite and positive (a NaN or negative rate
-    /// would train a broken network for as long as asked), and the hard-state weight.
+    /// would train a broken network for as long as asked), the hard-state weight and the replay
+    /// chance.
     fn check_rates(&self) -> Result<(), CmdError> {
         let rates = [
             ("--lr", Some(self.lr)),
@@ -184,6 +192,14 @@ impl TrainArgs {
                 flag: "--imitate-hard-weight",
                 value: hard.to_string(),
                 reason: "must be a number from 0 to 100".into(),
+            });
+        }
+        let replay = self.imitate_replay.unwrap_or(0.0);
+        if !(replay.is_finite() && (0.0..=1.0).contains(&replay)) {
+            return Err(CmdError::BadArg {
+                flag: "--imitate-replay",
+                value: replay.to_string(),
+                reason: "must be a chance from 0 to 1".into(),
             });
         }
         Ok(())
@@ -252,6 +268,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         target_kl: args.target_kl,
         grad_clip: args.grad_clip,
         hard_weight: args.imitate_hard_weight.unwrap_or(0.0),
+        replay_share: args.imitate_replay.unwrap_or(0.0),
         ties: args.teacher_ties.unwrap_or(Ties::Uniform),
         ..Default::default()
     };

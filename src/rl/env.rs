@@ -197,6 +197,15 @@ impl RoutingEnv {
         &self.obs
     }
 
+    /// Starts the episode over on the same task: the same start, destination, modules and
+    /// health map (no new draw), so a task the policy got wrong is seen again.
+    pub fn restart(&mut self) -> &[f32] {
+        self.pos = self.task.start;
+        self.steps = 0;
+        self.write_observation();
+        &self.obs
+    }
+
     /// The episode's observation: the empty chip's, the modules blocked, the destination, the
     /// droplet and (with the health channel) the wear — what [`super::encode::encode`] gives.
     fn write_observation(&mut self) {
@@ -376,6 +385,22 @@ mod tests {
                 let want = bfs_distances(&env.grid, &env.blocked, env.dest);
                 assert_eq!(env.dist, want, "{mode:?}, episode {episode}");
             }
+        }
+    }
+
+    #[test]
+    fn a_restarted_episode_is_the_same_task_from_its_start_and_a_reset_draws_another() {
+        let mut env = RoutingEnv::new(&Profile::minimal(12, 12), 12, WearMode::Randomised, 4, 9);
+        for _ in 0..20 {
+            let start = env.observation().to_vec();
+            let (health, blocked) = (env.health.clone(), env.blocked.clone());
+            for a in [0, 2, 1, 3, 2] {
+                env.step(a);
+            }
+            assert_eq!(env.restart(), start.as_slice());
+            assert_eq!((env.health.clone(), env.blocked.clone()), (health, blocked));
+            assert_eq!((env.steps, env.pos), (0, env.task.start));
+            assert_ne!(env.reset(), start.as_slice());
         }
     }
 

@@ -49,6 +49,9 @@ pub struct PpoConfig {
     /// Extra cross-entropy weight on imitation states where the policy's greedy action is not
     /// one of the teacher's (0: every state weighs the same).
     pub hard_weight: f32,
+    /// Chance that an imitation episode in which the policy's greedy action was not one of the
+    /// teacher's is started over on the same task (0: every episode draws a new task).
+    pub replay_share: f64,
     /// How the teacher's label splits between equally good actions.
     pub ties: Ties,
     /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
@@ -130,6 +133,7 @@ impl Default for PpoConfig {
             imitate_lr_end: None,
             teacher_share: 0.5,
             hard_weight: 0.0,
+            replay_share: 0.0,
             ties: Ties::Uniform,
             target_kl: None,
             grad_clip: GradClip::PerTensor,
@@ -253,7 +257,14 @@ pub struct Trainer {
     pub steps_done: u64,
     episode_rewards: Vec<f64>,
     running: Vec<f64>,
+    /// Per environment: whether the policy's greedy action left the teacher's this episode.
+    erred: Vec<bool>,
+    /// Per environment: how many times in a row its task has been started over.
+    replays: Vec<u8>,
 }
+
+/// The most times in a row one task is started over (`PpoConfig::replay_share`).
+const MAX_REPLAYS: u8 = 4;
 
 pub(crate) fn tensor4(data: Vec<f32>, shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(data, shape), device)
@@ -346,6 +357,8 @@ impl Trainer {
         Self {
             rng: Pcg64Mcg::seed_from_u64(stream_seed(spec.seed, 7)),
             running: vec![0.0; cfg.envs],
+            erred: vec![false; cfg.envs],
+            replays: vec![0; cfg.envs],
             cfg,
             spec,
             model,
@@ -363,6 +376,8 @@ impl Trainer {
         let mut t = Self::new(spec, PpoConfig { envs: 1, ..cfg });
         t.cfg.envs = envs.len();
         t.running = vec![0.0; envs.len()];
+        t.erred = vec![false; envs.len()];
+        t.replays = vec![0; envs.len()];
         t.envs = envs;
         t
     }
@@ -394,6 +409,8 @@ impl Trainer {
             e.set_health(health);
         }
         self.running.fill(0.0);
+        self.erred.fill(false);
+        self.replays.fill(0);
     }
 
     /// The current network (training device).
@@ -549,11 +566,9 @@ impl Trainer {
                     if self.rng.random_bool(self.cfg.teacher_share) {
                         a = Self::sample(&mut self.rng, &teacher.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
                     }
-                    let weight = if greedy_agrees(row, &teacher) {
-                        1.0
-                    } else {
-                        1.0 + self.cfg.hard_weight
-                    };
+                    let agrees = greedy_agrees(row, &teacher);
+                    self.erred[k] |= !agrees;
+                    let weight = if agrees { 1.0 } else { 1.0 + self.cfg.hard_weight };
                     c.targets.extend(teacher.map(|p| p * weight));
                 }
                 let s = self.envs[k].step(a);
@@ -576,6 +591,21 @@ impl Trainer {
         if done {
             self.episode_rewards.push(self.running[k]);
             self.running[k] = 0.0;
+            self.next_episode(k);
+        }
+    }
+
+    /// Starts environment `k`'s next episode: the same task again when the policy erred in it
+    /// and the replay share says so (at most [`MAX_REPLAYS`] times in a row), else a new one.
+    fn next_episode(&mut self, k: usize) {
+        let erred = std::mem::take(&mut self.erred[k]);
+        let share = self.cfg.replay_share;
+        let again = erred && share > 0.0 && self.replays[k] < MAX_REPLAYS && self.rng.random_bool(share.min(1.0));
+        if again {
+            self.replays[k] += 1;
+            self.envs[k].restart();
+        } else {
+            self.replays[k] = 0;
             self.envs[k].reset();
         }
     }
@@ -954,6 +984,29 @@ mod tests {
             ..PpoConfig::default()
         };
         Trainer::new(spec, cfg)
+    }
+
+    #[test]
+    fn an_erring_episode_is_replayed_up_to_the_cap_only_with_a_replay_share() {
+        let mut t = trainer(None);
+        t.cfg.replay_share = 1.0;
+        let start = t.envs[0].observation().to_vec();
+        for _ in 0..MAX_REPLAYS {
+            t.erred[0] = true;
+            t.next_episode(0);
+            assert_eq!(t.envs[0].observation(), start.as_slice());
+        }
+        t.erred[0] = true;
+        t.next_episode(0);
+        let next = t.envs[0].observation().to_vec();
+        assert_ne!(next, start, "a fifth replay in a row");
+        t.next_episode(0);
+        assert_ne!(t.envs[0].observation(), next.as_slice(), "an episode without an error");
+        t.cfg.replay_share = 0.0;
+        let now = t.envs[0].observation().to_vec();
+        t.erred[0] = true;
+        t.next_episode(0);
+        assert_ne!(t.envs[0].observation(), now.as_slice(), "replay share 0");
     }
 
     #[test]

@@ -116,6 +116,11 @@ fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
         refused(&args, "--imitate-hard-weight '");
         refused(&args, "': must be a number from 0 to 100");
     }
+    for value in ["nan", "-0.5", "1.5"] {
+        let args = ["train", "--size", "5", "--imitate-replay", value, "--out", out];
+        refused(&args, "--imitate-replay '");
+        refused(&args, "': must be a chance from 0 to 1");
+    }
     let args = ["train", "--size", "5", "--hidden", "5000", "--out", out];
     refused(&args, "--hidden '5000': must be at most 4096");
     assert!(!Path::new(out).exists(), "nothing trained, nothing written");

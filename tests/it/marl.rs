@@ -222,6 +222,7 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
         ("--hidden", "64"),
         ("--teacher-ties", "first"),
         ("--imitate-hard-weight", "4"),
+        ("--imitate-replay", "0.5"),
     ];
     let single_only: Vec<(Vec<&str>, String)> = single_only
         .iter()
