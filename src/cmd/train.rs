@@ -9,6 +9,7 @@ use crate::rl::team::run::{TeamRun, train_team};
 use crate::rl::team::train::Scheme;
 use crate::route::marl::PlannerTeacher;
 use clap::Args;
+use std::ops::RangeInclusive;
 use std::path::PathBuf;
 
 /// Most units `--hidden` takes (the layer's weights grow with it times the pooled features).
@@ -187,21 +188,14 @@ impl TrainArgs {
             }
         }
         let hard = self.imitate_hard_weight.unwrap_or(0.0);
-        if !(hard.is_finite() && (0.0..=100.0).contains(&hard)) {
-            return Err(CmdError::BadArg {
-                flag: "--imitate-hard-weight",
-                value: hard.to_string(),
-                reason: "must be a number from 0 to 100".into(),
-            });
-        }
+        within(
+            "--imitate-hard-weight",
+            hard,
+            0.0..=100.0,
+            "must be a number from 0 to 100",
+        )?;
         let replay = self.imitate_replay.unwrap_or(0.0);
-        if !(replay.is_finite() && (0.0..=1.0).contains(&replay)) {
-            return Err(CmdError::BadArg {
-                flag: "--imitate-replay",
-                value: replay.to_string(),
-                reason: "must be a chance from 0 to 1".into(),
-            });
-        }
+        within("--imitate-replay", replay, 0.0..=1.0, "must be a chance from 0 to 1")?;
         Ok(())
     }
 
@@ -253,6 +247,21 @@ impl TrainArgs {
             hidden,
         })
     }
+}
+
+/// Refuses `value` of `flag` outside `range` (NaN is outside every range) with `reason`.
+fn within<T>(flag: &'static str, value: T, range: RangeInclusive<T>, reason: &str) -> Result<(), CmdError>
+where
+    T: PartialOrd + std::fmt::Display,
+{
+    if range.contains(&value) {
+        return Ok(());
+    }
+    Err(CmdError::BadArg {
+        flag,
+        value: value.to_string(),
+        reason: reason.into(),
+    })
 }
 
 /// Runs `dmfb train`.
