@@ -71,6 +71,11 @@ pub struct TrainArgs {
     /// Single-droplet policies only.
     #[arg(long, allow_negative_numbers = true)]
     imitate_replay: Option<f64>,
+    /// Show the network each imitation state turned or mirrored by one of the chip's eight
+    /// symmetries, drawn at random, with the teacher's moves turned alike, so it learns that a
+    /// turned chip is the same problem; default: each state as the environment saw it.
+    #[arg(long)]
+    imitate_symmetries: bool,
     /// How the imitation label shares out between moves the teacher rates equally good:
     /// evenly (the default), all on the first in N, S, E, W order, or `any`: the loss is on the
     /// probability they get together, so the network may favour any one of them.
@@ -279,6 +284,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         hard_weight: args.imitate_hard_weight.unwrap_or(0.0),
         replay_share: args.imitate_replay.unwrap_or(0.0),
         ties: args.teacher_ties.unwrap_or(Ties::Uniform),
+        symmetries: args.imitate_symmetries,
         ..Default::default()
     };
     let command = command.join(" ");

@@ -10,6 +10,7 @@ pub mod export;
 pub mod policy;
 pub mod ppo;
 pub mod run_files;
+pub mod symmetry;
 pub mod team;
 pub mod train;
 

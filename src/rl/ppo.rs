@@ -5,6 +5,7 @@
 
 use super::env::{RoutingEnv, WearMode};
 use super::policy::{ACTIONS, PolicyNet, greedy_action};
+use super::symmetry::Symmetry;
 use crate::profile::Profile;
 use crate::sim::stream_seed;
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -54,6 +55,9 @@ pub struct PpoConfig {
     pub replay_share: f64,
     /// How the teacher's label splits between equally good actions.
     pub ties: Ties,
+    /// Show each imitation sample turned or mirrored by one of the chip's eight symmetries,
+    /// drawn at random, its label turned alike (false: as the environment saw it).
+    pub symmetries: bool,
     /// Stop a batch's epochs once the policy's mean KL from the acting policy passes this
     /// (stable-baselines' `target_kl`); `None` runs every epoch.
     pub target_kl: Option<f32>,
@@ -135,6 +139,7 @@ impl Default for PpoConfig {
             hard_weight: 0.0,
             replay_share: 0.0,
             ties: Ties::Uniform,
+            symmetries: false,
             target_kl: None,
             grad_clip: GradClip::PerTensor,
         }
@@ -642,7 +647,7 @@ impl Trainer {
             self.shuffle(&mut order);
             for chunk in order.chunks(self.cfg.batch) {
                 if imitate {
-                    self.imitate(chunk, &c.obs, obs_len, shape, &c.targets, ret);
+                    self.imitate(chunk, &c.obs, shape, &c.targets, ret);
                 } else {
                     self.update(chunk, &c.obs, obs_len, shape, &c.actions, &c.logps, adv, ret);
                 }
@@ -763,7 +768,7 @@ impl Trainer {
         for _ in 0..self.cfg.epochs {
             self.shuffle(&mut order);
             for chunk in order.chunks(self.cfg.batch) {
-                self.imitate(chunk, &r.obs, shape.len(), shape, targets, &r.ret);
+                self.imitate(chunk, &r.obs, shape, targets, &r.ret);
             }
         }
         self.steps_done += n as u64;
@@ -798,25 +803,11 @@ impl Trainer {
     /// One minibatch of imitation: cross-entropy to the teacher's distribution (each row scaled
     /// by its state's weight) plus the value loss on the rollout's returns (so PPO starts from a
     /// fitted critic).
-    fn imitate(
-        &mut self,
-        idx: &[usize],
-        obs: &[f32],
-        obs_len: usize,
-        shape: super::encode::ObsShape,
-        targets: &[f32],
-        ret: &[f32],
-    ) {
-        let b = idx.len();
+    fn imitate(&mut self, idx: &[usize], obs: &[f32], shape: super::encode::ObsShape, targets: &[f32], ret: &[f32]) {
+        let (b, na) = (idx.len(), self.model.actions());
+        let (o, t) = self.imitation_batch(idx, obs, shape, targets);
         let d = &self.device;
-        let mut o = Vec::with_capacity(b * obs_len);
-        let na = self.model.actions();
-        let (mut t, mut r) = (Vec::with_capacity(b * na), Vec::with_capacity(b));
-        for &i in idx {
-            o.extend_from_slice(&obs[i * obs_len..(i + 1) * obs_len]);
-            t.extend_from_slice(&targets[i * na..(i + 1) * na]);
-            r.push(ret[i]);
-        }
+        let r: Vec<f32> = idx.iter().map(|&i| ret[i]).collect();
         let x = tensor4(o, [b, shape.channels, shape.height, shape.width], d);
         let (logits, value) = self.model.forward_train(x);
         let ce = imitation_loss(logits, tensor2(t, [b, na], d), self.cfg.ties);
@@ -824,6 +815,32 @@ impl Trainer {
         let loss = ce + value_loss.mul_scalar(self.cfg.value_coef);
         let grads = self.gradients(loss);
         self.model = self.optim.step(self.imitation_lr(), self.model.clone(), grads);
+    }
+
+    /// The observations and teacher labels of transitions `idx` for one imitation minibatch,
+    /// each turned by a symmetry drawn at random when `symmetries` is set.
+    fn imitation_batch(
+        &mut self,
+        idx: &[usize],
+        obs: &[f32],
+        shape: super::encode::ObsShape,
+        targets: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (obs_len, na) = (shape.len(), self.model.actions());
+        let (mut o, mut t) = (vec![0f32; idx.len() * obs_len], vec![0f32; idx.len() * na]);
+        let rows = o.chunks_exact_mut(obs_len).zip(t.chunks_exact_mut(na));
+        for (&i, (dst_o, dst_t)) in idx.iter().zip(rows) {
+            let (src_o, src_t) = (&obs[i * obs_len..(i + 1) * obs_len], &targets[i * na..(i + 1) * na]);
+            if self.cfg.symmetries {
+                let sym = Symmetry::ALL[self.rng.random_range(0..Symmetry::ALL.len())];
+                sym.apply(shape, src_o, dst_o);
+                sym.turn_label(src_t, dst_t);
+            } else {
+                dst_o.copy_from_slice(src_o);
+                dst_t.copy_from_slice(src_t);
+            }
+        }
+        (o, t)
     }
 
     /// The imitation learning rate now: `imitate_lr`, or on the line from it to `imitate_lr_end`
@@ -1007,6 +1024,34 @@ mod tests {
         t.erred[0] = true;
         t.next_episode(0);
         assert_ne!(t.envs[0].observation(), now.as_slice(), "replay share 0");
+    }
+
+    #[test]
+    fn an_imitation_batch_shows_each_state_in_all_eight_orientations_only_when_asked() {
+        let mut t = trainer(None);
+        let shape = t.obs_shape();
+        let obs = t.envs[0].observation().to_vec();
+        let label = t.envs[0].teacher();
+        let idx = vec![0; 64];
+        let (plain_o, plain_t) = t.imitation_batch(&idx, &obs, shape, &label);
+        assert!(plain_o.chunks(obs.len()).all(|row| row == obs.as_slice()));
+        assert!(plain_t.chunks(label.len()).all(|row| row == label.as_slice()));
+        t.cfg.symmetries = true;
+        let (o, l) = t.imitation_batch(&idx, &obs, shape, &label);
+        let mut seen = [false; 8];
+        for (row, row_label) in o.chunks(obs.len()).zip(l.chunks(label.len())) {
+            let k = Symmetry::ALL
+                .iter()
+                .position(|sym| {
+                    let (mut turned, mut turned_label) = (vec![0f32; obs.len()], [0f32; ACTIONS]);
+                    sym.apply(shape, &obs, &mut turned);
+                    sym.turn_label(&label, &mut turned_label);
+                    turned == row && turned_label == row_label
+                })
+                .expect("a row is the state turned by one symmetry, its label alike");
+            seen[k] = true;
+        }
+        assert_eq!(seen, [true; 8], "64 draws leave out an orientation");
     }
 
     #[test]

@@ -1,9 +1,10 @@
 //! `dmfb score --symmetric`: a policy's logits averaged over the chip's eight symmetries turn
 //! with the chip (the shipped network, run for real), and the command scores with them.
 
+use dmfb::rl::symmetry::Symmetry;
 use dmfb::route::rl::Policy;
 use dmfb::route::score::{ScoreSpec, score_policy};
-use dmfb::route::symmetry::{Symmetry, symmetric_logits};
+use dmfb::route::symmetry::symmetric_logits;
 use rand::{Rng, SeedableRng};
 use std::path::Path;
 
