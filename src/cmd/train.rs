@@ -204,9 +204,34 @@ impl TrainArgs {
         Ok(())
     }
 
+    /// Without an imitation phase, no flag that acts only on it (each would do nothing).
+    fn check_imitation_only(&self) -> Result<(), CmdError> {
+        if self.imitate_steps > 0 {
+            return Ok(());
+        }
+        let given = [
+            ("--imitate-lr-end", self.imitate_lr_end.is_some()),
+            ("--imitate-hard-weight", self.imitate_hard_weight.is_some()),
+            ("--imitate-replay", self.imitate_replay.is_some()),
+            ("--imitate-symmetries", self.imitate_symmetries),
+            ("--teacher-ties", self.teacher_ties.is_some()),
+        ];
+        match given.into_iter().find(|(_, set)| *set) {
+            Some((flag, _)) => Err(CmdError::BadArg {
+                flag: "--imitate-steps",
+                value: "0".into(),
+                reason: format!(
+                    "{flag} acts only while imitating: give --imitate-steps N, the imitation phase's steps"
+                ),
+            }),
+            None => Ok(()),
+        }
+    }
+
     /// The run's specification, after checking the sizes.
     fn spec(&self) -> Result<TrainSpec, CmdError> {
         self.check_rates()?;
+        self.check_imitation_only()?;
         let bad = |flag: &'static str, value: usize, reason: String| CmdError::BadArg {
             flag,
             value: value.to_string(),

@@ -116,6 +116,21 @@ fn learning_rates_that_are_not_positive_numbers_are_refused_before_training() {
         refused(&args, "--imitate-hard-weight '");
         refused(&args, "': must be a number from 0 to 100");
     }
+    // Found trying it as a user: each of these did nothing, silently, without an imitation phase.
+    let imitation_only: [&[&str]; 5] = [
+        &["--imitate-lr-end", "1e-5"],
+        &["--imitate-hard-weight", "4"],
+        &["--imitate-replay", "0.5"],
+        &["--imitate-symmetries"],
+        &["--teacher-ties", "any"],
+    ];
+    for flag in imitation_only {
+        let args = [&["train", "--size", "5", "--steps", "2048", "--out", out], flag].concat();
+        refused(
+            &args,
+            &format!("--imitate-steps '0': {} acts only while imitating", flag[0]),
+        );
+    }
     for value in ["nan", "-0.5", "1.5"] {
         let args = ["train", "--size", "5", "--imitate-replay", value, "--out", out];
         refused(&args, "--imitate-replay '");

@@ -227,7 +227,19 @@ fn bad_team_flags_and_files_are_refused_naming_what_is_wrong() {
     let single_only: Vec<(Vec<&str>, String)> = single_only
         .iter()
         .map(|(flag, value)| {
-            let args = vec!["train", "--size", "10", "--agents", "2", flag, value, "--out", out_s];
+            let args = vec![
+                "train",
+                "--size",
+                "10",
+                "--agents",
+                "2",
+                "--imitate-steps",
+                "1024",
+                flag,
+                value,
+                "--out",
+                out_s,
+            ];
             let needle = format!("{flag} '{value}': is for single-droplet policies, not teams (--agents)");
             (args, needle)
         })
