@@ -4,6 +4,7 @@
 
 use crate::assay::Protocol;
 use crate::profile::Profile;
+use crate::profile::import::{Format, import_text};
 use crate::route::rl::Policy;
 use crate::vision::detect::Detector;
 use crate::vision::register::Registration;
@@ -54,4 +55,51 @@ pub fn image(data: &[u8]) {
     if let Ok(reg) = Registration::from_corners([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], 10, 10) {
         let _ = Detector::single_frame(reg).detect(&frame);
     }
+}
+
+/// A chip file of another tool as `format` (imported into a profile and validated).
+fn chip_file(data: &[u8], format: Format) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = import_text(text, "fuzz", format, "fuzz", Some([640, 480]));
+    }
+}
+
+/// A PurpleDrop board definition (JSON).
+pub fn purpledrop(data: &[u8]) {
+    chip_file(data, Format::Purpledrop);
+}
+
+/// A Puddle architecture file (YAML or JSON).
+pub fn puddle(data: &[u8]) {
+    chip_file(data, Format::Puddle);
+}
+
+/// An OpenDrop hardware definition (C header).
+pub fn opendrop(data: &[u8]) {
+    chip_file(data, Format::Opendrop);
+}
+
+/// A MicroDrop device file (SVG).
+pub fn microdrop(data: &[u8]) {
+    chip_file(data, Format::Microdrop);
+}
+
+/// A BioViz chip file.
+pub fn bioviz(data: &[u8]) {
+    chip_file(data, Format::Bioviz);
+}
+
+/// An MFSim assay graph (converted into a protocol for the default chip).
+pub fn mfsim(data: &[u8]) {
+    static CHIP: OnceLock<Profile> = OnceLock::new();
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = crate::assay::mfsim::import(text, "fuzz.txt", CHIP.get_or_init(Profile::default_embedded));
+    }
+}
+
+/// An oscilloscope measurement CSV (read as charge times, then as capacitances).
+pub fn measurements(data: &[u8]) {
+    use crate::study::measure::{Charging, read_from};
+    let _ = read_from(data, "fuzz.csv", Charging::Time { threshold: 0.632 }, 1e-3);
+    let _ = read_from(data, "fuzz.csv", Charging::Capacitance { resistance: 1e6 }, 1e-3);
 }

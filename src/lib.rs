@@ -7,6 +7,7 @@ pub mod board;
 pub mod chip;
 pub mod cmd;
 pub mod engine;
+pub mod files;
 pub mod fuzzing;
 pub mod health;
 pub mod interlock;

@@ -28,6 +28,13 @@ fn exit_code(e: &CmdError) -> i32 {
         CmdError::Run(r) => run_code(r),
         CmdError::Console(c) => console_code(c),
         CmdError::Train(t) => train_code(t),
+        CmdError::Output(o) => {
+            if o.is_bad_input() {
+                2
+            } else {
+                1
+            }
+        }
         CmdError::Engine(_)
         | CmdError::AssayIncomplete(_)
         | CmdError::Study(_)

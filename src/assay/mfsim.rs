@@ -29,6 +29,9 @@ struct Dag {
     edges: Vec<(u64, u64)>,
 }
 
+/// Most nodes an imported graph may have (MFSim's published assays have a few hundred).
+pub const MAX_NODES: usize = 10_000;
+
 /// Converts the MFSim graph in `text` (from `file`) into protocol TOML for `profile`'s chip.
 pub fn import(text: &str, file: &str, profile: &Profile) -> Result<String, AssayError> {
     let dag = parse(text, file)?;
@@ -39,14 +42,18 @@ pub fn import(text: &str, file: &str, profile: &Profile) -> Result<String, Assay
         out: String::new(),
         made: BTreeMap::new(),
         used: BTreeMap::new(),
+        in_edges: BTreeMap::new(),
     };
+    for &(a, b) in &dag.edges {
+        w.in_edges.entry(b).or_default().push(a);
+    }
     let _ = writeln!(
         w.out,
         "# Imported from {file} (MFSim assay graph) by dmfb assay import."
     );
     let _ = writeln!(w.out, "name = {}", quote(&dag.name));
     for id in order {
-        w.node(&dag, &dag.nodes[&id])?;
+        w.node(&dag.nodes[&id])?;
     }
     Ok(w.out)
 }
@@ -60,15 +67,20 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
         name: "imported assay".into(),
         ..Dag::default()
     };
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     for (k, raw) in text.lines().enumerate() {
         let line = k + 1;
         let l = raw.split("//").next().unwrap_or("").trim();
         if l.is_empty() {
             continue;
         }
-        let (head, rest) = l
-            .split_once('(')
-            .ok_or_else(|| err(file, line, format!("'{l}' is not NODE (…) or EDGE (…)")))?;
+        let (head, rest) = l.split_once('(').ok_or_else(|| {
+            err(
+                file,
+                line,
+                format!("'{}' is not NODE (…) or EDGE (…)", crate::profile::shown(l)),
+            )
+        })?;
         let body = rest
             .strip_suffix(')')
             .ok_or_else(|| err(file, line, "missing ')' at the end"))?;
@@ -76,6 +88,13 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
         match head.trim().to_ascii_uppercase().as_str() {
             "DAGNAME" => dag.name = args.join(", "),
             "NODE" => {
+                if dag.nodes.len() >= MAX_NODES {
+                    return Err(err(
+                        file,
+                        line,
+                        format!("more than {MAX_NODES} nodes: larger than any assay dmfb can run"),
+                    ));
+                }
                 let node = node(&args, line, file)?;
                 if dag.nodes.insert(node.id, node).is_some() {
                     return Err(err(file, line, format!("node {} is declared twice", args[0])));
@@ -88,7 +107,10 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
                 };
                 dag.edges.push((a, b));
             }
-            other => return Err(err(file, line, format!("'{other}' is not NODE, EDGE or DAGNAME"))),
+            other => {
+                let other = crate::profile::shown(other);
+                return Err(err(file, line, format!("'{other}' is not NODE, EDGE or DAGNAME")));
+            }
         }
     }
     if dag.nodes.is_empty() {
@@ -107,7 +129,7 @@ fn parse(text: &str, file: &str) -> Result<Dag, AssayError> {
 
 fn number(a: &str, line: usize, file: &str) -> Result<u64, AssayError> {
     a.parse()
-        .map_err(|_| err(file, line, format!("'{a}' is not a node id")))
+        .map_err(|_| err(file, line, format!("'{}' is not a node id", crate::profile::shown(a))))
 }
 
 fn node(args: &[String], line: usize, file: &str) -> Result<Node, AssayError> {
@@ -122,26 +144,41 @@ fn node(args: &[String], line: usize, file: &str) -> Result<Node, AssayError> {
     })
 }
 
-/// The nodes in dependency order (Kahn, lowest id first among the ready).
+/// The nodes in dependency order (Kahn, lowest id first among the ready), in time linear in
+/// the graph (a heap of the ready nodes, each node's out-edges listed once).
 fn topological(dag: &Dag, file: &str) -> Result<Vec<u64>, AssayError> {
+    use std::cmp::Reverse;
     let mut indegree: BTreeMap<u64, usize> = dag.nodes.keys().map(|&k| (k, 0)).collect();
-    for &(_, b) in &dag.edges {
+    let mut out_edges: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
+    for &(a, b) in &dag.edges {
         *indegree.entry(b).or_default() += 1;
+        out_edges.entry(a).or_default().push(b);
     }
-    let mut order = Vec::new();
-    while let Some((&next, _)) = indegree.iter().find(|(_, d)| **d == 0) {
-        indegree.remove(&next);
+    let mut ready: std::collections::BinaryHeap<Reverse<u64>> = indegree
+        .iter()
+        .filter(|(_, d)| **d == 0)
+        .map(|(&k, _)| Reverse(k))
+        .collect();
+    let mut order = Vec::with_capacity(indegree.len());
+    while let Some(Reverse(next)) = ready.pop() {
         order.push(next);
-        for &(a, b) in &dag.edges {
-            if a == next
-                && let Some(d) = indegree.get_mut(&b)
-            {
+        for b in out_edges.get(&next).into_iter().flatten() {
+            if let Some(d) = indegree.get_mut(b) {
                 *d -= 1;
+                if *d == 0 {
+                    ready.push(Reverse(*b));
+                }
             }
         }
     }
-    if !indegree.is_empty() {
-        let ids: Vec<String> = indegree.keys().map(u64::to_string).collect();
+    if order.len() < indegree.len() {
+        let done: std::collections::BTreeSet<u64> = order.iter().copied().collect();
+        let ids: Vec<String> = indegree
+            .keys()
+            .filter(|k| !done.contains(k))
+            .take(20)
+            .map(u64::to_string)
+            .collect();
         return Err(AssayError::file(
             file,
             format!("the graph has a cycle through nodes {}", ids.join(", ")),
@@ -159,6 +196,8 @@ struct Writer<'a> {
     made: BTreeMap<u64, Vec<String>>,
     /// How many of a node's droplets later nodes have taken.
     used: BTreeMap<u64, usize>,
+    /// Each node's in-edges' sources, in the file's order.
+    in_edges: BTreeMap<u64, Vec<u64>>,
 }
 
 impl Writer<'_> {
@@ -170,9 +209,10 @@ impl Writer<'_> {
     }
 
     /// The droplets flowing into `n`, one per in-edge.
-    fn inputs(&mut self, dag: &Dag, n: &Node) -> Result<Vec<String>, AssayError> {
+    fn inputs(&mut self, n: &Node) -> Result<Vec<String>, AssayError> {
         let mut names = Vec::new();
-        for &(a, _) in dag.edges.iter().filter(|(_, b)| *b == n.id) {
+        let sources = self.in_edges.get(&n.id).cloned().unwrap_or_default();
+        for a in sources {
             let k = self.used.entry(a).or_default();
             let name = self.made.get(&a).and_then(|m| m.get(*k)).cloned();
             *k += 1;
@@ -203,8 +243,8 @@ impl Writer<'_> {
         Ok(((secs / cycle_s).ceil() as u64).max(1))
     }
 
-    fn node(&mut self, dag: &Dag, n: &Node) -> Result<(), AssayError> {
-        let inputs = self.inputs(dag, n)?;
+    fn node(&mut self, n: &Node) -> Result<(), AssayError> {
+        let inputs = self.inputs(n)?;
         let me = format!("n{}", n.id);
         let made = match n.kind.as_str() {
             "DISPENSE" => self.dispense(n, &me)?,
@@ -216,7 +256,7 @@ impl Writer<'_> {
                 return Err(err(
                     self.file,
                     n.line,
-                    format!("node type '{other}' is not one dmfb can run"),
+                    format!("node type '{}' is not one dmfb can run", crate::profile::shown(other)),
                 ));
             }
         };

@@ -106,6 +106,7 @@ impl Plan {
         for i in 0..protocol.steps.len() {
             steps.push(ck.step(i)?);
         }
+        ck.fits_at_once(&steps)?;
         Ok(Plan {
             name: protocol.name.clone(),
             file: protocol.file.clone(),
@@ -187,6 +188,30 @@ impl Checker<'_> {
         })
     }
 
+    /// Refuses a protocol that, taken in its file's order, would have more droplets on the chip
+    /// at once than the array can hold apart (one per 2×2 block of electrodes at most).
+    fn fits_at_once(&self, steps: &[PlannedStep]) -> Result<(), AssayError> {
+        let (rows, cols) = (self.profile.grid.rows, self.profile.grid.cols);
+        let room = rows.div_ceil(2) * cols.div_ceil(2);
+        let mut live = 0usize;
+        for (i, s) in steps.iter().enumerate() {
+            if s.op.consumes() {
+                live = live.saturating_sub(s.inputs.len());
+            }
+            live += s.outputs.len();
+            if live > room {
+                return Err(self.fail(
+                    i,
+                    "op",
+                    format!(
+                        "{live} droplets would be on the chip at once; a {rows}x{cols} array holds at most {room} apart (no two on neighbouring electrodes)"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The live droplet called `name` at step `i`.
     fn live(&self, i: usize, key: &str, name: &str) -> Result<usize, AssayError> {
         let Some(d) = self.droplets.iter().position(|d| d.name == name) else {
@@ -234,6 +259,9 @@ impl Checker<'_> {
                 if measure.as_deref().is_some_and(|m| m.trim().is_empty()) {
                     return Err(self.fail(i, "measure", "must name a reagent"));
                 }
+                if let Some(m) = measure {
+                    self.holds(i, inputs[0], m)?;
+                }
                 Ok((Vec::new(), need(ModuleKind::Detector, "a detector module")?))
             }
             Op::Split { .. } => {
@@ -258,6 +286,24 @@ impl Checker<'_> {
                 Ok((Vec::new(), None))
             }
         }
+    }
+
+    /// A detection's `measure` names a reagent that droplet `d` holds.
+    fn holds(&self, i: usize, d: usize, reagent: &str) -> Result<(), AssayError> {
+        let drop = &self.droplets[d];
+        if drop.reagents.keys().any(|k| k.eq_ignore_ascii_case(reagent)) {
+            return Ok(());
+        }
+        let held: Vec<&str> = drop.reagents.keys().map(String::as_str).collect();
+        Err(self.fail(
+            i,
+            "measure",
+            format!(
+                "droplet '{}' holds no '{reagent}' (it holds {}): the reading would be zero",
+                drop.name,
+                held.join(", ")
+            ),
+        ))
     }
 
     fn cycles(&self, i: usize, cycles: u64) -> Result<(), AssayError> {

@@ -3,6 +3,7 @@
 //! error names the file, the step and the key.
 
 use super::AssayError;
+use crate::profile::is_bidi_control;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -227,6 +228,21 @@ impl Protocol {
                 format!("{} steps, at most {MAX_STEPS}", top.steps.len()),
             ));
         }
+        for (key, text) in [
+            ("name", &top.name),
+            ("waste", top.waste.as_ref().unwrap_or(&String::new())),
+        ] {
+            if has_controls(text) {
+                return Err(AssayError::file(file, format!("{key}: {CONTROLS}")));
+            }
+        }
+        if top
+            .description
+            .chars()
+            .any(|c| c != '\n' && (c.is_control() || is_bidi_control(c)))
+        {
+            return Err(AssayError::file(file, format!("description: {CONTROLS}")));
+        }
         let steps = top
             .steps
             .into_iter()
@@ -240,6 +256,24 @@ impl Protocol {
             steps,
             file: file.to_string(),
         })
+    }
+}
+
+/// Why a name with control characters is refused.
+const CONTROLS: &str = "must not contain control characters (terminal escapes, bidirectional overrides)";
+
+/// Whether `text` holds a control character or a bidirectional control, which would reach the
+/// operator's terminal raw when the name is printed.
+fn has_controls(text: &str) -> bool {
+    text.chars().any(|c| c.is_control() || is_bidi_control(c))
+}
+
+/// Whether a step's value (text, or a list of texts) holds such characters.
+fn value_has_controls(v: &toml::Value) -> bool {
+    match v {
+        toml::Value::String(s) => has_controls(s),
+        toml::Value::Array(a) => a.iter().any(value_has_controls),
+        _ => false,
     }
 }
 
@@ -265,7 +299,13 @@ fn parse_step(mut t: toml::Table, file: &str, n: usize) -> Result<Step, AssayErr
                 .into(),
         ));
     }
+    if let Some(key) = label.as_deref().filter(|l| has_controls(l)).map(|_| "label") {
+        return Err(fail(key, CONTROLS.into()));
+    }
     for (key, value) in &t {
+        if value_has_controls(value) {
+            return Err(fail(key, CONTROLS.into()));
+        }
         let want = expected_type(&op_name, key);
         if value.type_str() != want && (want != "any") {
             return Err(fail(

@@ -20,8 +20,8 @@ pub struct ActuateArgs {
     /// Electrode ROW,COL (repeat for a frame of several).
     #[arg(long = "electrode", required = true)]
     electrodes: Vec<Coord>,
-    /// Times to fire.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
+    /// Times to fire, 1 to 10 000 000.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10_000_000))]
     times: u32,
     /// Period between firings, ms, at most 60 000 (the board holds each for the profile's cycle).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=60_000))]
@@ -82,6 +82,7 @@ pub fn actuate(
     let before = count(&chip);
     let frame = Frame::of(electrodes.iter().copied());
     let start = Instant::now();
+    let progress = super::progress::bar(u64::from(times), "firings");
     for k in 0..times {
         if let Some(wait) = (start + period * k).checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
@@ -89,7 +90,9 @@ pub fn actuate(
         if let Some(refusal) = engine.actuate(frame.clone())?.refused {
             return Err(CmdError::Refused(refusal));
         }
+        progress.inc(1);
     }
+    progress.finish_and_clear();
     engine.all_off()?;
     Ok(ActuateReport {
         electrodes: electrodes.to_vec(),
@@ -108,7 +111,7 @@ pub fn run(args: ActuateArgs) -> Result<(), CmdError> {
         &args.electrodes,
         args.times,
         Duration::from_millis(args.period_ms),
-        args.store.choice(false).as_ref(),
+        args.store.choice(false, &args.profile.inputs())?.as_ref(),
     )?;
     if args.json.json {
         println!("{}", to_json(&r)?);

@@ -4,6 +4,7 @@
 
 use super::CmdError;
 use crate::chip::Coord;
+use crate::files::Output;
 use crate::profile::{Profile, ProfileError};
 use crate::route::{ModelFamily, RouterKind};
 use clap::Args;
@@ -18,6 +19,11 @@ pub struct ProfileArg {
 }
 
 impl ProfileArg {
+    /// `--profile` as an input file (none for the embedded default), for the output checks.
+    pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
+        self.profile.iter().map(|p| ("--profile", p.as_path())).collect()
+    }
+
     /// The profile named, or the embedded default.
     pub fn load(&self) -> Result<Profile, ProfileError> {
         Profile::load_or_default(self.profile.as_deref())
@@ -42,6 +48,19 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
+    /// The model files named, as inputs for the output checks.
+    pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
+        let named = [
+            ("--model", &self.model),
+            ("--health-model", &self.health_model),
+            ("--team-model", &self.team_model),
+        ];
+        named
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect()
+    }
+
     /// The model given for `family`, if any.
     pub fn for_family(&self, family: ModelFamily) -> Option<&Path> {
         match family {
@@ -68,7 +87,22 @@ impl ModelArgs {
                 });
             }
         }
+        for warning in self.warnings()? {
+            eprintln!("warning: {warning}");
+        }
         Ok(())
+    }
+
+    /// What the models named should be said of when loaded (a policy that cannot choose a
+    /// move); a model of the wrong family for its flag is refused.
+    pub fn warnings(&self) -> Result<Vec<String>, CmdError> {
+        let mut out = Vec::new();
+        for family in [ModelFamily::Rl, ModelFamily::RlHealth] {
+            if let Some(path) = self.for_family(family) {
+                out.extend(crate::route::model_warnings(path, family)?);
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -86,16 +120,25 @@ pub fn to_json<T: serde::Serialize>(v: &T) -> Result<String, CmdError> {
 }
 
 /// Checks, before any work is done, that an image output flag names a format this build writes:
-/// PNG, or JPEG for `.jpg`/`.jpeg` (any case), as `image` picks it from the name.
-pub fn check_image_out(flag: &'static str, path: &Path) -> Result<(), CmdError> {
+/// PNG, or JPEG for `.jpg`/`.jpeg` (any case), as `image` picks it from the name, and that it
+/// is none of the command's `inputs`.
+pub fn image_out(flag: &'static str, path: &Path, inputs: &[(&str, &Path)]) -> Result<Output, CmdError> {
     match image::ImageFormat::from_path(path) {
-        Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg) => Ok(()),
+        Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg) => Ok(Output::new(flag, path, inputs)?),
         _ => Err(CmdError::BadArg {
             flag,
             value: path.display().to_string(),
             reason: "must end in .png, .jpg or .jpeg (the image formats dmfb writes)".into(),
         }),
     }
+}
+
+/// Encodes `img` in the format its name gives (PNG or JPEG) and writes it to `out` whole.
+pub fn save_image(out: &Output, img: &image::RgbImage) -> Result<(), CmdError> {
+    let format = image::ImageFormat::from_path(out.path()).unwrap_or(image::ImageFormat::Png);
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, format).map_err(CmdError::image(out.path()))?;
+    Ok(out.write_bytes(bytes.get_ref())?)
 }
 
 /// Refuses a list of electrodes given by a repeatable flag (`flag`) unless each is an electrode

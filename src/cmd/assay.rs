@@ -199,7 +199,10 @@ fn open_engine(profile: &Profile, a: &RunArgs) -> Result<(Engine, crate::board::
     } else {
         backend::simulated(profile.clone(), &spec, a.seed, router)?
     };
-    let mut engine = match a.store.choice(false).filter(|_| !a.dry_run) {
+    let mut inputs = a.profile.inputs();
+    inputs.push(("PROTOCOL", a.protocol.as_path()));
+    inputs.extend(a.models.inputs());
+    let mut engine = match a.store.choice(false, &inputs)?.filter(|_| !a.dry_run) {
         Some(choice) => attach_store(&choice, a, engine)?,
         None => engine,
     };
@@ -310,12 +313,16 @@ pub fn render_report(r: &AssayReport) -> String {
 }
 
 fn import(a: ImportArgs) -> Result<(), CmdError> {
+    let mut inputs = vec![("FILE", a.file.as_path())];
+    inputs.extend(a.profile.profile.as_deref().map(|p| ("--profile", p)));
+    let out = crate::files::Output::new("--out", &a.out, &inputs)?;
     let profile = a.profile.load()?;
     let text = std::fs::read_to_string(&a.file).map_err(CmdError::read(&a.file))?;
-    let toml = mfsim::import(&text, &a.file.display().to_string(), &profile)?;
-    let protocol = Protocol::from_toml(&toml, &a.out.display().to_string())?;
+    let source = a.file.display().to_string();
+    let toml = mfsim::import(&text, &source, &profile)?;
+    let protocol = Protocol::from_toml(&toml, &format!("{source} (as imported)"))?;
     Plan::new(&protocol, &profile)?;
-    std::fs::write(&a.out, toml).map_err(CmdError::write(&a.out))?;
+    out.write_bytes(toml.as_bytes())?;
     eprintln!("wrote {} ({} steps)", a.out.display(), protocol.steps.len());
     Ok(())
 }

@@ -4,6 +4,7 @@
 
 use super::CmdError;
 use crate::chip::Coord;
+use crate::files::Output;
 use crate::profile::Profile;
 use crate::vision::calibrate::{learn_threshold, overlay};
 use crate::vision::corners::find_array;
@@ -135,11 +136,31 @@ pub fn with_calibration(
     Ok(toml::to_string(&doc)?)
 }
 
+/// The checked `--out` and `--overlay`: neither may be an input nor the other; `--out` may be
+/// the profile itself, which it rewrites with the calibration added (written whole, then
+/// renamed into place).
+fn outputs(args: &CalibrateArgs) -> Result<(Option<Output>, Option<Output>), CmdError> {
+    let mut inputs = vec![("--profile", args.profile.as_path()), ("--image", args.image.as_path())];
+    inputs.extend(args.droplet.as_deref().map(|d| ("--droplet", d)));
+    let overlay = args
+        .overlay
+        .as_deref()
+        .map(|o| super::args::image_out("--overlay", o, &inputs))
+        .transpose()?;
+    let out = args
+        .out
+        .as_deref()
+        .map(|o| Output::new("--out", o, &inputs[1..]))
+        .transpose()?;
+    if let (Some(a), Some(b)) = (&out, &overlay) {
+        a.distinct_from(b)?;
+    }
+    Ok((out, overlay))
+}
+
 /// Runs `dmfb calibrate`.
 pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
-    if let Some(o) = &args.overlay {
-        super::args::check_image_out("--overlay", o)?;
-    }
+    let (out, overlay_out) = outputs(&args)?;
     let p = Profile::load(&args.profile)?;
     let frame = load_image(&args.image)?;
     let corners = match args.corners {
@@ -159,7 +180,9 @@ pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
     };
     let reg = Registration::from_corners(corners, p.grid.rows, p.grid.cols)?;
     if let Some(o) = &args.overlay {
-        overlay(&frame, &reg).save(o).map_err(CmdError::image(o))?;
+        if let Some(o_out) = &overlay_out {
+            super::args::save_image(o_out, &overlay(&frame, &reg))?;
+        }
         eprintln!("grid overlay written to {}", o.display());
     }
     let threshold = match (&args.droplet, args.at) {
@@ -175,7 +198,9 @@ pub fn run(args: CalibrateArgs) -> Result<(), CmdError> {
     Profile::from_toml(&updated, &args.profile.display().to_string())?;
     match args.out {
         Some(o) => {
-            std::fs::write(&o, &updated).map_err(CmdError::write(&o))?;
+            if let Some(out) = &out {
+                out.write_bytes(updated.as_bytes())?;
+            }
             let shown: Vec<String> = rounded(corners)
                 .iter()
                 .map(|c| format!("[{:.1}, {:.1}]", c[0], c[1]))

@@ -118,6 +118,9 @@ pub enum CmdError {
         /// What went wrong.
         reason: String,
     },
+    /// An output file was refused or could not be written.
+    #[error(transparent)]
+    Output(#[from] crate::files::FileError),
     /// JSON could not be encoded.
     #[error("cannot encode JSON: {0}")]
     Json(#[from] serde_json::Error),

@@ -84,6 +84,7 @@ fn run_import(
     resolution: Option<[u32; 2]>,
     force: bool,
 ) -> Result<(), CmdError> {
+    let output = crate::files::Output::new("--out", out, &[("FILE", file)])?;
     if out.exists() && !force {
         return Err(CmdError::BadArg {
             flag: "--out",
@@ -107,7 +108,7 @@ fn run_import(
         path: out.to_path_buf(),
         reason: e.to_string(),
     })?);
-    std::fs::write(out, text).map_err(CmdError::write(out))?;
+    output.write_bytes(text.as_bytes())?;
     for note in &imported.notes {
         eprintln!("note: {note}");
     }

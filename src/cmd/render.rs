@@ -109,7 +109,13 @@ pub fn render_frame(
 
 /// Runs `dmfb render`.
 pub fn run(args: RenderArgs) -> Result<(), CmdError> {
-    super::args::check_image_out("--out", &args.out)?;
+    let inputs: Vec<(&str, &std::path::Path)> = args
+        .profile
+        .profile
+        .iter()
+        .map(|p| ("--profile", p.as_path()))
+        .collect();
+    let out = super::args::image_out("--out", &args.out, &inputs)?;
     let profile = args.profile.load()?;
     super::args::check_electrodes("--droplet", &args.droplets, &profile)?;
     let looks = Looks {
@@ -117,7 +123,7 @@ pub fn run(args: RenderArgs) -> Result<(), CmdError> {
         droplet: args.look,
     };
     let img = render_frame(&profile, &args.droplets, looks, args.seed, args.plain)?;
-    img.save(&args.out).map_err(CmdError::image(&args.out))?;
+    super::args::save_image(&out, &img)?;
     println!(
         "{}: {}x{} frame, {} droplets",
         args.out.display(),

@@ -3,6 +3,7 @@
 
 use super::CmdError;
 use super::args::{JsonArg, to_json};
+use crate::files::Output;
 use crate::store::{self, ExportFormat, RunSummary, Store, default_path};
 use clap::Args;
 use std::io::Write;
@@ -109,6 +110,11 @@ fn line(r: &RunSummary) -> String {
 /// Exports one run.
 pub fn run_export(args: ExportArgs) -> Result<(), CmdError> {
     let path = args.store.unwrap_or_else(default_path);
+    let out = args
+        .out
+        .as_deref()
+        .map(|o| Output::new("--out", o, &[("--store", &path)]))
+        .transpose()?;
     let conn = Store::open_read(&path)?;
     let rows = store::cycles(&conn, &path, args.run)?;
     let format = if args.csv {
@@ -116,25 +122,18 @@ pub fn run_export(args: ExportArgs) -> Result<(), CmdError> {
     } else {
         ExportFormat::Jsonl
     };
-    let write_err = |p: PathBuf| {
-        move |e: std::io::Error| CmdError::Write {
-            path: p,
-            reason: e.to_string(),
-        }
-    };
-    match &args.out {
-        Some(out) => {
-            let file = std::fs::File::create(out).map_err(write_err(out.clone()))?;
-            let mut w = std::io::BufWriter::new(file);
-            store::export(&rows, args.run, format, &mut w)
-                .and_then(|()| w.flush())
-                .map_err(write_err(out.clone()))
-        }
+    match out {
+        Some(out) => Ok(out.write(|w| store::export(&rows, args.run, format, w))?),
         None => {
             let mut w = std::io::BufWriter::new(std::io::stdout().lock());
-            store::export(&rows, args.run, format, &mut w)
-                .and_then(|()| w.flush())
-                .map_err(write_err(PathBuf::from("-")))
+            match store::export(&rows, args.run, format, &mut w).and_then(|()| w.flush()) {
+                // A reader that stopped reading (`| head`) is not an error.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+                r => r.map_err(|e| CmdError::Write {
+                    path: PathBuf::from("-"),
+                    reason: e.to_string(),
+                }),
+            }
         }
     }
 }

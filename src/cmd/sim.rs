@@ -442,7 +442,9 @@ pub fn run(args: SimArgs) -> Result<(), CmdError> {
         protocol: None,
         seed: Some(args.seed),
     };
-    cfg.store = args.store.choice(false).map(|c| (c, info));
+    let mut inputs = args.profile.inputs();
+    inputs.extend(cfg.models.inputs());
+    cfg.store = args.store.choice(false, &inputs)?.map(|c| (c, info));
     let r = run_routing(&profile, args.router, &cfg)?;
     cfg.progress.finish_and_clear();
     if let Some(s) = &r.store {

@@ -1,9 +1,10 @@
 //! The store flags (`--store`, `--no-store`, `--chip`, `--keep-wear`, `--new-chip`) and opening a
 //! chip's session in the store for a command's engine.
 
+use super::CmdError;
 use crate::store::{ProfileChange, StoreChoice, default_path};
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The store flags.
 #[derive(Debug, Clone, Default, Args)]
@@ -47,12 +48,26 @@ impl StoreArgs {
     }
 
     /// What the flags choose, with the default store when `default_on`; none for `--no-store`.
-    pub fn choice(&self, default_on: bool) -> Option<StoreChoice> {
-        Some(StoreChoice {
-            path: self.path(default_on)?,
+    /// A store that is one of the command's `inputs` (flag, path) is refused: SQLite would
+    /// write its journal over it.
+    pub fn choice(&self, default_on: bool, inputs: &[(&str, &Path)]) -> Result<Option<StoreChoice>, CmdError> {
+        let Some(path) = self.path(default_on) else {
+            return Ok(None);
+        };
+        if let Some((flag, input)) = inputs.iter().find(|(_, i)| crate::files::same_file(&path, i)) {
+            return Err(crate::files::FileError::SameFile {
+                out_flag: "--store".into(),
+                out: path,
+                in_flag: (*flag).into(),
+                input: input.to_path_buf(),
+            }
+            .into());
+        }
+        Ok(Some(StoreChoice {
+            path,
             chip: self.chip.clone(),
             on_change: self.on_change(),
-        })
+        }))
     }
 
     fn on_change(&self) -> ProfileChange {

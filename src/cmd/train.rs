@@ -313,6 +313,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         ..Default::default()
     };
     let command = command.join(" ");
+    check_outputs_spare_inputs(&args)?;
     if let Some((agents, scheme)) = args.team()? {
         let cells = spec.size * spec.size;
         let make = move || -> Box<dyn TeamTeacher> { Box::new(PlannerTeacher::new(cells)) };
@@ -346,6 +347,16 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         last.success * 100.0,
         last.path_ratio
     );
+    Ok(())
+}
+
+/// `--out` (and the checkpoint written beside it) must be a file in an existing folder and not
+/// the `--warm-start` checkpoint, which a fresh run would overwrite.
+fn check_outputs_spare_inputs(args: &TrainArgs) -> Result<(), CmdError> {
+    let warm: Vec<(&str, &std::path::Path)> = args.warm_start.iter().map(|w| ("--warm-start", w.as_path())).collect();
+    crate::files::Output::new("--out", &args.out, &warm)?;
+    let checkpoint = crate::rl::run_files::RunFiles::beside(&args.out).checkpoint;
+    crate::files::Output::new("--out's checkpoint", &checkpoint, &warm)?;
     Ok(())
 }
 

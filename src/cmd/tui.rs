@@ -47,10 +47,20 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
             routers: args.router.to_string(),
         });
     }
+    let notes = match (&args.model, args.router.model_family()) {
+        (Some(m), Some(family)) => crate::route::model_warnings(m, family)?
+            .into_iter()
+            .map(|w| format!("warning: {w}"))
+            .collect(),
+        _ => Vec::new(),
+    };
     let plan = match &args.protocol {
         Some(p) => Some(Plan::new(&Protocol::load(p)?, &args.profile.load()?)?),
         None => None,
     };
+    let mut inputs = args.profile.inputs();
+    inputs.extend(args.protocol.iter().map(|p| ("--protocol", p.as_path())));
+    inputs.extend(args.model.iter().map(|p| ("--model", p.as_path())));
     Ok(run_console(ConsoleOptions {
         profile: args.profile.profile.as_deref(),
         backend: args.backend,
@@ -59,6 +69,7 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
         period_ms: args.period_ms,
         plan,
         camera: args.camera,
-        store: args.store.choice(true),
+        store: args.store.choice(true, &inputs)?,
+        notes,
     })?)
 }

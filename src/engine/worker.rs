@@ -11,7 +11,7 @@ use crate::sim::stream_seed;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
@@ -57,6 +57,13 @@ pub enum Command {
     SaveCorners,
     /// Stop the worker (the board is left all-off).
     Quit,
+}
+
+impl Command {
+    /// ALL OFF and quit: the commands no queue may delay.
+    pub fn is_stop(&self) -> bool {
+        matches!(self, Command::AllOff | Command::Quit)
+    }
 }
 
 /// Something that drives the engine's cycles itself (an assay run): once started, the worker's
@@ -200,6 +207,9 @@ pub struct WorkerHandle {
     pub telemetry: UnboundedReceiver<Telemetry>,
     join: Option<JoinHandle<()>>,
     stopped: Arc<AtomicBool>,
+    /// Stops (ALL OFF, quit) sent so far: the worker skips every command queued before the
+    /// latest one, so no backlog delays it.
+    stops: Arc<AtomicU64>,
 }
 
 impl WorkerHandle {
@@ -209,9 +219,18 @@ impl WorkerHandle {
         Arc::clone(&self.stopped)
     }
 
-    /// Sends a command.
+    /// Sends a command. ALL OFF and quit jump the queue: the worker drops every command sent
+    /// before them that it has not started, and runs no cycle until they are done.
     pub fn send(&self, c: Command) -> Result<(), Stopped> {
-        self.commands.send(c).map_err(|_| Stopped)
+        self.sender().send(c)
+    }
+
+    /// A sender of commands for another task (the signal guard), with the same stop rule.
+    pub fn sender(&self) -> CommandSender {
+        CommandSender {
+            commands: self.commands.clone(),
+            stops: Arc::clone(&self.stops),
+        }
     }
 
     /// The next telemetry within `timeout`, for callers outside an async runtime.
@@ -232,10 +251,27 @@ impl WorkerHandle {
 
     /// Stops the worker and waits for it.
     pub fn shutdown(&mut self) {
-        let _ = self.commands.send(Command::Quit);
+        let _ = self.send(Command::Quit);
         if let Some(j) = self.join.take() {
             let _ = j.join();
         }
+    }
+}
+
+/// A clonable sender of commands to a worker (see [`WorkerHandle::send`]).
+#[derive(Clone)]
+pub struct CommandSender {
+    commands: UnboundedSender<Command>,
+    stops: Arc<AtomicU64>,
+}
+
+impl CommandSender {
+    /// Sends a command; ALL OFF and quit jump the queue.
+    pub fn send(&self, c: Command) -> Result<(), Stopped> {
+        if c.is_stop() {
+            self.stops.fetch_add(1, Ordering::SeqCst);
+        }
+        self.commands.send(c).map_err(|_| Stopped)
     }
 }
 
@@ -256,11 +292,14 @@ pub fn spawn_with(engine: Engine, period_ms: u64, driver: Option<Box<dyn Driver>
     let (ttx, trx) = unbounded_channel();
     let stopped = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stopped);
+    let stops = Arc::new(AtomicU64::new(0));
+    let stops_asked = Arc::clone(&stops);
     let join = std::thread::Builder::new()
         .name("dmfb-engine".into())
         .spawn(move || {
             let mut worker = Worker::new(engine, period_ms, ttx);
             worker.driver = driver;
+            worker.stops_asked = stops_asked;
             match tokio::runtime::Builder::new_current_thread().enable_time().build() {
                 Ok(rt) => rt.block_on(worker.run(crx)),
                 Err(e) => worker.stop(Some(format!("cannot start the engine's timer: {e}"))),
@@ -273,6 +312,7 @@ pub fn spawn_with(engine: Engine, period_ms: u64, driver: Option<Box<dyn Driver>
         telemetry: trx,
         join,
         stopped,
+        stops,
     }
 }
 
@@ -287,6 +327,9 @@ struct Worker {
     driving: bool,
     /// The box the console wants the camera thumbnail in, while it shows the camera.
     camera_box: Option<(u32, u32)>,
+    /// Stops the console has sent, and those this worker has reached in its queue.
+    stops_asked: Arc<AtomicU64>,
+    stops_done: u64,
 }
 
 /// A cycle timer of `period` whose first tick is one period from now.
@@ -309,7 +352,14 @@ impl Worker {
             driver: None,
             driving: false,
             camera_box: None,
+            stops_asked: Arc::new(AtomicU64::new(0)),
+            stops_done: 0,
         }
+    }
+
+    /// Whether a stop is queued that this worker has not reached yet.
+    fn stop_pending(&self) -> bool {
+        self.stops_asked.load(Ordering::SeqCst) > self.stops_done
     }
 
     async fn run(mut self, mut commands: UnboundedReceiver<Command>) {
@@ -319,7 +369,10 @@ impl Worker {
             tokio::select! {
                 c = commands.recv() => match c {
                     None | Some(Command::Quit) => break,
+                    // Queued before a stop: dropped unseen, so the stop is not kept waiting.
+                    Some(c) if !c.is_stop() && self.stop_pending() => {}
                     Some(c) => {
+                        self.stops_done += u64::from(c.is_stop());
                         let (period, fired) = (self.period, matches!(c, Command::Fire(..)));
                         self.handle(c);
                         self.publish();
@@ -329,7 +382,7 @@ impl Worker {
                     }
                 },
                 _ = timer.tick() => {
-                    if self.running && self.cycle_due() {
+                    if self.running && self.cycle_due() && !self.stop_pending() {
                         self.cycle();
                         self.publish();
                     }

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 pub use edit::{write_camera_corners, write_wear_law};
-pub use validate::validate;
+pub use validate::{MAX_SIDE, MAX_VPP, convex_clockwise, validate};
 
 /// The default profile, embedded so `dmfb` works from any directory.
 pub const DEFAULT_PROFILE_TOML: &str = include_str!("../../profiles/sim-10x10.toml");
@@ -95,6 +95,27 @@ pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
 
 /// `text` cut to at most `max` characters, with an ellipsis when cut (a parser message can quote
 /// a whole huge line).
+/// Input text as an error may echo it: at most 80 characters, control characters (NUL, escape
+/// sequences, bidirectional overrides) shown escaped, so a message never carries megabytes or
+/// terminal controls of a file.
+pub fn shown(text: &str) -> String {
+    let safe: String = text
+        .chars()
+        .flat_map(|c| {
+            let hidden = c.is_control() || is_bidi_control(c);
+            let escaped: Vec<char> = if hidden { c.escape_unicode().collect() } else { vec![c] };
+            escaped
+        })
+        .collect();
+    shortened(&safe, 80)
+}
+
+/// The Unicode bidirectional controls (embeddings, overrides, isolates, marks), which reorder
+/// what a terminal shows.
+pub fn is_bidi_control(c: char) -> bool {
+    matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
+}
+
 fn shortened(text: &str, max: usize) -> String {
     if text.chars().count() <= max {
         return text.to_string();

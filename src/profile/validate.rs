@@ -33,8 +33,9 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
     if p.name.trim().is_empty() {
         return Err(ck.fail("name", &p.name, "must not be empty"));
     }
-    if p.name.chars().any(char::is_control) || p.description.chars().any(|c| c.is_control() && c != '\n') {
-        let key = if p.name.chars().any(char::is_control) {
+    let hidden = |c: char| c.is_control() || super::is_bidi_control(c);
+    if p.name.chars().any(hidden) || p.description.chars().any(|c| hidden(c) && c != '\n') {
+        let key = if p.name.chars().any(hidden) {
             "name"
         } else {
             "description"
@@ -103,6 +104,15 @@ pub fn validate(p: &Profile, file: &str) -> Result<(), ProfileError> {
 fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Result<(), ProfileError> {
     let (rows, cols) = (p.grid.rows, p.grid.cols);
     for (i, r) in p.reservoirs.iter().enumerate() {
+        for (key, text) in [("id", &r.id), ("reagent", &r.reagent)] {
+            if text.chars().any(|c| c.is_control() || super::is_bidi_control(c)) {
+                return Err(ck.fail(
+                    format!("reservoirs[{i}].{key}"),
+                    super::shown(text),
+                    "must not contain control characters or escapes",
+                ));
+            }
+        }
         if r.id.trim().is_empty() {
             return Err(ck.fail(format!("reservoirs[{i}].id"), &r.id, "must not be empty"));
         }
@@ -150,6 +160,13 @@ fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Resu
 fn check_modules(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
     let (rows, cols) = (p.grid.rows, p.grid.cols);
     for (i, m) in p.modules.iter().enumerate() {
+        if m.name.chars().any(|c| c.is_control() || super::is_bidi_control(c)) {
+            return Err(ck.fail(
+                format!("modules[{i}].name"),
+                super::shown(&m.name),
+                "must not contain control characters or escapes",
+            ));
+        }
         if m.size[0] == 0 || m.size[1] == 0 {
             return Err(ck.fail(format!("modules[{i}].size"), show(m.size), "must be at least [1, 1]"));
         }
@@ -426,7 +443,25 @@ fn check_camera(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
             "the four corners enclose (almost) no area",
         ));
     }
+    if !convex_clockwise(&cam.corners) {
+        return Err(ck.fail(
+            "camera.corners",
+            format!("{:?}", cam.corners),
+            "must go top-left, top-right, bottom-right, bottom-left round a convex quadrilateral (not a bow-tie, mirrored or three in a line)",
+        ));
+    }
     Ok(())
+}
+
+/// Whether TL, TR, BR, BL (image coordinates, y down) go round a convex quadrilateral clockwise,
+/// every turn by more than a pixel's worth: a bow-tie, a reversed order or three corners in a
+/// line is refused. The one corner check of profiles and of the camera's registration.
+pub fn convex_clockwise(c: &[[f64; 2]; 4]) -> bool {
+    (0..4).all(|i| {
+        let (a, b, d) = (c[i], c[(i + 1) % 4], c[(i + 2) % 4]);
+        let cross = (b[0] - a[0]) * (d[1] - b[1]) - (b[1] - a[1]) * (d[0] - b[0]);
+        cross.is_finite() && cross > 1.0
+    })
 }
 
 fn check_simulator(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {

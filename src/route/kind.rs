@@ -146,7 +146,7 @@ impl RouterKind {
             Some(p) => p.to_path_buf(),
             None => default_model(family, rows, cols)?,
         };
-        let policy = load_fitting(&path, rows, cols)?;
+        let policy = load_fitting(&path, rows, cols, family)?;
         Ok(match self {
             RouterKind::RlOnline => Box::new(online::OnlineRlRouter::new(policy, lockstep)?),
             RouterKind::RlTwin => Box::new(twin::TwinRouter::new(policy, lockstep)?),
@@ -162,9 +162,44 @@ impl fmt::Display for RouterKind {
     }
 }
 
-/// Loads the policy at `path` and checks that it serves a `rows`×`cols` chip.
-fn load_fitting(path: &Path, rows: usize, cols: usize) -> Result<rl::Policy, RouteError> {
+/// What a user should hear about the policy at `path` for `family` when it is loaded: a policy
+/// whose logits never differ. A file of the wrong family is refused.
+pub fn model_warnings(path: &Path, family: ModelFamily) -> Result<Vec<String>, RouteError> {
+    if family == ModelFamily::Marl {
+        return Ok(Vec::new());
+    }
     let policy = rl::Policy::load(path)?;
+    check_family(&policy, path, family)?;
+    Ok(policy
+        .ignores_its_input()
+        .then(|| {
+            format!(
+                "{}: its action logits are equal whatever the chip shows: it cannot choose a move, so its droplets wander (expect many times the shortest path)",
+                path.display()
+            )
+        })
+        .into_iter()
+        .collect())
+}
+
+/// A `rl-health` policy sees wear (4 channels); a 3-channel one would run blind to it.
+fn check_family(policy: &rl::Policy, path: &Path, family: ModelFamily) -> Result<(), RouteError> {
+    if family == ModelFamily::RlHealth && policy.shape.channels != 4 {
+        return Err(RouteError::Model {
+            path: path.display().to_string(),
+            reason: format!(
+                "has {} input channels; rl-health and rl-twin take 4 (droplet, destination, blocked, wear): a 3-channel policy is for rl (--model)",
+                policy.shape.channels
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Loads the policy at `path` and checks that it serves a `rows`×`cols` chip as `family`.
+fn load_fitting(path: &Path, rows: usize, cols: usize, family: ModelFamily) -> Result<rl::Policy, RouteError> {
+    let policy = rl::Policy::load(path)?;
+    check_family(&policy, path, family)?;
     if policy.shape.channels > 4 {
         return Err(RouteError::Model {
             path: path.display().to_string(),

@@ -17,7 +17,7 @@ pub mod twin;
 use crate::chip::{Coord, DropletId, Grid, rules};
 use crate::health::HealthEstimate;
 use crate::profile::MoveModel;
-pub use kind::{ModelFamily, RouterKind, default_model, models_dir};
+pub use kind::{ModelFamily, RouterKind, default_model, model_warnings, models_dir};
 pub use planners::{CostRouter, HealthSource, StaticRouter};
 
 /// Errors a router reports instead of a move.

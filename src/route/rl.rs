@@ -237,6 +237,26 @@ impl Policy {
         })
     }
 
+    /// Whether the policy's action logits are equal on every probe (a droplet in each corner,
+    /// its destination across the chip): such a policy cannot tell one move from another, and
+    /// its router only walks by the revisit guard.
+    pub fn ignores_its_input(&self) -> bool {
+        let (h, w) = (self.shape.height, self.shape.width);
+        let plane = h * w;
+        let probes = [(0, plane - 1), (plane - 1, 0), (w - 1, plane - w)];
+        probes.iter().all(|&(at, dest)| {
+            let mut obs = vec![0.0; self.shape.len()];
+            obs[at] = 1.0;
+            obs[plane + dest] = 1.0;
+            self.logits(&obs).is_ok_and(|l| {
+                let (lo, hi) = l
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), x| (a.min(*x), b.max(*x)));
+                hi - lo < 1e-6
+            })
+        })
+    }
+
     /// Whether decisions run natively (the Table 1 network) rather than through tract.
     pub fn is_native(&self) -> bool {
         self.native.is_some()

@@ -150,7 +150,7 @@ impl Store {
         };
         let wear = self.wear(key, spec.profile.grid.rows * spec.profile.grid.cols)?;
         let age = self.age(key, spec.profile, &wear)?;
-        let voltages = self.voltages(key)?;
+        let voltages = self.voltages(key, spec.profile.grid().len())?;
         Ok(OpenedChip {
             key,
             id: spec.id.clone(),
@@ -203,20 +203,26 @@ impl Store {
 
     /// Every electrode row kept for chip `key` (those never energised nor observed have none).
     fn wear(&self, key: i64, cells: usize) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
-        let sql = "SELECT idx, count, observed, failed, posterior FROM electrodes WHERE chip = ?1 ORDER BY idx";
-        read_states(&self.conn, &self.path, sql, key, cells)
+        read_states(&self.conn, &self.path, ("electrodes", "chip"), key, cells)
     }
 
-    fn voltages(&self, key: i64) -> Result<Vec<(usize, f64)>, StoreError> {
+    fn voltages(&self, key: i64, cells: usize) -> Result<Vec<(usize, f64)>, StoreError> {
         let sql = |e| StoreError::sql(&self.path, e);
         let mut stmt = self
             .conn
             .prepare("SELECT idx, vpp FROM voltages WHERE chip = ?1 ORDER BY idx")
             .map_err(sql)?;
         let rows = stmt
-            .query_map([key], |r| Ok((r.get::<_, i64>(0)? as usize, r.get::<_, f64>(1)?)))
+            .query_map([key], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, f64>(1)?)))
             .map_err(sql)?;
-        rows.collect::<Result<_, _>>().map_err(sql)
+        let mut out = Vec::new();
+        for row in rows {
+            let (idx, vpp) = row.map_err(sql)?;
+            let at = format!("table voltages, chip {key}, electrode {idx}");
+            let idx = checked_index(&self.path, &at, idx, cells)?;
+            out.push((idx, checked_vpp(&self.path, &at, vpp)?));
+        }
+        Ok(out)
     }
 
     fn age(&self, key: i64, profile: &Profile, wear: &[(usize, ElectrodeState)]) -> Result<ChipAge, StoreError> {
@@ -274,44 +280,104 @@ fn grid_changed(spec: &ChipSpec<'_>, old: String, new: String) -> StoreError {
 pub(crate) fn read_states(
     conn: &rusqlite::Connection,
     path: &std::path::Path,
-    sql: &str,
+    (table, key_col): (&str, &str),
     key: i64,
     cells: usize,
 ) -> Result<Vec<(usize, ElectrodeState)>, StoreError> {
     let fail = |e| StoreError::sql(path, e);
-    let mut stmt = conn.prepare(sql).map_err(fail)?;
+    let sql = format!("SELECT idx, count, observed, failed, posterior FROM {table} WHERE {key_col} = ?1 ORDER BY idx");
+    let mut stmt = conn.prepare(&sql).map_err(fail)?;
     let rows = stmt
         .query_map([key], |r| {
             Ok((
                 r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                r.get::<_, i64>(2)?,
-                r.get::<_, i64>(3)?,
+                [r.get::<_, i64>(1)?, r.get::<_, i64>(2)?, r.get::<_, i64>(3)?],
                 r.get::<_, Vec<u8>>(4)?,
             ))
         })
         .map_err(fail)?;
     let mut out = Vec::new();
     for row in rows {
-        let (idx, count, observed, failed, blob) = row.map_err(fail)?;
-        let bad = |what: &str| StoreError::Data {
-            path: path.into(),
-            detail: format!("row {key}, electrode {idx}: {what}"),
-        };
-        let idx = usize::try_from(idx)
-            .ok()
-            .filter(|&i| i < cells)
-            .ok_or_else(|| bad("index off the chip"))?;
-        let log_w = decode_posterior(&blob).ok_or_else(|| bad("posterior is not {HYPOTHESES} numbers"))?;
+        let (idx, counts, blob) = row.map_err(|e| wrong_type(path, &format!("table {table}, {key_col} {key}"), e))?;
+        let at = format!("table {table}, {key_col} {key}, electrode {idx}");
+        let idx = checked_index(path, &at, idx, cells)?;
+        let [count, observed, failed] = checked_counts(path, &at, counts)?;
+        let log_w = decode_posterior(&blob)
+            .filter(|w| w.iter().all(|x| x.is_finite()))
+            .ok_or_else(|| bad_row(path, &at, "posterior", format!("must be {HYPOTHESES} finite numbers")))?;
         let state = ElectrodeState {
-            count: count.max(0) as u64,
-            observed: observed.max(0) as u64,
-            failed: failed.max(0) as u64,
+            count,
+            observed,
+            failed,
             log_w,
         };
         out.push((idx, state));
     }
     Ok(out)
+}
+
+/// A stored value of the wrong SQL type is a damaged row (named by `at`); other failures are
+/// SQLite's.
+pub(crate) fn wrong_type(path: &std::path::Path, at: &str, e: rusqlite::Error) -> StoreError {
+    match e {
+        rusqlite::Error::InvalidColumnType(_, name, kind) => {
+            bad_row(path, at, &name, format!("holds {kind}, not the type dmfb wrote"))
+        }
+        e => StoreError::sql(path, e),
+    }
+}
+
+/// A damaged stored row: the table, the row and the field named.
+fn bad_row(path: &std::path::Path, at: &str, field: &str, what: String) -> StoreError {
+    StoreError::Data {
+        path: path.into(),
+        detail: format!("{at}: field {field} {what}"),
+    }
+}
+
+/// A stored electrode index, checked to be on the chip of `cells` electrodes.
+pub(crate) fn checked_index(path: &std::path::Path, at: &str, idx: i64, cells: usize) -> Result<usize, StoreError> {
+    usize::try_from(idx)
+        .ok()
+        .filter(|&i| i < cells)
+        .ok_or_else(|| bad_row(path, at, "idx", format!("is {idx}, off the chip of {cells} electrodes")))
+}
+
+/// Stored actuation count, observed and failed moves: none negative, failed at most observed.
+fn checked_counts(
+    path: &std::path::Path,
+    at: &str,
+    [count, observed, failed]: [i64; 3],
+) -> Result<[u64; 3], StoreError> {
+    for (field, v) in [("count", count), ("observed", observed), ("failed", failed)] {
+        if v < 0 {
+            return Err(bad_row(path, at, field, format!("is {v}, a negative count")));
+        }
+    }
+    if failed > observed {
+        return Err(bad_row(
+            path,
+            at,
+            "failed",
+            format!("is {failed}, more than the {observed} observed"),
+        ));
+    }
+    Ok([count as u64, observed as u64, failed as u64])
+}
+
+/// A stored drive voltage: finite, positive and under the profiles' ceiling.
+pub(crate) fn checked_vpp(path: &std::path::Path, at: &str, vpp: f64) -> Result<f64, StoreError> {
+    let max = crate::profile::MAX_VPP;
+    if vpp.is_finite() && vpp > 0.0 && vpp <= max {
+        Ok(vpp)
+    } else {
+        Err(bad_row(
+            path,
+            at,
+            "vpp",
+            format!("is {vpp}, not a drive between 0 and {max} Vpp"),
+        ))
+    }
 }
 
 /// The posterior as little-endian f64s.

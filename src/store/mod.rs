@@ -112,6 +112,9 @@ pub enum StoreError {
         /// What is wrong.
         detail: String,
     },
+    /// A profile kept in the store fails the checks a profile file gets.
+    #[error(transparent)]
+    Profile(#[from] crate::profile::ProfileError),
     /// Any other SQLite failure.
     #[error("store {path}: {source}")]
     Sql {

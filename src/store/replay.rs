@@ -2,7 +2,7 @@
 //! logged cycle applied in order (actuations, then move outcomes, exactly as the engine learnt
 //! them), so the console can show any cycle as it was.
 
-use super::chip::read_states;
+use super::chip::{checked_index, checked_vpp, read_states};
 use super::read::{CycleRow, cycles};
 use super::{Store, StoreError};
 use crate::chip::{Coord, Grid};
@@ -62,21 +62,22 @@ impl Replay {
             path: path.into(),
             detail: format!("run {run}: {detail}"),
         };
-        let profile: Profile = serde_json::from_str(&profile).map_err(|e| data(format!("its profile: {e}")))?;
+        let origin = format!("store {}, table runs, row {run}, field profile", path.display());
+        let mut profile: Profile =
+            serde_json::from_str(&profile).map_err(|e| data(format!("table runs, field profile: {e}")))?;
+        // A stored profile is checked as a profile file is: a grid that cannot be is refused
+        // before anything is allocated for it.
+        crate::profile::validate(&profile, &origin)?;
+        profile.source = origin.into();
+        check_rows(path, run, &profile.grid(), &rows)?;
         let router = router
             .as_deref()
             .and_then(|r| RouterKind::from_str(r, true).ok())
             .unwrap_or(RouterKind::Adaptive);
         Ok(Replay {
             run,
-            start: read_states(
-                &conn,
-                path,
-                "SELECT idx, count, observed, failed, posterior FROM run_wear WHERE run = ?1 ORDER BY idx",
-                run,
-                profile.grid().len(),
-            )?,
-            voltages: voltage_log(&conn, run).map_err(sql)?,
+            start: read_states(&conn, path, ("run_wear", "run"), run, profile.grid().len())?,
+            voltages: voltage_log(&conn, path, run, profile.grid().len())?,
             profile,
             backend,
             router,
@@ -253,9 +254,62 @@ impl ReplayCursor {
     }
 }
 
-/// Run `run`'s voltage changes: (rows before it, electrode, Vpp), in order.
-fn voltage_log(conn: &Connection, run: i64) -> rusqlite::Result<Vec<(i64, usize, f64)>> {
-    let mut stmt = conn.prepare("SELECT after_seq, idx, vpp FROM voltage_log WHERE run = ?1 ORDER BY rowid")?;
-    let rows = stmt.query_map([run], |r| Ok((r.get(0)?, r.get::<_, i64>(1)? as usize, r.get(2)?)))?;
-    rows.collect()
+/// Every electrode, droplet and move of the logged rows lies on `grid`.
+fn check_rows(path: &Path, run: i64, grid: &Grid, rows: &[CycleRow]) -> Result<(), StoreError> {
+    let on = |r: usize, c: usize| grid.in_bounds(Coord::new(r, c));
+    for row in rows {
+        let bad = row
+            .electrodes
+            .iter()
+            .find(|[r, c]| !on(*r, *c))
+            .map(|[r, c]| ("electrodes", [*r, *c]))
+            .or_else(|| {
+                row.droplets
+                    .iter()
+                    .find(|d| !on(d.1, d.2))
+                    .map(|d| ("droplets", [d.1, d.2]))
+            })
+            .or_else(|| {
+                row.moves
+                    .iter()
+                    .find(|m| !on(m.1, m.2) || !on(m.3, m.4))
+                    .map(|m| ("moves", if on(m.1, m.2) { [m.3, m.4] } else { [m.1, m.2] }))
+            });
+        if let Some((field, [r, c])) = bad {
+            return Err(StoreError::Data {
+                path: path.into(),
+                detail: format!(
+                    "table cycles, run {run}, row {}, field {field}: ({r},{c}) is off the {}x{} grid",
+                    row.seq,
+                    grid.rows(),
+                    grid.cols()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Run `run`'s voltage changes: (rows before it, electrode, Vpp), in order, each checked.
+fn voltage_log(conn: &Connection, path: &Path, run: i64, cells: usize) -> Result<Vec<(i64, usize, f64)>, StoreError> {
+    let sql = |e| StoreError::sql(path, e);
+    let mut stmt = conn
+        .prepare("SELECT rowid, after_seq, idx, vpp FROM voltage_log WHERE run = ?1 ORDER BY rowid")
+        .map_err(sql)?;
+    let rows = stmt
+        .query_map([run], |r| {
+            Ok((r.get::<_, i64>(0)?, r.get(1)?, r.get::<_, i64>(2)?, r.get(3)?))
+        })
+        .map_err(sql)?;
+    let mut out = Vec::new();
+    for row in rows {
+        let (rowid, after, idx, vpp) = row.map_err(sql)?;
+        let at = format!("table voltage_log, row {rowid}");
+        out.push((
+            after,
+            checked_index(path, &at, idx, cells)?,
+            checked_vpp(path, &at, vpp)?,
+        ));
+    }
+    Ok(out)
 }

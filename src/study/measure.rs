@@ -120,23 +120,44 @@ struct Row {
     capacitance_f: Option<f64>,
 }
 
+/// Most readings a measurement file may hold (an oscilloscope study takes hundreds).
+pub const MAX_READINGS: usize = 100_000;
+
 /// Reads `path` (CSV with a header: `row,col,count` and `charge_time_s` or `capacitance_f`;
 /// other columns are ignored) and derives each reading's relative force for a hold time of
 /// `hold_s` seconds.
 pub fn read(path: &Path, charging: Charging, hold_s: f64) -> Result<Vec<Reading>, MeasureError> {
-    check_parameters(charging, hold_s)?;
     let name = path.display().to_string();
+    let file = std::fs::File::open(path).map_err(|e| MeasureError::Read {
+        path: name.clone(),
+        reason: e.to_string(),
+    })?;
+    read_from(std::io::BufReader::new(file), &name, charging, hold_s)
+}
+
+/// [`read`] from any reader; `name` names it in errors.
+pub fn read_from(
+    input: impl std::io::Read,
+    name: &str,
+    charging: Charging,
+    hold_s: f64,
+) -> Result<Vec<Reading>, MeasureError> {
+    check_parameters(charging, hold_s)?;
+    let name = name.to_string();
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .comment(Some(b'#'))
-        .from_path(path)
-        .map_err(|e| MeasureError::Read {
-            path: name.clone(),
-            reason: e.to_string(),
-        })?;
+        .from_reader(input);
     check_header(&mut reader, &name, charging)?;
     let mut rcs = Vec::new();
     for (i, row) in reader.deserialize::<Row>().enumerate() {
+        if i >= MAX_READINGS {
+            return Err(MeasureError::Row {
+                path: name,
+                line: i as u64 + 2,
+                reason: format!("more than {MAX_READINGS} readings: larger than any study dmfb fits"),
+            });
+        }
         let line_of = |e: &csv::Error| e.position().map_or(i as u64 + 2, |p| p.line());
         let row = row.map_err(|e| MeasureError::Row {
             path: name.clone(),
@@ -173,7 +194,11 @@ fn check_parameters(charging: Charging, hold_s: f64) -> Result<(), MeasureError>
     }
 }
 
-fn check_header(reader: &mut csv::Reader<std::fs::File>, name: &str, charging: Charging) -> Result<(), MeasureError> {
+fn check_header<R: std::io::Read>(
+    reader: &mut csv::Reader<R>,
+    name: &str,
+    charging: Charging,
+) -> Result<(), MeasureError> {
     let header = reader.headers().map_err(|e| MeasureError::Read {
         path: name.into(),
         reason: e.to_string(),

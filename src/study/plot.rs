@@ -52,8 +52,12 @@ pub enum Drawn {
     WithoutText,
 }
 
-/// Draws `plot` into a `width`×`height` PNG at `path`.
-pub fn write_png(plot: &Plot, path: &Path, (width, height): (u32, u32)) -> Result<Drawn, PlotError> {
+/// Draws `plot` into a `width`×`height` picture (for the PNG at `path`, named in errors).
+pub fn draw_picture(
+    plot: &Plot,
+    path: &Path,
+    (width, height): (u32, u32),
+) -> Result<(image::RgbImage, Drawn), PlotError> {
     let fail = |reason: String| PlotError {
         path: path.to_path_buf(),
         reason,
@@ -62,8 +66,7 @@ pub fn write_png(plot: &Plot, path: &Path, (width, height): (u32, u32)) -> Resul
     let mut buf = vec![0u8; width as usize * height as usize * 3];
     draw(plot, &mut buf, (width, height), text).map_err(|e| fail(e.0))?;
     let image = image::RgbImage::from_raw(width, height, buf).ok_or_else(|| fail("buffer size".into()))?;
-    image.save(path).map_err(|e| fail(e.to_string()))?;
-    Ok(if text { Drawn::WithText } else { Drawn::WithoutText })
+    Ok((image, if text { Drawn::WithText } else { Drawn::WithoutText }))
 }
 
 /// What plotters said when it could not draw.
@@ -202,10 +205,7 @@ mod tests {
                 .map(|x| (x as f64, [(-0.01 * x as f64).exp(), 0.3, 1.0]))
                 .collect(),
         };
-        let path = std::env::temp_dir().join(format!("dmfb-plot-{}.png", std::process::id()));
-        write_png(&plot, &path, (400, 300)).expect("plot");
-        let img = image::open(&path).expect("png").to_rgb8();
-        let _ = std::fs::remove_file(&path);
+        let (img, _) = draw_picture(&plot, Path::new("plot.png"), (400, 300)).expect("plot");
         assert_eq!(img.dimensions(), (400, 300));
         let blue = img.pixels().filter(|p| p.0 == [0, 0, 255]).count();
         let red = img.pixels().filter(|p| p.0 == [255, 0, 0]).count();

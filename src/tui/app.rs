@@ -37,6 +37,21 @@ impl View {
     }
 }
 
+/// The longest entry a prompt takes, characters; one more is kept so that Enter can refuse
+/// an entry that was too long instead of reading its first part.
+pub const PROMPT_LEN: usize = 12;
+
+/// Whether a prompt takes the character `ch` (anything printable: the whole entry is parsed on
+/// Enter, and refused unless it is all one number).
+fn accepts(ch: char) -> bool {
+    !ch.is_control()
+}
+
+/// The emergency-stop keys (`x`, `!`): ALL OFF in every mode of the console.
+pub fn is_stop_key(key: &KeyEvent) -> bool {
+    matches!(key.code, KeyCode::Char('x' | '!')) && !key.modifiers.contains(KeyModifiers::CONTROL)
+}
+
 /// What a typed number is for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Prompt {
@@ -44,6 +59,16 @@ pub enum Prompt {
     Repeat,
     /// Drive voltage of an electrode.
     Voltage(Coord),
+}
+
+impl Prompt {
+    /// What the prompt sets, for its refusals.
+    fn what(self) -> &'static str {
+        match self {
+            Prompt::Repeat => "fire",
+            Prompt::Voltage(_) => "voltage",
+        }
+    }
 }
 
 /// Input mode.
@@ -186,11 +211,17 @@ impl App {
         true
     }
 
-    /// Handles one key; returns the commands to send to the engine.
+    /// Handles one key; returns the commands to send to the engine. The stop keys act in every
+    /// mode (a prompt, a route, the help), before anything else.
     pub fn on_key(&mut self, key: KeyEvent) -> Vec<Command> {
         if key.modifiers.contains(KeyModifiers::CONTROL) && key.code == KeyCode::Char('c') {
             self.quit = true;
             return vec![Command::Quit];
+        }
+        if is_stop_key(&key) && !matches!(self.mode, Mode::Replay(_)) {
+            self.mode = Mode::Normal;
+            self.manual.clear();
+            return vec![Command::AllOff];
         }
         match self.mode.clone() {
             Mode::Help => {
@@ -204,6 +235,29 @@ impl App {
             Mode::Camera(corner) => self.key_camera(corner, key.code),
             Mode::Replay(_) => Vec::new(),
         }
+    }
+
+    /// Takes a bracketed paste: into a prompt, what of it the prompt accepts, clipped to the
+    /// prompt's length; anywhere else it is ignored (a paste is text, not keys to act on).
+    pub fn on_paste(&mut self, text: &str) {
+        let Mode::Typing(prompt, mut typed) = self.mode.clone() else {
+            self.say(format!(
+                "paste ignored ({} characters): the console takes keys; paste only into a number prompt",
+                text.chars().count()
+            ));
+            return;
+        };
+        let before = typed.chars().count();
+        typed.extend(
+            text.chars()
+                .filter(|c| accepts(*c))
+                .take((PROMPT_LEN + 1).saturating_sub(before)),
+        );
+        let refused = text.chars().count() - (typed.chars().count() - before);
+        if refused > 0 {
+            self.say(format!("paste clipped: {refused} characters not taken by the prompt"));
+        }
+        self.mode = Mode::Typing(prompt, typed);
     }
 
     /// The command asking the engine for the camera picture at the terminal's size.
@@ -293,8 +347,8 @@ impl App {
 
     fn key_typing(&mut self, prompt: Prompt, mut text: String, code: KeyCode) -> Vec<Command> {
         match code {
-            KeyCode::Char(ch) if ch.is_ascii_digit() || (ch == '.' && matches!(prompt, Prompt::Voltage(_))) => {
-                if text.len() < 8 {
+            KeyCode::Char(ch) if accepts(ch) => {
+                if text.chars().count() <= PROMPT_LEN {
                     text.push(ch);
                 }
                 self.mode = Mode::Typing(prompt, text);
@@ -307,6 +361,14 @@ impl App {
             }
             KeyCode::Esc => {
                 self.mode = Mode::Normal;
+                Vec::new()
+            }
+            KeyCode::Enter if text.chars().count() > PROMPT_LEN => {
+                self.mode = Mode::Normal;
+                self.say(format!(
+                    "{} refused: the entry is longer than {PROMPT_LEN} characters",
+                    prompt.what()
+                ));
                 Vec::new()
             }
             KeyCode::Enter => {
@@ -325,8 +387,14 @@ impl App {
                             self.say("voltage refused: no digits typed (the drive in Vpp, e.g. 150; Esc cancels)");
                             Vec::new()
                         }
-                        _ => {
-                            self.say(format!("voltage refused: '{text}' is not a number"));
+                        Ok(_) => {
+                            self.say(format!("voltage refused: '{text}' is not a finite number of Vpp"));
+                            Vec::new()
+                        }
+                        Err(_) => {
+                            self.say(format!(
+                                "voltage refused: '{text}' is not a number (the drive in Vpp, e.g. 150)"
+                            ));
                             Vec::new()
                         }
                     },

@@ -6,6 +6,7 @@
 pub mod app;
 mod charts;
 pub mod draw;
+pub mod input;
 pub mod replay;
 mod signals;
 
@@ -14,8 +15,8 @@ use crate::engine::worker::{self, Telemetry, WorkerHandle};
 use crate::profile::{Profile, ProfileError};
 use crate::route::{RouteError, RouterKind};
 use app::App;
-use futures_util::StreamExt;
-use ratatui::crossterm::event::{Event, EventStream, KeyEvent, KeyEventKind};
+use input::{Input, InputQueue};
+use ratatui::crossterm::event::{Event, KeyEvent, KeyEventKind};
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -44,6 +45,8 @@ pub struct ConsoleOptions<'a> {
     pub camera: bool,
     /// The bench store to keep the chip's wear and the run in; none for `--no-store`.
     pub store: Option<crate::store::StoreChoice>,
+    /// Lines for the log when the console opens (warnings about the model).
+    pub notes: Vec<String>,
 }
 
 /// Why the console stopped other than by the operator quitting.
@@ -77,13 +80,18 @@ pub fn truecolor_terminal() -> bool {
     std::env::var("COLORTERM").is_ok_and(|v| v == "truecolor" || v == "24bit")
 }
 
+/// Most terminal events taken in one wake-up of the loop; more wait for the next.
+pub const INPUT_BATCH: usize = 4096;
+
+/// Most engine commands one batch of input may send; keys past it that would send more are
+/// dropped (and counted in the log), so a flood of keys cannot queue work behind a stop.
+pub const COMMANDS_PER_BATCH: usize = 32;
+
 /// One thing the console loop reacts to.
 #[derive(Debug)]
 enum ConsoleEvent {
-    /// A key was pressed.
-    Key(KeyEvent),
-    /// The terminal changed size.
-    Resize,
+    /// Key presses, pastes and resizes, as many as had arrived (at most [`INPUT_BATCH`]).
+    Input(Vec<Event>),
     /// The engine reported.
     Telemetry(Telemetry),
     /// Time to redraw, if anything changed.
@@ -92,8 +100,6 @@ enum ConsoleEvent {
     Signal,
     /// The terminal's input ended (the pty went away).
     InputClosed,
-    /// Nothing the console acts on.
-    Ignored,
 }
 
 /// Opens the console and runs it until the operator quits or a signal arrives.
@@ -118,7 +124,8 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
     } else {
         backend::open(profile, opts.backend, router)?
     };
-    let (engine, notes, history) = open_store(&opts, engine)?;
+    let (engine, mut notes, history) = open_store(&opts, engine)?;
+    notes.extend(opts.notes.iter().cloned());
     let driver = opts.plan.map(|plan| {
         let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
         Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn worker::Driver>
@@ -164,6 +171,8 @@ async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
     let mut terminal = ratatui::try_init().inspect_err(|_| ratatui::restore())?;
+    // A paste arrives as one event, not as thousands of keys.
+    let _ = ratatui::crossterm::execute!(std::io::stdout(), ratatui::crossterm::event::EnableBracketedPaste);
     let mut app = App::new(truecolor_terminal());
     app.history = history;
     for note in notes {
@@ -171,7 +180,7 @@ async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>
     }
     app.say("console ready: '?' lists the keys");
     let outcome = event_loop(&mut terminal, &mut app, &mut handle, &mut signals).await;
-    ratatui::restore();
+    restore_terminal();
     handle.shutdown();
     let cycles = app.snap.as_ref().map_or(0, |s| s.stats.cycles);
     if handle.stopped_flag().load(Ordering::SeqCst) {
@@ -185,24 +194,89 @@ async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>
     }
 }
 
+/// Leaves the terminal as the console found it (bracketed paste off, then ratatui's restore).
+fn restore_terminal() {
+    let _ = ratatui::crossterm::execute!(std::io::stdout(), ratatui::crossterm::event::DisableBracketedPaste);
+    ratatui::restore();
+}
+
 /// Waits for the next event from the engine, the terminal, the render timer or a signal.
 async fn next_event(
     handle: &mut WorkerHandle,
-    input: &mut EventStream,
+    input: &mut InputQueue,
     frames: &mut tokio::time::Interval,
     signals: &mut signals::SignalGuard,
 ) -> std::io::Result<ConsoleEvent> {
     Ok(tokio::select! {
         t = handle.telemetry.recv() => t.map_or(ConsoleEvent::Telemetry(Telemetry::Stopped), ConsoleEvent::Telemetry),
         _ = signals.recv() => ConsoleEvent::Signal,
-        ev = input.next() => match ev.transpose()? {
-            Some(Event::Key(k)) if k.kind == KeyEventKind::Press => ConsoleEvent::Key(k),
-            Some(Event::Resize(..)) => ConsoleEvent::Resize,
-            Some(_) => ConsoleEvent::Ignored,
+        first = input.recv() => match first {
+            Some(Input::Event(first)) => ConsoleEvent::Input(drain_input(first, input)?),
+            Some(Input::Closed(e)) => return Err(e),
             None => ConsoleEvent::InputClosed,
         },
         _ = frames.tick() => ConsoleEvent::Render,
     })
+}
+
+/// `first` and every further event already queued, up to [`INPUT_BATCH`].
+fn drain_input(first: Event, input: &mut InputQueue) -> std::io::Result<Vec<Event>> {
+    let mut batch = vec![first];
+    while batch.len() < INPUT_BATCH {
+        match input.try_recv() {
+            Some(Input::Event(ev)) => batch.push(ev),
+            Some(Input::Closed(e)) => return Err(e),
+            None => break,
+        }
+    }
+    Ok(batch)
+}
+
+/// A key press as the console reads it (releases and repeats of the kitty protocol dropped).
+fn pressed(ev: &Event) -> Option<KeyEvent> {
+    match ev {
+        Event::Key(k) if k.kind == KeyEventKind::Press => Some(*k),
+        _ => None,
+    }
+}
+
+/// Handles one batch of input. A stop key (`x`, `!`, Ctrl-C) acts first: the keys before the
+/// last one are dropped unread, so nothing queued ahead of a stop runs after it. At most
+/// [`COMMANDS_PER_BATCH`] commands go to the engine (stops always go); the rest are dropped
+/// and counted in the log. Returns whether the terminal was resized.
+fn on_input(app: &mut App, handle: &WorkerHandle, batch: Vec<Event>) -> bool {
+    let is_stop = |e: &Event| pressed(e).is_some_and(|k| input::stop_command(&k).is_some());
+    let stop = batch.iter().rposition(is_stop);
+    let skipped = stop.map_or(0, |i| batch[..i].iter().filter(|e| pressed(e).is_some()).count());
+    let (mut sent, mut dropped, mut resized) = (0, 0, false);
+    for ev in batch.into_iter().skip(stop.unwrap_or(0)) {
+        match ev {
+            Event::Paste(text) => app.on_paste(&text),
+            Event::Resize(..) => resized = true,
+            ev => {
+                let Some(k) = pressed(&ev) else { continue };
+                for c in app.on_key(k) {
+                    if sent >= COMMANDS_PER_BATCH && !c.is_stop() {
+                        dropped += 1;
+                        continue;
+                    }
+                    sent += 1;
+                    if let Err(e) = handle.send(c) {
+                        app.say(e.to_string());
+                    }
+                }
+            }
+        }
+    }
+    if skipped > 0 {
+        app.say(format!("{skipped} keys typed before the stop were dropped"));
+    }
+    if dropped > 0 {
+        app.say(format!(
+            "input flood: {dropped} commands dropped (at most {COMMANDS_PER_BATCH} at once)"
+        ));
+    }
+    resized
 }
 
 async fn event_loop(
@@ -211,7 +285,7 @@ async fn event_loop(
     handle: &mut WorkerHandle,
     signals: &mut signals::SignalGuard,
 ) -> std::io::Result<()> {
-    let mut input = EventStream::new();
+    let mut input = input::spawn(handle.sender())?;
     let mut frames = tokio::time::interval(FRAME_INTERVAL);
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut dirty = true;
@@ -226,18 +300,19 @@ async fn event_loop(
                 app.on_telemetry(t);
                 dirty = true;
             }
-            ConsoleEvent::Key(k) => {
-                for c in app.on_key(k) {
-                    if let Err(e) = handle.send(c) {
-                        app.say(e.to_string());
-                    }
+            ConsoleEvent::Input(batch) => {
+                let lost = input.take_dropped();
+                if lost > 0 {
+                    app.say(format!(
+                        "input flood: {lost} keys dropped (the console takes {} at once)",
+                        input::QUEUE
+                    ));
                 }
-                dirty = true;
-            }
-            ConsoleEvent::Resize => {
-                app.term_size = terminal.size().map(|s| (s.width, s.height))?;
-                if matches!(app.mode, app::Mode::Camera(_)) {
-                    let _ = handle.send(app.camera_request());
+                if on_input(app, handle, batch) {
+                    app.term_size = terminal.size().map(|s| (s.width, s.height))?;
+                    if matches!(app.mode, app::Mode::Camera(_)) {
+                        let _ = handle.send(app.camera_request());
+                    }
                 }
                 dirty = true;
             }
@@ -252,7 +327,7 @@ async fn event_loop(
                     "the terminal's input closed",
                 ));
             }
-            ConsoleEvent::Render | ConsoleEvent::Ignored => {}
+            ConsoleEvent::Render => {}
         }
     }
     Ok(())

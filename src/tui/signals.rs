@@ -4,12 +4,12 @@
 //! guard stops the engine itself, waits for all-off, restores the terminal and exits with
 //! 128 + the signal.
 
-use crate::engine::worker::{Command, WorkerHandle};
+use crate::engine::worker::{Command, CommandSender, WorkerHandle};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::Duration;
 use tokio::signal::unix::{SignalKind, signal};
-use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
+use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
 
 /// How long the console's own loop gets to exit after a signal before the guard shuts the
 /// engine down itself.
@@ -45,7 +45,7 @@ pub fn guard(handle: &WorkerHandle) -> std::io::Result<SignalGuard> {
     let (tx, rx) = unbounded_channel();
     let seen = Arc::new(AtomicI32::new(0));
     let flag = Arc::clone(&seen);
-    let commands = handle.commands.clone();
+    let commands = handle.sender();
     let stopped = handle.stopped_flag();
     tokio::spawn(async move {
         let sig = tokio::select! {
@@ -62,13 +62,13 @@ pub fn guard(handle: &WorkerHandle) -> std::io::Result<SignalGuard> {
 }
 
 /// The loop did not finish in time: stop the engine here, confirm all-off, and exit.
-async fn force_stop(sig: i32, commands: &UnboundedSender<Command>, stopped: &AtomicBool) {
+async fn force_stop(sig: i32, commands: &CommandSender, stopped: &AtomicBool) {
     let _ = commands.send(Command::Quit);
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
     while !stopped.load(Ordering::SeqCst) && tokio::time::Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    ratatui::restore();
+    super::restore_terminal();
     if stopped.load(Ordering::SeqCst) {
         eprintln!("dmfb: board all-off (engine stopped by signal {sig})");
     } else {

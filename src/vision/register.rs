@@ -21,7 +21,7 @@ impl Registration {
     /// From the image points of the array's top-left, top-right, bottom-right and bottom-left
     /// corners (outer edges of the corner electrodes).
     pub fn from_corners(corners: [[f64; 2]; 4], rows: usize, cols: usize) -> Result<Self, VisionError> {
-        if !convex_clockwise(&corners) {
+        if !crate::profile::convex_clockwise(&corners) {
             return Err(VisionError::BadCorners(corners));
         }
         let (w, h) = ((cols as u32 * CELL_PX) as f32, (rows as u32 * CELL_PX) as f32);
@@ -85,15 +85,4 @@ impl Registration {
         );
         out
     }
-}
-
-/// Whether TL, TR, BR, BL (image coordinates, y down) go round a convex quadrilateral clockwise,
-/// every turn by more than a pixel's worth: a bow-tie, a reversed order or three corners in a
-/// line is refused.
-fn convex_clockwise(c: &[[f64; 2]; 4]) -> bool {
-    (0..4).all(|i| {
-        let (a, b, d) = (c[i], c[(i + 1) % 4], c[(i + 2) % 4]);
-        let cross = (b[0] - a[0]) * (d[1] - b[1]) - (b[1] - a[1]) * (d[0] - b[0]);
-        cross.is_finite() && cross > 1.0
-    })
 }

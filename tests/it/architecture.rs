@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 /// The layers, bottom first: a module may import its own layer and those below it.
 const LAYERS: &[&[&str]] = &[
-    &["chip"],
+    &["chip", "files"],
     &["profile"],
     &["sim"],
     &["health"],

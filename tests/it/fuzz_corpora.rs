@@ -10,11 +10,18 @@ use std::time::{Duration, Instant};
 type Entry = fn(&[u8]);
 
 /// Each target with its entry point.
-const TARGETS: [(&str, Entry); 4] = [
+const TARGETS: [(&str, Entry); 11] = [
     ("profile", dmfb::fuzzing::profile),
     ("protocol", dmfb::fuzzing::protocol),
     ("model", dmfb::fuzzing::model),
     ("image", dmfb::fuzzing::image),
+    ("purpledrop", dmfb::fuzzing::purpledrop),
+    ("puddle", dmfb::fuzzing::puddle),
+    ("opendrop", dmfb::fuzzing::opendrop),
+    ("microdrop", dmfb::fuzzing::microdrop),
+    ("bioviz", dmfb::fuzzing::bioviz),
+    ("mfsim", dmfb::fuzzing::mfsim),
+    ("measurements", dmfb::fuzzing::measurements),
 ];
 
 #[test]

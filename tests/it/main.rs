@@ -12,6 +12,7 @@ mod headless;
 mod help;
 mod hostile;
 mod import;
+mod integrity;
 mod interlock;
 mod interop;
 mod marl;

@@ -494,3 +494,99 @@ fn the_bench_backend_without_a_bench_is_a_clear_refusal() {
         );
     }
 }
+
+/// The header's cycle count, as the screen shows it.
+fn cycle_count(screen: &str) -> Option<u64> {
+    let after = screen.split("| cycle ").nth(1)?;
+    after.split_whitespace().next()?.parse().ok()
+}
+
+/// Pastes `text` into the session's pane through a tmux buffer: as typed keys, or (with
+/// `bracketed`) as a bracketed paste when the program asked for one.
+fn paste(s: &Session, text: &str, bracketed: bool) {
+    let file = s.dir.join("paste.txt");
+    std::fs::write(&file, text).expect("write the paste");
+    let buffer = format!("{}-paste", s.name);
+    tmux(&["load-buffer", "-b", &buffer, &file.display().to_string()]);
+    let mut args = vec!["paste-buffer", "-d", "-b", &buffer, "-t", &s.name];
+    if bracketed {
+        args.push("-p");
+    }
+    tmux(&args);
+}
+
+/// Waits until the screen shows ALL OFF taken and the header paused; returns the time it took.
+fn until_all_off(s: &Session, since: Instant) -> (Duration, String) {
+    loop {
+        let screen = s.screen();
+        if screen.contains("ALL OFF: board de-energised") && screen.contains(" PAUSED ") {
+            return (since.elapsed(), screen);
+        }
+        assert!(
+            since.elapsed() < Duration::from_secs(30),
+            "ALL OFF never shown:\n{screen}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Issue 44 §1: 100 000 pasted keys (none of them a stop key) and then `x`, while the frame
+/// fires every 10 ms: ALL OFF shows within a second and the cycle counter stops.
+#[test]
+fn all_off_is_not_delayed_by_a_flood_of_keys() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("flood");
+    s.run_console_with("--no-store --period-ms 10");
+    s.wait_for("console ready");
+    s.keys(&["a", "F"]);
+    s.type_line("99999999");
+    s.wait_for("firing 1 electrodes x99999999");
+    // Keys that act (step, fire, route, task, speed, view, router, prompts) but never stop or quit.
+    let flood: String = "sft+-mRc af".chars().cycle().take(100_000).collect();
+    paste(&s, &flood, false);
+    let sent = Instant::now();
+    tmux(&["send-keys", "-t", &s.name, "x"]);
+    let (took, screen) = until_all_off(&s, sent);
+    eprintln!("paste of 100 000 keys, then x: ALL OFF on screen after {took:?}");
+    assert!(took < Duration::from_secs(1), "ALL OFF took {took:?}:\n{screen}");
+    let first = cycle_count(&screen).expect("a cycle count");
+    std::thread::sleep(Duration::from_millis(1000));
+    let later = cycle_count(&s.screen()).expect("a cycle count");
+    assert_eq!(first, later, "cycles went on after ALL OFF");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}
+
+/// Issue 44 §1: a bracketed paste into the repeat prompt is one event, clipped to the prompt,
+/// the Enter after it is kept, and `x` after a paste of 100 000 characters still stops at once.
+#[test]
+fn a_paste_is_one_event_clipped_to_the_prompt() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("paste");
+    s.run_console_with("--no-store --period-ms 10");
+    s.wait_for("console ready");
+    s.keys(&["a", "F"]);
+    paste(&s, &"7".repeat(3000), true);
+    s.keys(&["Enter"]);
+    s.wait_for("fire refused: the entry is longer than 12 characters");
+    s.keys(&["F"]);
+    paste(&s, "25", true);
+    s.keys(&["Enter"]);
+    s.wait_for("firing 1 electrodes x25");
+    paste(&s, &"s".repeat(100_000), true);
+    let sent = Instant::now();
+    tmux(&["send-keys", "-t", &s.name, "x"]);
+    let (took, screen) = until_all_off(&s, sent);
+    eprintln!("bracketed paste of 100 000 characters, then x: ALL OFF after {took:?}");
+    assert!(took < Duration::from_secs(1), "ALL OFF took {took:?}:\n{screen}");
+    let cycles = cycle_count(&screen).expect("a cycle count");
+    assert!(cycles < 1_000, "the pasted 's' keys stepped the chip: {cycles} cycles");
+    s.keys(&["q"]);
+    assert_eq!(s.wait_file("rc").trim(), "0");
+    restored(&s);
+}

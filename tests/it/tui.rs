@@ -161,8 +161,16 @@ fn keys_map_to_commands() {
         app.on_key(key(KeyCode::Enter)),
         vec![Command::SetVoltage(Coord::new(3, 3), 150.0)]
     );
-    // Letters are not typed into the voltage prompt; an empty or malformed value says why.
-    for (typed, said) in [("ab", "no digits typed"), ("1..5", "'1..5' is not a number")] {
+    // A number is the whole entry or it is refused, echoing what was typed (issue 44 §5: on
+    // b4b5b62 "150abc" set 150 Vpp and 1e309 was read as 1309).
+    for (typed, said) in [
+        ("", "no digits typed"),
+        ("ab", "'ab' is not a number"),
+        ("1..5", "'1..5' is not a number"),
+        ("150abc", "'150abc' is not a number"),
+        ("1e309", "'1e309' is not a finite number"),
+        ("1234567890123", "longer than 12 characters"),
+    ] {
         assert_eq!(app.on_key(key(KeyCode::Char('v'))), vec![]);
         for ch in typed.chars() {
             assert_eq!(app.on_key(key(KeyCode::Char(ch))), vec![]);
@@ -176,6 +184,16 @@ fn keys_map_to_commands() {
     }
     assert_eq!(app.on_key(key(KeyCode::Char('x'))), vec![Command::AllOff]);
     assert!(app.manual.is_empty(), "the panic key clears the manual frame");
+    // The stop keys act in every mode: a prompt, a route, a reservoir choice, the help.
+    for start in ['F', 'v', 'd', 'r', '?'] {
+        app.on_key(key(KeyCode::Char(start)));
+        assert_eq!(
+            app.on_key(key(KeyCode::Char('!'))),
+            vec![Command::AllOff],
+            "after '{start}'"
+        );
+        assert_eq!(app.mode, Mode::Normal);
+    }
     assert_eq!(
         app.on_key(key(KeyCode::Char('R'))),
         vec![Command::SetRouter(RouterKind::Oracle)]
@@ -266,6 +284,74 @@ fn dispense_route_arrive_through_the_worker() {
     assert_eq!(s.droplets[0].pos, Coord::new(6, 3));
     assert!(s.stats.moves >= 7 && s.stats.cycles >= 7);
     assert!(app.log.iter().any(|l| l.contains("arrived")), "{:?}", app.log);
+}
+
+/// Issue 44 §1: ALL OFF jumps the worker's queue. 20 000 steps are queued, then ALL OFF: it is
+/// taken long before the steps could all have run, and no cycle runs after it.
+#[test]
+fn all_off_is_not_kept_waiting_behind_queued_commands() {
+    let mut handle = worker::spawn(engine(default_profile()), 10);
+    let mut app = App::new(false);
+    pump(&mut handle, &mut app, |a| a.snap.is_some());
+    for c in [
+        Command::RandomTask,
+        Command::Fire(Frame::of([Coord::new(5, 5)]), 99_999_999),
+    ] {
+        handle.send(c).expect("send");
+    }
+    for _ in 0..20_000 {
+        handle.send(Command::Step).expect("send");
+    }
+    handle.send(Command::AllOff).expect("send");
+    pump(&mut handle, &mut app, |a| {
+        a.log.iter().any(|l| l.starts_with("ALL OFF"))
+    });
+    while let Some(t) = handle.recv_timeout(Duration::from_millis(300)) {
+        app.on_telemetry(t);
+    }
+    let s = app.snap.as_ref().expect("snap");
+    assert!(!s.running && s.repeats_left == 0, "still busy after ALL OFF");
+    assert!(
+        s.stats.cycles < 20_000,
+        "the queued steps ran first: {} cycles",
+        s.stats.cycles
+    );
+    let cycles = s.stats.cycles;
+    std::thread::sleep(Duration::from_millis(200));
+    while let Some(t) = handle.recv_timeout(Duration::from_millis(50)) {
+        app.on_telemetry(t);
+    }
+    assert_eq!(
+        app.snap.as_ref().expect("snap").stats.cycles,
+        cycles,
+        "cycles after ALL OFF"
+    );
+}
+
+#[test]
+fn a_paste_into_a_prompt_is_clipped_and_elsewhere_ignored() {
+    let mut app = scene(default_profile(), false);
+    app.on_paste("sssss");
+    assert_eq!(app.mode, Mode::Normal);
+    assert!(
+        app.log
+            .back()
+            .is_some_and(|l| l.contains("paste ignored (5 characters)"))
+    );
+    app.on_key(key(KeyCode::Char('v')));
+    app.on_paste("15\u{1b}0");
+    assert!(
+        app.log.back().is_some_and(|l| l.contains("1 characters not taken")),
+        "{:?}",
+        app.log.back()
+    );
+    assert_eq!(
+        app.on_key(key(KeyCode::Enter)),
+        vec![Command::SetVoltage(app.cursor, 150.0)]
+    );
+    app.on_key(key(KeyCode::Char('F')));
+    app.on_paste(&"9".repeat(5_000));
+    assert!(matches!(&app.mode, Mode::Typing(_, t) if t.len() == dmfb::tui::app::PROMPT_LEN + 1));
 }
 
 #[test]

@@ -76,9 +76,17 @@ pub struct DropletStudy {
 
 /// Runs `dmfb study droplet`.
 pub fn run(a: DropletArgs) -> Result<(), CmdError> {
+    let store = a.store.path(false);
+    let store_input: Vec<(&str, &Path)> = store.iter().map(|s| ("--store", s.as_path())).collect();
+    let mut inputs = a.profile.inputs();
+    inputs.extend(store_input.iter().copied());
     if let Some(path) = &a.write_profile {
+        // The fit may be written into the studied profile itself (an edit in place).
+        crate::files::Output::new("--write-profile", path, &store_input)?;
         crate::profile::Profile::load(path)?;
     }
+    inputs.extend(a.write_profile.iter().map(|p| ("--write-profile", p.as_path())));
+    let out = a.out.as_deref().map(|d| output::OutDir::new(d, &inputs)).transpose()?;
     let profile = a.profile.load()?;
     let grid = profile.grid();
     let blocked = profile.fixed_blocked();
@@ -121,7 +129,7 @@ pub fn run(a: DropletArgs) -> Result<(), CmdError> {
         failed: obs.iter().filter(|o| !o.moved).count(),
         fit,
     };
-    if let Some(dir) = &a.out {
+    if let Some(dir) = &out {
         write_outputs(dir, &obs, &study)?;
     }
     if let Some(path) = &a.write_profile {
@@ -131,7 +139,7 @@ pub fn run(a: DropletArgs) -> Result<(), CmdError> {
 }
 
 fn open_store(a: &DropletArgs, engine: Engine) -> Result<Engine, CmdError> {
-    let Some(choice) = a.store.choice(false) else {
+    let Some(choice) = a.store.choice(false, &a.profile.inputs())? else {
         return Ok(engine);
     };
     let info = RunInfo {
@@ -173,10 +181,8 @@ fn print(s: &DropletStudy, json: bool) -> Result<(), CmdError> {
 }
 
 /// points.csv, fit.csv and fit.png in `dir`.
-fn write_outputs(dir: &Path, obs: &[Observation], s: &DropletStudy) -> Result<(), CmdError> {
-    std::fs::create_dir_all(dir).map_err(CmdError::write(dir))?;
-    let path = dir.join("points.csv");
-    write_points(&path, obs).map_err(CmdError::write(&path))?;
+fn write_outputs(dir: &output::OutDir, obs: &[Observation], s: &DropletStudy) -> Result<(), CmdError> {
+    dir.file("points.csv")?.write(|w| write_points(w, obs))?;
     let top = obs.iter().map(|o| o.count).max().unwrap_or(0);
     output::write_fit_csv(dir, &s.fit, s.force, top)?;
     let plot = Plot {
@@ -190,13 +196,12 @@ fn write_outputs(dir: &Path, obs: &[Observation], s: &DropletStudy) -> Result<()
     output::write_plot(dir, &plot)
 }
 
-fn write_points(path: &Path, obs: &[Observation]) -> std::io::Result<()> {
-    let mut points = std::io::BufWriter::new(std::fs::File::create(path)?);
+fn write_points(points: &mut dyn Write, obs: &[Observation]) -> std::io::Result<()> {
     writeln!(points, "count,moved")?;
     for o in obs {
         writeln!(points, "{},{}", o.count, u8::from(o.moved))?;
     }
-    points.flush()
+    Ok(())
 }
 
 /// The share of moves that succeeded in each of `bins` equal runs of observations, at their

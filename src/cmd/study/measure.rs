@@ -13,7 +13,7 @@ use crate::study::{DecayFit, fit_forces};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What the file's reading column holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -91,9 +91,13 @@ pub fn run(a: MeasureArgs) -> Result<(), CmdError> {
             reason: "must be a positive number".into(),
         });
     }
+    let mut inputs = vec![("FILE", a.file.as_path())];
     if let Some(path) = &a.write_profile {
+        crate::files::Output::new("--write-profile", path, &inputs)?;
         crate::profile::Profile::load(path)?;
     }
+    inputs.extend(a.write_profile.iter().map(|p| ("--write-profile", p.as_path())));
+    let out = a.out.as_deref().map(|d| output::OutDir::new(d, &inputs)).transpose()?;
     let charging = match a.reading {
         ReadingKind::ChargeTime => Charging::Time { threshold: a.threshold },
         ReadingKind::Capacitance => Charging::Capacitance {
@@ -106,7 +110,7 @@ pub fn run(a: MeasureArgs) -> Result<(), CmdError> {
     };
     let readings = read(&a.file, charging, a.hold)?;
     let study = fit(&a, &readings)?;
-    if let Some(dir) = &a.out {
+    if let Some(dir) = &out {
         write_outputs(dir, &readings, &study)?;
     }
     if let Some(path) = &a.write_profile {
@@ -184,11 +188,9 @@ fn print(s: &MeasurementStudy, json: bool) -> Result<(), CmdError> {
 }
 
 /// points.csv, fit.csv (the pooled fit) and fit.png in `dir`.
-fn write_outputs(dir: &Path, readings: &[Reading], s: &MeasurementStudy) -> Result<(), CmdError> {
-    std::fs::create_dir_all(dir).map_err(CmdError::write(dir))?;
+fn write_outputs(dir: &output::OutDir, readings: &[Reading], s: &MeasurementStudy) -> Result<(), CmdError> {
     let base = base_counts(readings);
-    let path = dir.join("points.csv");
-    write_points(&path, readings, &base).map_err(CmdError::write(&path))?;
+    dir.file("points.csv")?.write(|w| write_points(w, readings, &base))?;
     let top = readings.iter().map(|r| r.count - base[&r.electrode]).max().unwrap_or(0);
     output::write_fit_csv(dir, &s.pooled, 1.0, top)?;
     let plot = Plot {
@@ -209,11 +211,10 @@ fn write_outputs(dir: &Path, readings: &[Reading], s: &MeasurementStudy) -> Resu
 }
 
 fn write_points(
-    path: &Path,
+    out: &mut dyn Write,
     readings: &[Reading],
     base: &std::collections::BTreeMap<Coord, u64>,
 ) -> std::io::Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(out, "row,col,count,since_healthy,rc_s,force")?;
     for r in readings {
         let since = r.count - base[&r.electrode];
@@ -223,7 +224,7 @@ fn write_points(
             r.electrode.row, r.electrode.col, r.count, r.rc, r.force
         )?;
     }
-    out.flush()
+    Ok(())
 }
 
 /// "1 electrode", "3 electrodes".

@@ -2,27 +2,66 @@
 //! terminal, and the fitted law into a profile.
 
 use crate::cmd::CmdError;
+use crate::files::Output;
 use crate::study::DecayFit;
-use crate::study::plot::{Drawn, Plot, write_png};
-use std::io::Write;
-use std::path::Path;
+use crate::study::plot::{Drawn, Plot, draw_picture};
+use std::path::{Path, PathBuf};
 
 /// Size of the study plots, pixels.
 const PLOT_SIZE: (u32, u32) = (900, 600);
 
-/// fit.csv in `dir`: the fitted relative force (times `force`) and its band from count 0 to `top`.
-pub fn write_fit_csv(dir: &Path, fit: &DecayFit, force: f64, top: u64) -> Result<(), CmdError> {
-    let path = dir.join("fit.csv");
-    let write = || -> std::io::Result<()> {
-        let mut out = std::io::BufWriter::new(std::fs::File::create(&path)?);
+/// The files a study writes into its `--out` folder (points.csv, fit.csv, fit.png), each checked
+/// against the study's inputs before anything runs.
+#[derive(Debug, Clone)]
+pub struct OutDir {
+    dir: PathBuf,
+    inputs: Vec<(&'static str, PathBuf)>,
+}
+
+/// The files of a study's `--out` folder.
+const OUT_FILES: [&str; 3] = ["points.csv", "fit.csv", "fit.png"];
+
+impl OutDir {
+    /// Refuses a `--out` that is a file, or whose files would replace one of `inputs`.
+    pub fn new(dir: &Path, inputs: &[(&'static str, &Path)]) -> Result<Self, CmdError> {
+        let out = Self {
+            dir: dir.to_path_buf(),
+            inputs: inputs.iter().map(|(f, p)| (*f, p.to_path_buf())).collect(),
+        };
+        if dir.exists() {
+            if !dir.is_dir() {
+                return Err(CmdError::BadArg {
+                    flag: "--out",
+                    value: dir.display().to_string(),
+                    reason: "is a file; --out names the folder the study writes into".into(),
+                });
+            }
+            for name in OUT_FILES {
+                out.file(name)?;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The folder, created if missing, and one of its files checked against the inputs.
+    pub fn file(&self, name: &str) -> Result<Output, CmdError> {
+        std::fs::create_dir_all(&self.dir).map_err(CmdError::write(&self.dir))?;
+        let inputs: Vec<(&str, &Path)> = self.inputs.iter().map(|(f, p)| (*f, p.as_path())).collect();
+        Ok(Output::new("--out", &self.dir.join(name), &inputs)?)
+    }
+}
+
+/// fit.csv: the fitted relative force (times `force`) and its band from count 0 to `top`.
+pub fn write_fit_csv(dir: &OutDir, fit: &DecayFit, force: f64, top: u64) -> Result<(), CmdError> {
+    dir.file("fit.csv")?.write(|out| {
         writeln!(out, "count,fitted,low,high")?;
         for n in curve_counts(top) {
             let [p, lo, hi] = fit.curve(n as f64, force);
             writeln!(out, "{n},{p:.6},{lo:.6},{hi:.6}")?;
         }
-        out.flush()
-    };
-    write().map_err(CmdError::write(&path))
+        Ok(())
+    })?;
+    Ok(())
 }
 
 /// The counts a fitted curve is drawn at: about 100 steps up to `top`.
@@ -37,13 +76,15 @@ pub fn curve(fit: &DecayFit, force: f64, top: u64) -> Vec<(f64, [f64; 3])> {
         .collect()
 }
 
-/// fit.png in `dir`; says on stderr when no font was found for its text.
-pub fn write_plot(dir: &Path, plot: &Plot) -> Result<(), CmdError> {
-    let path = dir.join("fit.png");
-    let drawn = write_png(plot, &path, PLOT_SIZE).map_err(|e| CmdError::Write {
+/// fit.png; says on stderr when no font was found for its text.
+pub fn write_plot(dir: &OutDir, plot: &Plot) -> Result<(), CmdError> {
+    let out = dir.file("fit.png")?;
+    let path = out.path().to_path_buf();
+    let (img, drawn) = draw_picture(plot, &path, PLOT_SIZE).map_err(|e| CmdError::Write {
         path: e.path.clone(),
         reason: e.reason,
     })?;
+    crate::cmd::args::save_image(&out, &img)?;
     if drawn == Drawn::WithoutText {
         eprintln!(
             "note: no TrueType font found (set DMFB_FONT to a .ttf file, or install fonts-dejavu-core): {} is drawn without text",

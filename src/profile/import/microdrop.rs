@@ -82,8 +82,20 @@ fn malformed(file: &str, at: &str, reason: &str) -> ImportError {
 fn electrodes(doc: &Document, layer: Node, file: &str, notes: &mut Vec<String>) -> Result<Vec<Electrode>, ImportError> {
     let mut out = Vec::new();
     let mut other = 0usize;
+    // Line numbers from one index of the line starts (roxmltree's own lookup rescans the text).
+    let starts: Vec<usize> = std::iter::once(0)
+        .chain(doc.input_text().match_indices('\n').map(|(i, _)| i + 1))
+        .collect();
+    let cap = crate::profile::MAX_SIDE * crate::profile::MAX_SIDE;
     for node in layer.descendants().filter(|n| n.is_element() && *n != layer) {
-        let line = doc.text_pos_at(node.range().start).row;
+        let line = starts.partition_point(|&s| s <= node.range().start) as u32;
+        if out.len() >= cap {
+            return Err(ImportError::Malformed {
+                path: file.into(),
+                at: format!("line {line}"),
+                reason: format!("more than {cap} electrode shapes: larger than any chip a profile holds"),
+            });
+        }
         let id = node.attribute("id").map_or_else(
             || format!("<{}> at line {line}", node.tag_name().name()),
             str::to_string,

@@ -89,21 +89,39 @@ pub enum ImportError {
 }
 
 /// The largest chip file read.
-const MAX_BYTES: u64 = 4 << 20;
+pub const MAX_BYTES: u64 = 4 << 20;
 
 /// Reads `path` as `format` and builds a profile named `name`; camera corners from a PurpleDrop
 /// registration need the camera's `resolution`.
 pub fn import(path: &Path, format: Format, name: &str, resolution: Option<[u32; 2]>) -> Result<Imported, ImportError> {
     let file = path.display().to_string();
     let text = read_text(path, &file)?;
+    import_text(&text, &file, format, name, resolution)
+}
+
+/// [`import`] of a chip file's text already read (`file` names it in errors).
+pub fn import_text(
+    text: &str,
+    file: &str,
+    format: Format,
+    name: &str,
+    resolution: Option<[u32; 2]>,
+) -> Result<Imported, ImportError> {
+    if text.len() as u64 > MAX_BYTES {
+        return Err(ImportError::Read {
+            path: file.into(),
+            reason: format!("larger than {MAX_BYTES} bytes: not a chip file"),
+        });
+    }
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let draft = match format {
-        Format::Purpledrop => purpledrop::parse(&text, &file, resolution)?,
-        Format::Puddle => puddle::parse(&text, &file)?,
-        Format::Opendrop => opendrop::parse(&text, &file)?,
-        Format::Microdrop => microdrop::parse(&text, &file)?,
-        Format::Bioviz => bioviz::parse(&text, &file)?,
+        Format::Purpledrop => purpledrop::parse(text, file, resolution)?,
+        Format::Puddle => puddle::parse(text, file)?,
+        Format::Opendrop => opendrop::parse(text, file)?,
+        Format::Microdrop => microdrop::parse(text, file)?,
+        Format::Bioviz => bioviz::parse(text, file)?,
     };
-    draft.finish(name, &file)
+    draft.finish(name, file)
 }
 
 fn read_text(path: &Path, file: &str) -> Result<String, ImportError> {

@@ -61,6 +61,40 @@ pub(super) fn parse(text: &str, file: &str) -> Result<Draft, ImportError> {
 /// source's braces stay balanced for line-counting tools).
 const JSON_OBJECT: char = '\u{7b}';
 
+/// Deepest nesting of flow collections (`[`, `{`) a YAML file may have; a board is a few deep.
+pub const MAX_DEPTH: usize = 64;
+
+/// The line where YAML's flow collections first nest deeper than [`MAX_DEPTH`] (quoted text
+/// and comments skipped), found in one pass before the YAML parser, which is slow on deep
+/// nesting, sees the file.
+fn too_deep(text: &str) -> Option<usize> {
+    let (mut depth, mut line, mut quote, mut comment) = (0usize, 1, None, false);
+    let mut prev = ' ';
+    for c in text.chars() {
+        match (c, quote) {
+            ('\n', _) => {
+                line += 1;
+                comment = false;
+            }
+            _ if comment => {}
+            (q, Some(open)) if q == open => quote = None,
+            (_, Some(_)) => {}
+            ('"' | '\'', None) => quote = Some(c),
+            ('#', None) if prev.is_whitespace() => comment = true,
+            ('[' | '{', None) => {
+                depth += 1;
+                if depth > MAX_DEPTH {
+                    return Some(line);
+                }
+            }
+            (']' | '}', None) => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        prev = c;
+    }
+    None
+}
+
 /// The file as a JSON value: JSON when it starts with [`JSON_OBJECT`], else YAML.
 fn document(text: &str, file: &str) -> Result<Value, ImportError> {
     let bad = |at: String, reason: String| ImportError::Malformed {
@@ -71,6 +105,12 @@ fn document(text: &str, file: &str) -> Result<Value, ImportError> {
     let doc: Value = if text.trim_start().starts_with(JSON_OBJECT) {
         serde_json::from_str(text).map_err(|e| bad(format!("line {}", e.line()), e.to_string()))?
     } else {
+        if let Some(line) = too_deep(text) {
+            return Err(bad(
+                format!("line {line}"),
+                format!("nested more than {MAX_DEPTH} deep: not an architecture file"),
+            ));
+        }
         serde_norway::from_str(text).map_err(|e| {
             let at = e.location().map_or("YAML".into(), |l| format!("line {}", l.line()));
             bad(at, e.to_string())

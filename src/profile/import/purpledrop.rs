@@ -81,15 +81,7 @@ fn grid_pins(layout: &Value, file: &str) -> Result<(PinRows, f64), ImportError> 
     let mut pitch: Option<f64> = None;
     for (k, g) in grids.iter().enumerate() {
         let at = format!("layout.grids[{k}]");
-        let p = g
-            .get("pitch")
-            .and_then(|p| p.as_f64().or_else(|| p.as_array()?.first()?.as_f64()))
-            .unwrap_or(1.0);
-        let origin: Vec<f64> = g
-            .get("origin")
-            .and_then(Value::as_array)
-            .map(|o| o.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_else(|| vec![0.0, 0.0]);
+        let p = grid_pitch(g, &at, file)?;
         if pitch.is_some_and(|q| (q - p).abs() > 1e-9) {
             return Err(ImportError::NotMapped {
                 path: file.into(),
@@ -97,25 +89,62 @@ fn grid_pins(layout: &Value, file: &str) -> Result<(PinRows, f64), ImportError> 
             });
         }
         pitch = Some(p);
-        let steps = |v: f64| {
-            let s = v / p;
-            ((s - s.round()).abs() < 1e-6 && s >= 0.0).then_some(s.round() as usize)
-        };
-        let (Some(dx), Some(dy)) = (
-            origin.first().copied().and_then(steps),
-            origin.get(1).copied().and_then(steps),
-        ) else {
-            return Err(ImportError::NotMapped {
-                path: file.into(),
-                reason: format!("{at}'s origin {origin:?} is not on the pitch's lattice"),
-            });
-        };
+        let (dx, dy) = grid_offset(g, p, &at, file)?;
         placed.push((
             dy,
             dx,
             pin_rows(g.get("pins").unwrap_or(&Value::Null), &format!("{at}.pins"), file)?,
         ));
     }
+    Ok((merge(&placed, file)?, pitch.unwrap_or(1.0)))
+}
+
+/// A grid's `pitch` (a number, or its first element): finite and positive; 1 when absent.
+fn grid_pitch(g: &Value, at: &str, file: &str) -> Result<f64, ImportError> {
+    let Some(v) = g.get("pitch") else {
+        return Ok(1.0);
+    };
+    let p = v.as_f64().or_else(|| v.as_array()?.first()?.as_f64());
+    p.filter(|p| p.is_finite() && *p > 0.0)
+        .ok_or_else(|| ImportError::Malformed {
+            path: file.into(),
+            at: format!("{at}.pitch"),
+            reason: format!(
+                "{}: a pitch is a positive number",
+                crate::profile::shown(&v.to_string())
+            ),
+        })
+}
+
+/// A grid's `origin` in whole pitches (column, row) from the array's corner: on the pitch's
+/// lattice, not negative, and inside the largest array a profile holds.
+fn grid_offset(g: &Value, pitch: f64, at: &str, file: &str) -> Result<(usize, usize), ImportError> {
+    let origin: Vec<f64> = g
+        .get("origin")
+        .and_then(Value::as_array)
+        .map(|o| o.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_else(|| vec![0.0, 0.0]);
+    let side = crate::profile::validate::MAX_SIDE as f64;
+    let steps = |v: f64| {
+        let s = v / pitch;
+        ((s - s.round()).abs() < 1e-6 && (0.0..side).contains(&s.round())).then_some(s.round() as usize)
+    };
+    match (
+        origin.first().copied().and_then(steps),
+        origin.get(1).copied().and_then(steps),
+    ) {
+        (Some(dx), Some(dy)) if origin.len() == 2 => Ok((dx, dy)),
+        _ => Err(ImportError::NotMapped {
+            path: file.into(),
+            reason: format!(
+                "{at}'s origin {origin:?} is not a point [x, y] on the pitch's lattice within {side}x{side} pitches"
+            ),
+        }),
+    }
+}
+
+/// The grids' pins in one array; refused when it is too large or two grids claim one cell.
+fn merge(placed: &[(usize, usize, PinRows)], file: &str) -> Result<PinRows, ImportError> {
     let rows = placed.iter().map(|(dy, _, p)| dy + p.len()).max().unwrap_or(0);
     let cols = placed
         .iter()
@@ -129,17 +158,26 @@ fn grid_pins(layout: &Value, file: &str) -> Result<(PinRows, f64), ImportError> 
             reason: format!("the grids span {rows}x{cols}, more than {side}x{side}"),
         });
     }
-    let mut merged = vec![vec![None; cols]; rows];
-    for (dy, dx, p) in placed {
+    let mut merged: PinRows = vec![vec![None; cols]; rows];
+    let mut owner = vec![vec![None; cols]; rows];
+    for (k, (dy, dx, p)) in placed.iter().enumerate() {
         for (r, row) in p.iter().enumerate() {
-            for (c, pin) in row.iter().enumerate() {
-                if pin.is_some() {
-                    merged[dy + r][dx + c] = *pin;
+            for (c, pin) in row.iter().enumerate().filter(|(_, pin)| pin.is_some()) {
+                let (y, x) = (dy + r, dx + c);
+                if let Some(j) = owner[y][x] {
+                    return Err(ImportError::NotMapped {
+                        path: file.into(),
+                        reason: format!(
+                            "layout.grids[{j}] and layout.grids[{k}] both have an electrode at grid cell ({y}, {x})"
+                        ),
+                    });
                 }
+                owner[y][x] = Some(k);
+                merged[y][x] = *pin;
             }
         }
     }
-    Ok((merged, pitch.unwrap_or(1.0)))
+    Ok(merged)
 }
 
 fn pin_rows(v: &Value, at: &str, file: &str) -> Result<PinRows, ImportError> {

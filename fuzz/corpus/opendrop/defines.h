@@ -1,0 +1,2 @@
+#define FLUXELS_X 4
+#define FLUXELS_Y 2
