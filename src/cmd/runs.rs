@@ -89,20 +89,23 @@ pub fn run_runs(args: RunsArgs) -> Result<(), CmdError> {
 }
 
 /// One run as a line: id, chip, command, router, cycles, and whether it ended.
+/// The text a store holds is printed escaped: a damaged or hostile file cannot send the terminal
+/// its escape sequences.
 fn line(r: &RunSummary) -> String {
+    use crate::profile::shown;
     let ended = if r.ended_ms.is_some() { "ended" } else { "interrupted" };
     let seed = r.seed.map(|s| format!(" seed {s}")).unwrap_or_default();
     let protocol = r
         .protocol
         .as_deref()
-        .map(|p| format!(" protocol {p}"))
+        .map(|p| format!(" protocol {}", shown(p)))
         .unwrap_or_default();
     format!(
         "{:>5}  {}  {} {}{seed}{protocol}  {} cycles  {ended}",
         r.id,
-        r.chip,
-        r.command,
-        r.router.as_deref().unwrap_or("-"),
+        shown(&r.chip),
+        shown(&r.command),
+        shown(r.router.as_deref().unwrap_or("-")),
         r.cycles
     )
 }

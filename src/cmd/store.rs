@@ -54,6 +54,18 @@ impl StoreArgs {
         let Some(path) = self.path(default_on) else {
             return Ok(None);
         };
+        // The default store's folder is made on first use; one the user names must exist.
+        if let Some(dir) = self.store.as_deref().and_then(Path::parent)
+            && !dir.as_os_str().is_empty()
+            && !dir.is_dir()
+        {
+            return Err(crate::files::FileError::Unwritable {
+                flag: "--store".into(),
+                path,
+                reason: format!("directory {} does not exist", dir.display()),
+            }
+            .into());
+        }
         if let Some((flag, input)) = inputs.iter().find(|(_, i)| crate::files::same_file(&path, i)) {
             return Err(crate::files::FileError::SameFile {
                 out_flag: "--store".into(),

@@ -188,7 +188,7 @@ fn check_family(policy: &rl::Policy, path: &Path, family: ModelFamily) -> Result
         return Err(RouteError::Model {
             path: path.display().to_string(),
             reason: format!(
-                "has {} input channels; rl-health and rl-twin take 4 (droplet, destination, blocked, wear): a 3-channel policy is for rl (--model)",
+                "has {} input channels; rl-health and rl-twin take 4-channel policies (droplet, destination, blocked, wear): a 3-channel one is for rl (--model)",
                 policy.shape.channels
             ),
         });

@@ -219,7 +219,10 @@ impl App {
             return vec![Command::Quit];
         }
         if is_stop_key(&key) && !matches!(self.mode, Mode::Replay(_)) {
-            self.mode = Mode::Normal;
+            // A prompt, a route or the help is left; the camera view stays on screen.
+            if !matches!(self.mode, Mode::Camera(_)) {
+                self.mode = Mode::Normal;
+            }
             self.manual.clear();
             return vec![Command::AllOff];
         }

@@ -15,8 +15,9 @@ pub const QUEUE: usize = 4096;
 /// What the input thread hands the console's loop.
 #[derive(Debug)]
 pub enum Input {
-    /// A terminal event.
-    Event(Event),
+    /// A terminal event, with the number of stop keys read up to and including it: an event
+    /// whose number is below [`InputQueue::stops_read`] was typed before a stop.
+    Event(Event, u64),
     /// The terminal's input failed or closed (the pty went away).
     Closed(std::io::Error),
 }
@@ -25,6 +26,7 @@ pub enum Input {
 pub struct InputQueue {
     rx: Receiver<Input>,
     dropped: Arc<AtomicU64>,
+    stops: Arc<AtomicU64>,
 }
 
 impl InputQueue {
@@ -36,6 +38,11 @@ impl InputQueue {
     /// The next input already queued, without waiting.
     pub fn try_recv(&mut self) -> Option<Input> {
         self.rx.try_recv().ok()
+    }
+
+    /// Stop keys read so far.
+    pub fn stops_read(&self) -> u64 {
+        self.stops.load(Ordering::SeqCst)
     }
 
     /// Events dropped because the queue was full since the last call.
@@ -62,21 +69,23 @@ pub fn stop_command(k: &KeyEvent) -> Option<Command> {
 pub fn spawn(engine: CommandSender) -> std::io::Result<InputQueue> {
     let (tx, rx) = channel(QUEUE);
     let dropped = Arc::new(AtomicU64::new(0));
-    let counter = Arc::clone(&dropped);
+    let stops = Arc::new(AtomicU64::new(0));
+    let counters = (Arc::clone(&dropped), Arc::clone(&stops));
     std::thread::Builder::new()
         .name("dmfb-input".into())
-        .spawn(move || read_loop(&tx, &engine, &counter))?;
-    Ok(InputQueue { rx, dropped })
+        .spawn(move || read_loop(&tx, &engine, &counters.0, &counters.1))?;
+    Ok(InputQueue { rx, dropped, stops })
 }
 
-fn read_loop(tx: &Sender<Input>, engine: &CommandSender, dropped: &AtomicU64) {
+fn read_loop(tx: &Sender<Input>, engine: &CommandSender, dropped: &AtomicU64, stops: &AtomicU64) {
     loop {
         let item = match event::read() {
             Ok(ev) => {
                 if let Some(stop) = pressed_stop(&ev) {
+                    stops.fetch_add(1, Ordering::SeqCst);
                     let _ = engine.send(stop);
                 }
-                Input::Event(ev)
+                Input::Event(ev, stops.load(Ordering::SeqCst))
             }
             Err(e) => Input::Closed(e),
         };

@@ -90,8 +90,9 @@ pub const COMMANDS_PER_BATCH: usize = 32;
 /// One thing the console loop reacts to.
 #[derive(Debug)]
 enum ConsoleEvent {
-    /// Key presses, pastes and resizes, as many as had arrived (at most [`INPUT_BATCH`]).
-    Input(Vec<Event>),
+    /// Key presses, pastes and resizes, as many as had arrived (at most [`INPUT_BATCH`]), each
+    /// with the stop keys read up to it.
+    Input(Vec<(Event, u64)>),
     /// The engine reported.
     Telemetry(Telemetry),
     /// Time to redraw, if anything changed.
@@ -211,7 +212,7 @@ async fn next_event(
         t = handle.telemetry.recv() => t.map_or(ConsoleEvent::Telemetry(Telemetry::Stopped), ConsoleEvent::Telemetry),
         _ = signals.recv() => ConsoleEvent::Signal,
         first = input.recv() => match first {
-            Some(Input::Event(first)) => ConsoleEvent::Input(drain_input(first, input)?),
+            Some(Input::Event(first, stops)) => ConsoleEvent::Input(drain_input((first, stops), input)?),
             Some(Input::Closed(e)) => return Err(e),
             None => ConsoleEvent::InputClosed,
         },
@@ -220,11 +221,11 @@ async fn next_event(
 }
 
 /// `first` and every further event already queued, up to [`INPUT_BATCH`].
-fn drain_input(first: Event, input: &mut InputQueue) -> std::io::Result<Vec<Event>> {
+fn drain_input(first: (Event, u64), input: &mut InputQueue) -> std::io::Result<Vec<(Event, u64)>> {
     let mut batch = vec![first];
     while batch.len() < INPUT_BATCH {
         match input.try_recv() {
-            Some(Input::Event(ev)) => batch.push(ev),
+            Some(Input::Event(ev, stops)) => batch.push((ev, stops)),
             Some(Input::Closed(e)) => return Err(e),
             None => break,
         }
@@ -240,21 +241,25 @@ fn pressed(ev: &Event) -> Option<KeyEvent> {
     }
 }
 
-/// Handles one batch of input. A stop key (`x`, `!`, Ctrl-C) acts first: the keys before the
-/// last one are dropped unread, so nothing queued ahead of a stop runs after it. At most
-/// [`COMMANDS_PER_BATCH`] commands go to the engine (stops always go); the rest are dropped
-/// and counted in the log. Returns whether the terminal was resized.
-fn on_input(app: &mut App, handle: &WorkerHandle, batch: Vec<Event>) -> bool {
-    let is_stop = |e: &Event| pressed(e).is_some_and(|k| input::stop_command(&k).is_some());
-    let stop = batch.iter().rposition(is_stop);
-    let skipped = stop.map_or(0, |i| batch[..i].iter().filter(|e| pressed(e).is_some()).count());
-    let (mut sent, mut dropped, mut resized) = (0, 0, false);
-    for ev in batch.into_iter().skip(stop.unwrap_or(0)) {
+/// Handles one batch of input. Keys typed before the latest stop key the input thread has read
+/// (and sent straight to the engine), asked of `queue` at each event, are dropped unread, so
+/// nothing typed ahead of a stop runs after it. At most [`COMMANDS_PER_BATCH`] commands go to
+/// the engine (stops always go); the rest are dropped and counted in the log. Returns whether
+/// the terminal was resized.
+fn on_input(app: &mut App, handle: &WorkerHandle, batch: Vec<(Event, u64)>, queue: &InputQueue) -> bool {
+    let (mut sent, mut dropped, mut skipped, mut resized) = (0, 0, 0, false);
+    for (ev, stops) in batch {
+        let latest_stop = queue.stops_read();
         match ev {
+            Event::Paste(_) if stops < latest_stop => {}
             Event::Paste(text) => app.on_paste(&text),
             Event::Resize(..) => resized = true,
             ev => {
                 let Some(k) = pressed(&ev) else { continue };
+                if stops < latest_stop && input::stop_command(&k).is_none() {
+                    skipped += 1;
+                    continue;
+                }
                 for c in app.on_key(k) {
                     if sent >= COMMANDS_PER_BATCH && !c.is_stop() {
                         dropped += 1;
@@ -308,7 +313,7 @@ async fn event_loop(
                         input::QUEUE
                     ));
                 }
-                if on_input(app, handle, batch) {
+                if on_input(app, handle, batch, &input) {
                     app.term_size = terminal.size().map(|s| (s.width, s.height))?;
                     if matches!(app.mode, app::Mode::Camera(_)) {
                         let _ = handle.send(app.camera_request());

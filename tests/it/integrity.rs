@@ -137,6 +137,16 @@ fn no_output_flag_destroys_an_input() {
         text.starts_with("# The default chip"),
         "the profile was replaced:\n{text}"
     );
+    // A fresh training run would overwrite the checkpoint it starts from.
+    let onnx = d.join("rl-5x5.onnx");
+    let own = onnx.with_extension("ckpt.safetensors");
+    std::fs::write(&own, "weights").expect("write");
+    says(
+        &["train", "--size", "5", "--warm-start", &s(&own), "--out", &s(&onnx)],
+        2,
+        "is the same file as --warm-start",
+    );
+    assert_eq!(std::fs::read(&own).expect("checkpoint"), b"weights");
 }
 
 #[test]
@@ -154,6 +164,9 @@ fn an_output_that_cannot_be_written_is_a_clear_error_and_leaves_nothing() {
         2,
         "is a directory",
     );
+    let lost = d.join("gone/bench.sqlite");
+    says(&["sim", "--tasks", "1", "--store", &s(&lost)], 2, "does not exist");
+    assert!(!d.join("gone").exists(), "the missing folder was made");
     if Path::new("/dev/full").exists() {
         says(
             &["export", "1", "--store", &s(&store), "--jsonl", "--out", "/dev/full"],
@@ -398,10 +411,28 @@ fn nonsense_is_refused_before_anything_moves() {
         2,
         "--times",
     );
+    let flat = s(&root.join("tests/fixtures/flat-policy-8x8.onnx"));
+    let small = s(&root.join("profiles/sim-5x5.toml"));
+    let (code, _, err) = dmfb(&[
+        "sim",
+        "--tasks",
+        "1",
+        "--profile",
+        &small,
+        "--router",
+        "rl",
+        "--model",
+        &flat,
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("warning:") && err.contains("action logits are equal"),
+        "{err}"
+    );
     let blind = s(&root.join("models/rl-10x10.onnx"));
     says(
         &["sim", "--tasks", "1", "--router", "rl-health", "--health-model", &blind],
         2,
-        "rl-health and rl-twin take 4",
+        "rl-health and rl-twin take 4-channel policies",
     );
 }

@@ -374,9 +374,11 @@ fn a_file_that_is_not_a_checkpoint_is_bad_input_and_loses_nothing() {
     // Nor does a fresh run whose warm start is not a checkpoint lose the earlier run's curve.
     let curve = out.with_extension("curve.csv");
     std::fs::write(&curve, "steps\n").expect("write curve");
+    let warm = temp("garbage-warm.ckpt.safetensors");
+    std::fs::write(&warm, "garbage").expect("write");
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
         .args(["train", "--size", "5", "--warm-start"])
-        .arg(out.with_extension("ckpt.safetensors"))
+        .arg(&warm)
         .arg("--out")
         .arg(&out)
         .output()
@@ -385,7 +387,7 @@ fn a_file_that_is_not_a_checkpoint_is_bad_input_and_loses_nothing() {
     assert_eq!(run.status.code(), Some(2), "{err}");
     assert!(curve.exists(), "the earlier curve is kept");
     assert!(
-        err.contains("garbage-ckpt.ckpt.safetensors: cannot load checkpoint"),
+        err.contains("garbage-warm.ckpt.safetensors: cannot load checkpoint"),
         "{err}"
     );
 }
