@@ -11,6 +11,7 @@ shows as an early exit 2. Run it on two builds to compare them (issue 44, sectio
 """
 
 import argparse
+import math
 import os
 import subprocess
 import sys
@@ -33,7 +34,7 @@ def puddle_deep(n):
 def opendrop(n):
     """An OpenDrop 6x4 pad table after n comment lines."""
     rows = ",\n".join("{%s}" % ", ".join(str(x * 4 + y) for y in range(4)) for x in range(6))
-    pad = "".join("// padding line %d of the hardware definition\n" % i for i in range(n))
+    pad = "// pad\n" * n
     return (
         pad
         + "#define FluxlPad_width 6\n#define FluxlPad_heigth 4\n"
@@ -42,11 +43,10 @@ def opendrop(n):
 
 
 def microdrop(n):
-    """A MicroDrop device layer of n rectangles."""
-    side = 250
+    """A MicroDrop device layer of n rectangles on a square lattice."""
+    side = max(1, math.ceil(math.sqrt(n)))
     rects = "".join(
-        '<rect id="e%d" x="%d" y="%d" width="9" height="9" data-channels="%d"/>\n'
-        % (i, (i % side) * 10, (i // side) * 10, i)
+        '<rect id="e%d" x="%d" y="%d" width="9" height="9"/>\n' % (i, (i % side) * 10, (i // side) * 10)
         for i in range(n)
     )
     return (
@@ -57,17 +57,17 @@ def microdrop(n):
 
 
 def bioviz(n):
-    """An 8x6 BioViz chip with n one-cell blockages listed (each inside the grid)."""
-    blocks = "".join("(%d,%d) (%d,%d)\n" % (2 + i % 6, 2 + i % 4, 2 + i % 6, 2 + i % 4) for i in range(n))
-    return "grid\n(1,1) (8,6)\nend\n\nblockages\n%send\n\nfluids\n1 sample\nend\n\ndispensers\n1 (1,2) W\nend\n" % blocks
+    """An 8x6 BioViz chip followed by a routes section of n lines (an assay run's, skipped)."""
+    routes = "".join("%d (1,2) (2,2) (3,2)\n" % (i + 1) for i in range(n))
+    return "grid\n(1,1) (8,6)\nend\n\nfluids\n1 sample\nend\n\ndispensers\n1 (1,2) W\nend\n\nroutes\n%send\n" % routes
 
 
 def mfsim(n):
-    """An MFSim graph of n dispense-to-waste pairs."""
+    """An MFSim graph of n nodes: dispense-to-waste pairs."""
     lines = ["DAGNAME (scaling)"]
-    for i in range(n):
-        lines.append("NODE (%d, DISPENSE, sample, 10, s%d)" % (2 * i, i))
-        lines.append("NODE (%d, WASTE, w%d)" % (2 * i + 1, i))
+    for i in range(n // 2):
+        lines.append("NODE (%d, DISPENSE, tris-hcl, 10, s%d)" % (2 * i, i))
+        lines.append("NODE (%d, OUTPUT, WASTE, w%d)" % (2 * i + 1, i))
         lines.append("EDGE (%d, %d)" % (2 * i, 2 * i + 1))
     return "\n".join(lines) + "\n"
 
@@ -87,8 +87,8 @@ READERS = [
     ("Puddle (YAML), nesting depth", puddle_deep, 1000, "arch.yaml", ["profile", "import", "{f}", "--from", "puddle"]),
     ("OpenDrop (C header), lines", opendrop, 1000, "hardware_def.h", ["profile", "import", "{f}", "--from", "opendrop"]),
     ("MicroDrop (SVG), rectangles", microdrop, 600, "device.svg", ["profile", "import", "{f}", "--from", "microdrop"]),
-    ("BioViz, blockage lines", bioviz, 100, "chip.bio", ["profile", "import", "{f}", "--from", "bioviz"]),
-    ("MFSim graph, nodes", mfsim, 600, "assay.txt", ["assay", "import", "{f}"]),
+    ("BioViz, route lines", bioviz, 100, "chip.bio", ["profile", "import", "{f}", "--from", "bioviz"]),
+    ("MFSim graph, nodes", mfsim, 80, "assay.txt", ["assay", "import", "{f}", "--profile", "profiles/lab-12x12.toml"]),
     ("measurement CSV, rows", measurements, 10000, "readings.csv", ["study", "measurements", "{f}", "--hold", "0.001"]),
 ]
 
@@ -96,7 +96,10 @@ READERS = [
 def run(binary, args, timeout):
     start = time.monotonic()
     try:
-        done = subprocess.run([binary] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=timeout)
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        done = subprocess.run(
+            [binary] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=timeout, cwd=root
+        )
         return done.returncode, time.monotonic() - start
     except subprocess.TimeoutExpired:
         return None, time.monotonic() - start

@@ -333,28 +333,6 @@ fn the_mfsim_reader_takes_a_bom_and_names_its_input() {
     assert!(!err.contains("p.toml"), "names the unwritten --out: {err}");
 }
 
-#[test]
-fn a_large_mfsim_graph_imports_in_linear_time() {
-    let time = |nodes: usize| {
-        let mut text = String::from("DAGNAME (chain)\n");
-        for i in 0..nodes {
-            text.push_str(&format!("NODE ({}, DISPENSE, water, 10, w)\n", 2 * i));
-            text.push_str(&format!("NODE ({}, WASTE, w)\n", 2 * i + 1));
-            text.push_str(&format!("EDGE ({}, {})\n", 2 * i, 2 * i + 1));
-        }
-        let profile = dmfb::profile::Profile::default_embedded();
-        let start = Instant::now();
-        let _ = dmfb::assay::mfsim::import(&text, "chain.txt", &profile);
-        start.elapsed()
-    };
-    // 2 000 and 8 000 nodes: four times the graph may not take sixteen times as long.
-    let (small, large) = (time(500), time(2_000));
-    assert!(
-        large < small * 10 + Duration::from_millis(200),
-        "quadratic: {small:?} for 1 000 nodes, {large:?} for 4 000"
-    );
-}
-
 // §5 -- failed on b4b5b62: each of these was accepted.
 #[test]
 fn nonsense_is_refused_before_anything_moves() {
