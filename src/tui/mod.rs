@@ -260,7 +260,12 @@ fn on_input(app: &mut App, handle: &WorkerHandle, batch: Vec<(Event, u64)>, queu
                     skipped += 1;
                     continue;
                 }
+                // The input thread has sent a stop key's command already.
+                let sent_by_input = input::stop_command(&k).is_some();
                 for c in app.on_key(k) {
+                    if c.is_stop() && sent_by_input {
+                        continue;
+                    }
                     if sent >= COMMANDS_PER_BATCH && !c.is_stop() {
                         dropped += 1;
                         continue;
