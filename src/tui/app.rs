@@ -3,6 +3,7 @@
 
 use crate::chip::{Coord, DropletId, Frame};
 use crate::engine::worker::{Command, Snapshot, Telemetry};
+use crate::route::RouterKind;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::collections::{BTreeSet, VecDeque};
 
@@ -118,6 +119,9 @@ pub struct App {
     pub learning_curve: Vec<(f64, f64)>,
     /// The terminal's size (columns, rows), for the camera view's picture.
     pub term_size: (u16, u16),
+    /// The router and cycle period last asked for and not yet in a snapshot: `R`, `+` and `-`
+    /// pressed several times before the engine answers go on from what was asked.
+    pub asked: (Option<RouterKind>, Option<u64>),
 }
 
 impl App {
@@ -136,6 +140,7 @@ impl App {
             history: Vec::new(),
             learning_curve: Vec::new(),
             term_size: (80, 24),
+            asked: (None, None),
         }
     }
 
@@ -158,6 +163,12 @@ impl App {
                 );
                 self.note_learning(&s);
                 self.note_discarded(&s);
+                if self.asked.0 == Some(s.router) {
+                    self.asked.0 = None;
+                }
+                if self.asked.1 == Some(s.period_ms) {
+                    self.asked.1 = None;
+                }
                 self.snap = Some(*s);
             }
             Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
@@ -420,7 +431,9 @@ impl App {
         let Some(action) = action_for(ch) else {
             return Vec::new();
         };
-        let (running, period, nominal) = (snap.running, snap.period_ms, snap.nominal_vpp);
+        let (running, nominal) = (snap.running, snap.nominal_vpp);
+        let router = self.asked.0.unwrap_or(snap.router);
+        let period = self.asked.1.unwrap_or(snap.period_ms);
         match action {
             Action::Quit => {
                 self.quit = true;
@@ -433,10 +446,20 @@ impl App {
             Action::ResetVoltage => vec![Command::SetVoltage(self.cursor, nominal)],
             Action::RunPause => vec![if running { Command::Pause } else { Command::Run }],
             Action::Step => vec![Command::Step],
-            Action::NextRouter => vec![Command::SetRouter(snap.router.next())],
+            Action::NextRouter => {
+                self.asked.0 = Some(router.next());
+                vec![Command::SetRouter(router.next())]
+            }
             Action::ToggleLearning => self.toggle_learning(),
-            Action::Faster => vec![Command::SetPeriod((period / 2).max(10))],
-            Action::Slower => vec![Command::SetPeriod((period * 2).min(60_000))],
+            Action::Faster | Action::Slower => {
+                let to = if action == Action::Faster {
+                    (period / 2).max(10)
+                } else {
+                    (period * 2).min(60_000)
+                };
+                self.asked.1 = Some(to);
+                vec![Command::SetPeriod(to)]
+            }
             Action::AllOff => {
                 self.manual.clear();
                 vec![Command::AllOff]

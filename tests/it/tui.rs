@@ -328,6 +328,41 @@ fn all_off_is_not_kept_waiting_behind_queued_commands() {
     );
 }
 
+/// Found trying the console: `R R R` pressed before the engine answered switched to the same
+/// router three times (each read the same snapshot); `+ + +` halved the period once.
+#[test]
+fn repeated_relative_keys_go_on_from_what_was_asked() {
+    let mut app = scene(default_profile(), false);
+    let (first, period) = {
+        let s = app.snap.as_ref().expect("snap");
+        (s.router, s.period_ms)
+    };
+    let mut seen = Vec::new();
+    for _ in 0..3 {
+        match app.on_key(key(KeyCode::Char('R')))[..] {
+            [Command::SetRouter(k)] => seen.push(k),
+            ref other => panic!("{other:?}"),
+        }
+    }
+    assert_eq!(
+        seen,
+        vec![first.next(), first.next().next(), first.next().next().next()]
+    );
+    let mut periods = Vec::new();
+    for _ in 0..2 {
+        if let [Command::SetPeriod(ms)] = app.on_key(key(KeyCode::Char('+')))[..] {
+            periods.push(ms);
+        }
+    }
+    assert_eq!(periods, vec![(period / 2).max(10), (period / 4).max(10)]);
+    // Once a snapshot shows what was asked, the keys go on from the engine's own state again.
+    let mut snap = app.snap.clone().expect("snap");
+    snap.router = seen[2];
+    snap.period_ms = periods[1];
+    app.on_telemetry(Telemetry::Snapshot(Box::new(snap)));
+    assert_eq!(app.asked, (None, None));
+}
+
 #[test]
 fn a_paste_into_a_prompt_is_clipped_and_elsewhere_ignored() {
     let mut app = scene(default_profile(), false);
