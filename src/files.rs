@@ -174,6 +174,28 @@ impl Output {
     }
 }
 
+/// Writes `path` whole through `save`, which writes a temporary file beside it (for writers that
+/// take a path, not a stream); the temporary file is renamed over `path` (over a symlink's
+/// target) only when `save` succeeded, and removed otherwise.
+pub fn write_via(path: &Path, save: impl FnOnce(&Path) -> std::io::Result<()>) -> std::io::Result<()> {
+    let target = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    // The temporary name keeps the extension: some writers add theirs when it is missing.
+    let suffix = target
+        .extension()
+        .map_or(".part".to_string(), |e| format!(".part.{}", e.to_string_lossy()));
+    let tmp = tempfile::Builder::new()
+        .prefix(".dmfb-")
+        .suffix(&suffix)
+        .tempfile_in(dir)?;
+    save(tmp.path())?;
+    tmp.persist(&target).map_err(|e| e.error)?;
+    Ok(())
+}
+
 /// Why a path leads nowhere a file can be written.
 struct Unresolved(String);
 

@@ -80,13 +80,7 @@ fn edit_file(
     edit(&mut doc, &file)?;
     let edited = doc.to_string();
     let profile = Profile::from_toml(&edited, &file)?;
-    let tmp = path.with_extension("toml.dmfb-edit");
-    std::fs::write(&tmp, &edited)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })?;
+    crate::files::write_via(path, |tmp| std::fs::write(tmp, &edited)).map_err(io)?;
     Ok(profile)
 }
 

@@ -106,7 +106,10 @@ pub fn export_onnx_batch(
     let onnx = OnnxExporter::new()
         .export(&model, sample, |m: &PolicyNet, x: Tensor<4>| m.forward(x))
         .map_err(|e| TrainError::Export(e.to_string()))?;
-    onnx.save(path).map_err(|e| TrainError::WriteModel {
+    crate::files::write_via(path, |tmp| {
+        onnx.save(tmp).map_err(|e| std::io::Error::other(e.to_string()))
+    })
+    .map_err(|e| TrainError::WriteModel {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })
@@ -115,7 +118,7 @@ pub fn export_onnx_batch(
 /// Writes the sidecar JSON.
 pub fn write_sidecar(path: &Path, s: &Sidecar) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(s)?;
-    std::fs::write(path, text + "\n").map_err(TrainError::io(path))
+    crate::files::write_via(path, |tmp| std::fs::write(tmp, text + "\n")).map_err(TrainError::io(path))
 }
 
 #[cfg(test)]

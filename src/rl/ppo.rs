@@ -486,18 +486,23 @@ impl Trainer {
         Ok(())
     }
 
-    /// Writes a safetensors checkpoint and the step count beside it.
+    /// Writes a safetensors checkpoint and the step count beside it, each whole (a run killed
+    /// while writing leaves the previous checkpoint to resume from).
     pub fn checkpoint(&self, path: &Path) -> Result<(), super::TrainError> {
         use burn_store::{ModuleSnapshot, SafetensorsStore};
-        let mut store = SafetensorsStore::from_file(path).overwrite(true);
-        self.model
-            .save_into(&mut store)
-            .map_err(|e| super::TrainError::SaveCheckpoint {
-                path: path.to_path_buf(),
-                reason: format!("{e:?}"),
-            })?;
+        crate::files::write_via(path, |tmp| {
+            let mut store = SafetensorsStore::from_file(tmp).overwrite(true);
+            self.model
+                .save_into(&mut store)
+                .map_err(|e| std::io::Error::other(format!("{e:?}")))
+        })
+        .map_err(|e| super::TrainError::SaveCheckpoint {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
         let steps = path.with_extension("steps");
-        std::fs::write(&steps, self.steps_done.to_string()).map_err(super::TrainError::io(steps))
+        crate::files::write_via(&steps, |tmp| std::fs::write(tmp, self.steps_done.to_string()))
+            .map_err(super::TrainError::io(steps))
     }
 
     fn obs_batch(&self) -> Vec<f32> {

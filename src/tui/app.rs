@@ -48,9 +48,10 @@ fn accepts(ch: char) -> bool {
     !ch.is_control()
 }
 
-/// The emergency-stop keys (`x`, `!`): ALL OFF in every mode of the console.
+/// The emergency-stop keys (`x`, `!`): ALL OFF in every mode of the console (the keys the
+/// input thread sends straight to the engine, [`super::input::stop_command`]).
 pub fn is_stop_key(key: &KeyEvent) -> bool {
-    matches!(key.code, KeyCode::Char('x' | '!')) && !key.modifiers.contains(KeyModifiers::CONTROL)
+    super::input::stop_command(key) == Some(Command::AllOff)
 }
 
 /// What a typed number is for.

@@ -192,5 +192,6 @@ fn export(trainer: &TeamTrainer, files: &TeamFiles, last: &EvalPoint, command: &
         command: command.to_string(),
     };
     let text = serde_json::to_string_pretty(&manifest)?;
-    std::fs::write(&files.manifest, text + "\n").map_err(TrainError::io(&files.manifest))
+    crate::files::write_via(&files.manifest, |tmp| std::fs::write(tmp, text + "\n"))
+        .map_err(TrainError::io(&files.manifest))
 }
