@@ -10,9 +10,11 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use dmfb::rl::config::{PpoConfig, TrainSpec};
+use dmfb::rl::device::train_device;
 use dmfb::rl::env::WearMode;
 use dmfb::rl::policy::PolicyNet;
-use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer, train_device};
+use dmfb::rl::ppo::Trainer;
 use std::time::{Duration, Instant};
 
 /// Seconds for a forward and backward pass of `batch` observations on a `size`×`size` input.

@@ -8,7 +8,7 @@ use crate::chip::{Coord, Frame, Grid};
 use crate::profile::Profile;
 
 /// Why the interlock refused a frame.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 pub enum Refusal {
     /// An electrode outside the array.
     #[error("electrode {0} is outside the array")]

@@ -7,6 +7,7 @@ pub mod board;
 pub mod chip;
 pub mod cmd;
 pub mod engine;
+pub mod experiment;
 pub mod files;
 pub mod fuzzing;
 pub mod health;

@@ -4,8 +4,8 @@
 
 use clap::Parser;
 use dmfb::cmd::CmdError;
-use dmfb::cmd::sim::RunError;
 use dmfb::engine::backend::BackendError;
+use dmfb::experiment::RunError;
 use dmfb::tui::ConsoleError;
 
 /// Bad input is 2, a signal 128 + its number, anything else 1.

@@ -4,6 +4,7 @@
 
 use super::CmdError;
 use crate::chip::Coord;
+use crate::experiment::ModelPaths;
 use crate::files::Output;
 use crate::profile::{Profile, ProfileError};
 use crate::route::{ModelFamily, RouterKind};
@@ -59,6 +60,15 @@ impl ModelArgs {
             .into_iter()
             .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
             .collect()
+    }
+
+    /// The model files named, for an experiment.
+    pub fn paths(&self) -> ModelPaths {
+        ModelPaths {
+            rl: self.model.clone(),
+            rl_health: self.health_model.clone(),
+            marl: self.team_model.clone(),
+        }
     }
 
     /// The model given for `family`, if any.

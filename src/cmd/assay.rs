@@ -3,9 +3,9 @@
 
 use super::CmdError;
 use super::args::{JsonArg, ModelArgs, ProfileArg, to_json};
-use super::sim::Lowered;
 use crate::assay::{AssayReport, Executor, Plan, Protocol, mfsim};
 use crate::engine::{Engine, backend};
+use crate::experiment::Lowered;
 use crate::profile::Profile;
 use crate::route::RouterKind;
 use crate::vision::synth::Conditions;

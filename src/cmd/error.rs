@@ -22,7 +22,7 @@ pub enum CmdError {
     Route(#[from] RouteError),
     /// A headless run failed.
     #[error(transparent)]
-    Run(#[from] super::sim::RunError),
+    Run(#[from] crate::experiment::RunError),
     /// The engine failed.
     #[error(transparent)]
     Engine(#[from] EngineError),

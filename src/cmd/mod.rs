@@ -8,7 +8,6 @@ pub mod calibrate;
 pub mod detect;
 mod error;
 pub mod eval;
-pub mod games;
 pub mod profile;
 mod progress;
 pub mod render;

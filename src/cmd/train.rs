@@ -2,8 +2,8 @@
 //! checkpoint.
 
 use super::CmdError;
+use crate::rl::config::{GradClip, PpoConfig, Ties, TrainSpec};
 use crate::rl::env::WearMode;
-use crate::rl::ppo::{GradClip, PpoConfig, Ties, TrainSpec};
 use crate::rl::team::env::TeamTeacher;
 use crate::rl::team::run::{TeamRun, train_team};
 use crate::rl::team::train::Scheme;
@@ -130,11 +130,11 @@ impl TrainArgs {
         let Some(agents) = self.agents else {
             return Ok(None);
         };
-        if !(2..=crate::cmd::games::MAX_AGENTS).contains(&agents) {
+        if !(2..=crate::experiment::MAX_AGENTS).contains(&agents) {
             return Err(CmdError::BadArg {
                 flag: "--agents",
                 value: agents.to_string(),
-                reason: format!("must be between 2 and {}", crate::cmd::games::MAX_AGENTS),
+                reason: format!("must be between 2 and {}", crate::experiment::MAX_AGENTS),
             });
         }
         if self.out.extension().is_none_or(|e| !e.eq_ignore_ascii_case("json")) {
@@ -388,7 +388,7 @@ fn check_resumed_layout(args: &TrainArgs) -> Result<(), CmdError> {
     let (Some(asked), true, true) = (args.hidden, args.resume, checkpoint.exists()) else {
         return Ok(());
     };
-    let saved = crate::rl::ppo::checkpoint_hidden_units(&checkpoint)?;
+    let saved = crate::rl::checkpoint::checkpoint_hidden_units(&checkpoint)?;
     if saved == asked {
         return Ok(());
     }

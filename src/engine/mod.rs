@@ -3,6 +3,7 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod backend;
+mod event;
 pub mod journal;
 mod plan;
 mod request;
@@ -14,6 +15,7 @@ use crate::health::{ElectrodeState, HealthEstimate, RestoreError};
 use crate::interlock::{Allowance, CheckedFrame, Interlock, Refusal};
 use crate::profile::{MoveModel, Profile};
 use crate::route::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind};
+pub use event::{Event, RECENT_TASKS, StallReason, Stats};
 pub use journal::{CycleRecord, Journal, JournalError, MoveOutcome};
 pub use plan::CyclePlan;
 pub use request::RequestError;
@@ -52,114 +54,6 @@ pub struct TrackedDroplet {
     pub task_failed: u64,
     /// Cycles in a row it has waited on its task without a move.
     pub waiting: u64,
-}
-
-/// Something that happened, for the event log.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub enum Event {
-    /// A droplet was seen for the first time.
-    Appeared {
-        /// Its id.
-        id: DropletId,
-        /// Where.
-        at: Coord,
-    },
-    /// A tracked droplet is no longer seen.
-    Lost {
-        /// Its id.
-        id: DropletId,
-        /// Where it was last.
-        at: Coord,
-    },
-    /// A droplet reached its destination.
-    Arrived {
-        /// Its id.
-        id: DropletId,
-        /// Cycles the task took.
-        cycles: u64,
-        /// Failed moves on the way.
-        failed: u64,
-    },
-    /// A move did not happen.
-    MoveFailed {
-        /// The droplet.
-        id: DropletId,
-        /// Where it stayed.
-        at: Coord,
-        /// Where it was pulled.
-        toward: Coord,
-    },
-    /// A routed droplet has waited [`crate::profile::RoutingSpec::stall_cycles`] cycles without
-    /// a move.
-    Stalled {
-        /// The droplet.
-        id: DropletId,
-        /// Where it waits.
-        at: Coord,
-        /// Cycles waited.
-        cycles: u64,
-        /// Why, as far as the engine can tell.
-        reason: String,
-    },
-    /// The engine gave up a droplet's task; the droplet stays where it is, idle.
-    Abandoned {
-        /// The droplet.
-        id: DropletId,
-        /// The destination given up.
-        dest: Coord,
-        /// Why.
-        reason: String,
-    },
-    /// Two droplets were merged on purpose (a planned merge).
-    Merged {
-        /// The droplet that goes on (the merged one).
-        kept: DropletId,
-        /// The droplet absorbed into it.
-        absorbed: DropletId,
-        /// Where the merged droplet is.
-        at: Coord,
-    },
-    /// A droplet was split on purpose into two (a planned split).
-    Split {
-        /// The droplet split (it keeps its id for one half).
-        from: DropletId,
-        /// The id of the other half.
-        into: DropletId,
-        /// Where the other half is.
-        at: Coord,
-    },
-    /// A droplet was drawn into a reservoir on purpose (waste, output).
-    Drained {
-        /// The droplet.
-        id: DropletId,
-        /// The reservoir's port.
-        port: Coord,
-    },
-    /// The interlock refused a frame.
-    Refused(String),
-    /// Anything else worth a log line.
-    Note(String),
-}
-
-/// Running statistics of the session.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct Stats {
-    /// Cycles run (frames applied).
-    pub cycles: u64,
-    /// Moves attempted.
-    pub moves: u64,
-    /// Moves that failed.
-    pub failed_moves: u64,
-    /// Tasks completed.
-    pub tasks_completed: u64,
-    /// Cycles of each completed task, oldest first.
-    pub task_cycles: Vec<u64>,
-    /// Frames refused by the interlock.
-    pub refusals: u64,
-    /// Times a routed droplet was reported stalled.
-    pub stalls: u64,
-    /// Tasks the engine gave up.
-    pub abandoned: u64,
 }
 
 /// What one cycle did.
@@ -418,6 +312,7 @@ impl Engine {
     }
 
     fn log(&mut self, e: Event) {
+        self.stats.count(&e, self.profile.routing.stall_cycles);
         if self.journal.is_some() {
             self.cycle_events.push(e.clone());
         }
@@ -744,8 +639,6 @@ impl Engine {
             }
             if d.dest == Some(d.pos) {
                 d.dest = None;
-                self.stats.tasks_completed += 1;
-                self.stats.task_cycles.push(d.task_cycles);
                 report.arrived.push(d.id);
                 log.push(Event::Arrived {
                     id: d.id,
@@ -790,7 +683,7 @@ impl Engine {
     /// Counts and logs a refusal made before anything was energised.
     fn refuse(&mut self, r: Refusal) -> CycleReport {
         self.stats.refusals += 1;
-        self.log(Event::Refused(r.to_string()));
+        self.log(Event::Refused(r.clone()));
         CycleReport {
             refused: Some(r),
             ..CycleReport::default()
@@ -820,11 +713,10 @@ impl Engine {
                 .find(|(id, at, idle)| *id != d.id && *idle && at.chebyshev(dest) <= 1);
             let as_planned = planned.contains(&d.id);
             let reason = match holder {
-                Some((id, at, _)) => format!("its destination {dest} is held by idle droplet #{id} at {at}"),
-                None if as_planned => format!("waiting as planned for {} cycles for other droplets to pass", d.waiting),
-                None => format!("no safe move for {} cycles", d.waiting),
+                Some((by, at, _)) => StallReason::DestinationHeld { dest, by: *by, at: *at },
+                None if as_planned => StallReason::WaitingAsPlanned { cycles: d.waiting },
+                None => StallReason::NoSafeMove { cycles: d.waiting },
             };
-            self.stats.stalls += u64::from(d.waiting == k);
             let limit = if as_planned { PLANNED_WAIT_STALLS } else { 3 };
             let give_up = holder.is_some() || d.waiting >= limit * k;
             if d.waiting < limit * k {
@@ -836,7 +728,6 @@ impl Engine {
                 });
             }
             if give_up {
-                self.stats.abandoned += 1;
                 d.dest = None;
                 d.waiting = 0;
                 events.push(Event::Abandoned { id: d.id, dest, reason });

@@ -115,7 +115,7 @@ impl Engine {
         }
         if let Some(r) = held {
             self.stats.refusals += 1;
-            self.log(Event::Refused(format!("plan held back a cycle: {r}")));
+            self.log(Event::HeldBack(r));
         }
         (base.map(|c| (c, allow)), kept)
     }

@@ -36,8 +36,8 @@ pub enum Command {
     Pause,
     /// Run one cycle now (also while paused).
     Step,
-    /// Switch the router.
-    SetRouter(RouterKind),
+    /// Switch the router, with its model file (`None`: the shipped default).
+    SetRouter(RouterKind, Option<std::path::PathBuf>),
     /// Turn the router's online learning on or off.
     SetLearning(bool),
     /// Set the cycle period, milliseconds.
@@ -81,13 +81,45 @@ pub trait Driver: Send {
     fn status(&self, engine: &Engine) -> DriverStatus;
 }
 
+/// Where a driver's step (an assay step) stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StepState {
+    /// Its inputs or its module are not ready.
+    Waiting,
+    /// Under way.
+    Running,
+    /// Finished.
+    Done,
+    /// Given up (the assay stops).
+    Failed,
+}
+
+impl StepState {
+    /// The state's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            StepState::Waiting => "waiting",
+            StepState::Running => "running",
+            StepState::Done => "done",
+            StepState::Failed => "failed",
+        }
+    }
+}
+
+impl std::fmt::Display for StepState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What the console shows of a driver: a title, one (state, label) line per step, a summary.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct DriverStatus {
     /// E.g. "NuIP (protocols/nuip.toml)".
     pub title: String,
     /// Per step: its state and its label.
-    pub lines: Vec<(String, String)>,
+    pub lines: Vec<(StepState, String)>,
     /// One line: steps done, cycles, readings.
     pub summary: String,
     /// Droplet labels to show on the grid: (position, short reagent mix).
@@ -166,31 +198,12 @@ pub struct Snapshot {
 pub enum Telemetry {
     /// The current state.
     Snapshot(Box<Snapshot>),
-    /// Log lines (events, refusals, errors).
+    /// The engine's events since the last report.
+    Events(Vec<Event>),
+    /// The worker's own lines: its answers to commands and a driver's log.
     Log(Vec<String>),
     /// The worker stopped; the board is all-off.
     Stopped,
-}
-
-/// Renders an engine event as a log line.
-pub fn describe(e: &Event) -> String {
-    match e {
-        Event::Appeared { id, at } => format!("droplet #{id} appeared at {at}"),
-        Event::Lost { id, at } => format!("droplet #{id} lost (last seen at {at})"),
-        Event::Arrived { id, cycles, failed } => {
-            format!("droplet #{id} arrived in {cycles} cycles ({failed} failed moves)")
-        }
-        Event::MoveFailed { id, at, toward } => format!("droplet #{id} did not move {at} -> {toward}"),
-        Event::Stalled { id, at, cycles, reason } => {
-            format!("droplet #{id} stalled at {at} for {cycles} cycles: {reason}")
-        }
-        Event::Abandoned { id, dest, reason } => format!("droplet #{id} gave up its task to {dest}: {reason}"),
-        Event::Merged { kept, absorbed, at } => format!("droplet #{absorbed} merged into #{kept} at {at}"),
-        Event::Split { from, into, at } => format!("droplet #{from} split: new droplet #{into} at {at}"),
-        Event::Drained { id, port } => format!("droplet #{id} drawn into the reservoir at {port}"),
-        Event::Refused(r) => format!("interlock refused: {r}"),
-        Event::Note(n) => n.clone(),
-    }
 }
 
 /// The engine has stopped and takes no more commands.
@@ -475,10 +488,10 @@ impl Worker {
             Command::Run => self.running = true,
             Command::Pause => self.running = false,
             Command::Step => self.cycle(),
-            Command::SetRouter(kind) => {
+            Command::SetRouter(kind, model) => {
                 let (rows, cols) = (self.engine.grid().rows(), self.engine.grid().cols());
                 match kind
-                    .build(None, rows, cols, false)
+                    .build(model.as_deref(), rows, cols, false)
                     .and_then(|r| self.engine.set_router(r))
                 {
                     Ok(()) => self.log(format!("router: {kind}")),
@@ -595,9 +608,9 @@ impl Worker {
     }
 
     fn publish(&mut self) {
-        let events: Vec<String> = self.engine.take_events().iter().map(describe).collect();
+        let events = self.engine.take_events();
         if !events.is_empty() {
-            let _ = self.out.send(Telemetry::Log(events));
+            let _ = self.out.send(Telemetry::Events(events));
         }
         let mut snap = snapshot(
             &mut self.engine,

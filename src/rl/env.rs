@@ -3,6 +3,8 @@
 //! episode cap of 2·(H+W) steps, a random task and modules per episode, healthy or degrading.
 
 use super::encode::{CH_BLOCKED, CH_DEST, CH_DROPLET, CH_WEAR, ObsShape, encode_blocked, move_droplet};
+use super::environment::{AgentStep, Environment};
+use super::policy::ACTIONS;
 use crate::chip::paths::{bfs_distances_into, cost_to_go};
 use crate::chip::{Coord, Dir, Grid};
 use crate::profile::Profile;
@@ -331,6 +333,48 @@ impl RoutingEnv {
             arrived: false,
             done: self.steps >= self.cap,
         }
+    }
+}
+
+impl Environment for RoutingEnv {
+    fn shape(&self) -> ObsShape {
+        self.shape
+    }
+
+    fn agents(&self) -> usize {
+        1
+    }
+
+    fn actions(&self) -> usize {
+        ACTIONS
+    }
+
+    fn live(&self, _a: usize) -> bool {
+        self.pos != self.dest
+    }
+
+    fn observe(&self, _a: usize, out: &mut [f32]) {
+        out.copy_from_slice(&self.obs);
+    }
+
+    fn step(&mut self, actions: &[usize], out: &mut Vec<AgentStep>) -> bool {
+        let s = RoutingEnv::step(self, actions.first().copied().unwrap_or(0));
+        out.clear();
+        out.push(AgentStep {
+            acted: true,
+            reward: s.reward,
+            finished: s.done,
+            refused: false,
+        });
+        s.done
+    }
+
+    fn reset(&mut self) {
+        RoutingEnv::reset(self);
+    }
+
+    fn lower_bound(&self) -> u32 {
+        self.distance()
     }
 }
 

@@ -23,6 +23,11 @@ pub fn greedy_action(logits: &[f32]) -> usize {
         .unwrap_or(0)
 }
 
+/// Whether the greedy choice of `logits` is one the teacher's distribution allows.
+pub fn greedy_agrees(logits: &[f32], teacher: &[f32; ACTIONS]) -> bool {
+    teacher.get(greedy_action(logits)).is_some_and(|&p| p > 0.0)
+}
+
 /// Side of the feature map after the three ceil-mode pools.
 pub fn pooled_side(size: usize) -> usize {
     size.div_ceil(2).div_ceil(2).div_ceil(2)
@@ -275,6 +280,12 @@ impl PolicyNet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_greedy_move_agrees_with_the_teacher_only_when_the_teacher_allows_it() {
+        assert!(greedy_agrees(&[0.1, 2.0, 0.3, 0.0], &[0.5, 0.5, 0.0, 0.0]));
+        assert!(!greedy_agrees(&[0.1, 2.0, 0.3, 0.0], &[0.5, 0.0, 0.5, 0.0]));
+    }
 
     #[test]
     fn a_widened_network_computes_what_the_original_did() {

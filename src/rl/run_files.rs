@@ -1,7 +1,7 @@
 //! The files of a training run beside its model: the sidecar, the learning-curve CSV, the
 //! checkpoint and the record of its resumes.
 
-use super::ppo::EvalPoint;
+use super::held_out::EvalPoint;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

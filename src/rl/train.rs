@@ -2,8 +2,10 @@
 //! exports the ONNX model with its sidecar at the end.
 
 use super::TrainError;
+use super::config::{PpoConfig, TrainSpec};
 use super::export::{HeldOutScore, Sidecar, channel_names, export_onnx, write_sidecar};
-use super::ppo::{EvalPoint, PpoConfig, TrainSpec, Trainer};
+use super::held_out::EvalPoint;
+use super::ppo::Trainer;
 use super::run_files::{RunFiles, append_curve, append_leg, read_legs, report_eval};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;

@@ -12,8 +12,10 @@ use super::rl::{Policy, RevisitGuard, encode_droplet, legal_by_logit};
 use super::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind, coordinate};
 use crate::chip::paths::bfs_distances;
 use crate::chip::{Coord, Dir, DropletId};
+use crate::rl::config::{PpoConfig, TrainSpec};
 use crate::rl::env::{REWARD_ARRIVE, REWARD_CLOSER, REWARD_FARTHER, REWARD_SAME};
-use crate::rl::ppo::{PpoConfig, Rollout, TrainSpec, Trainer};
+use crate::rl::ppo::Trainer;
+use crate::rl::rollout::{Rollout, Trajectory};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender};
@@ -184,25 +186,19 @@ impl OnlineRlRouter {
         let cfg = PpoConfig::default();
         let mut batch = Rollout::default();
         for (id, steps) in std::mem::take(&mut self.trajectories) {
-            let mut next_v = self.pending.get(&id).map_or(0.0, |p| p.value);
-            let mut next_adv = 0f32;
-            let start = batch.len();
-            let mut adv = vec![0f32; steps.len()];
-            for (k, s) in steps.iter().enumerate().rev() {
-                let live = if s.done { 0.0 } else { 1.0 };
-                let delta = s.reward + cfg.gamma * next_v * live - s.value;
-                next_adv = delta + cfg.gamma * cfg.lambda * live * next_adv;
-                adv[k] = next_adv;
-                next_v = s.value;
+            let mut t = Trajectory {
+                bootstrap: self.pending.get(&id).map_or(0.0, |p| p.value),
+                ..Trajectory::default()
+            };
+            for s in steps {
+                t.obs.extend_from_slice(&s.obs);
+                t.actions.push(s.action);
+                t.logps.push(s.logp);
+                t.values.push(s.value);
+                t.rewards.push(s.reward);
+                t.dones.push(s.done);
             }
-            for (s, a) in steps.into_iter().zip(adv) {
-                batch.obs.extend_from_slice(&s.obs);
-                batch.actions.push(s.action);
-                batch.logps.push(s.logp);
-                batch.adv.push(a);
-                batch.ret.push(a + s.value);
-            }
-            debug_assert!(batch.len() >= start);
+            batch.append(&t, cfg.gamma, cfg.lambda);
         }
         self.recorded = 0;
         self.learner.send(batch);
@@ -364,6 +360,7 @@ mod tests {
             logps: vec![-1.386; n],
             adv: vec![adv; n],
             ret: vec![0.5; n],
+            targets: Vec::new(),
         }
     }
 

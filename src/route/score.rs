@@ -5,8 +5,8 @@ use super::RouteError;
 use super::rl::Policy;
 use super::symmetry::symmetric_logits;
 use crate::rl::env::RoutingEnv;
+use crate::rl::held_out::Held;
 use crate::rl::policy::greedy_action;
-use crate::rl::ppo::Held;
 use serde::Serialize;
 use std::collections::HashMap;
 

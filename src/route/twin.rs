@@ -11,8 +11,9 @@ use super::learner::{Learner, Reply, export_or_discard, export_policy, learner_c
 use super::rl::{Policy, RlRouter};
 use super::{LearningStats, RouteError, RouteView, Router, RouterKind};
 use crate::chip::{Coord, Grid};
+use crate::rl::config::{PpoConfig, TrainSpec};
 use crate::rl::env::{RoutingEnv, WearMode};
-use crate::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use crate::rl::ppo::Trainer;
 use crate::sim::stream_seed;
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender};

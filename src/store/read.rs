@@ -2,6 +2,7 @@
 //! one row per cycle and droplet move; or JSON lines, one object per cycle).
 
 use super::{Store, StoreError, schema};
+use crate::engine::Event;
 use rusqlite::{Connection, OpenFlags, OptionalExtension};
 use serde::Serialize;
 use std::io::Write;
@@ -56,8 +57,24 @@ pub struct CycleRow {
     pub moves: Vec<(u64, usize, usize, usize, usize, bool)>,
     /// The interlock's refusal, if the frame was refused.
     pub refused: Option<String>,
-    /// The cycle's events, as the engine logs them.
+    /// The cycle's events, as stored (exports write them as they are).
     pub events: Vec<serde_json::Value>,
+}
+
+impl CycleRow {
+    /// The cycle's events read back as the engine's type; one stored by an earlier version in
+    /// a form today's type does not take (a refusal as text) comes back as a note of its text.
+    pub fn typed_events(&self) -> Vec<Event> {
+        self.events.iter().map(stored_event).collect()
+    }
+}
+
+/// One stored event as an [`Event`].
+fn stored_event(v: &serde_json::Value) -> Event {
+    serde_json::from_value(v.clone()).unwrap_or_else(|_| match v.get("Refused").and_then(|r| r.as_str()) {
+        Some(text) => Event::Note(format!("interlock refused: {text}")),
+        None => Event::Note(v.to_string()),
+    })
 }
 
 /// One JSON line of an export: the run's id beside the cycle's columns.

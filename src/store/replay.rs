@@ -148,18 +148,10 @@ impl Replay {
         state.applied += 1;
     }
 
-    /// The statistics a row's events change: arrivals, stalls, tasks given up.
+    /// The statistics a row's events change, counted as the engine counts them.
     fn count_events(&self, row: &CycleRow, stats: &mut Stats) {
-        let stall = self.profile.routing.stall_cycles.max(1);
-        for e in &row.events {
-            if let Some(a) = e.get("Arrived") {
-                stats.tasks_completed += 1;
-                stats.task_cycles.push(a["cycles"].as_u64().unwrap_or(0));
-            } else if let Some(s) = e.get("Stalled") {
-                stats.stalls += u64::from(s["cycles"].as_u64() == Some(stall));
-            } else if e.get("Abandoned").is_some() {
-                stats.abandoned += 1;
-            }
+        for e in row.typed_events() {
+            stats.count(&e, self.profile.routing.stall_cycles);
         }
     }
 }

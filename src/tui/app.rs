@@ -2,10 +2,12 @@
 //! snapshot. No I/O here, so key sequences are unit-tested directly.
 
 use crate::chip::{Coord, DropletId, Frame};
+use crate::engine::Event;
 use crate::engine::worker::{Command, Snapshot, Telemetry};
-use crate::route::RouterKind;
+use crate::route::{ModelFamily, RouterKind};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::collections::{BTreeSet, VecDeque};
+use std::path::PathBuf;
 
 /// Lines kept in the event log.
 pub const LOG_CAP: usize = 200;
@@ -116,6 +118,10 @@ pub struct App {
     pub charts: bool,
     /// Cycles per task of the chip's earlier runs (from the store), oldest first.
     pub history: Vec<u64>,
+    /// The `--model` the console was started with and the family it serves.
+    pub model: Option<(ModelFamily, PathBuf)>,
+    /// Cycles of each task completed in this run, oldest first (from the engine's events).
+    pub run_tasks: Vec<u64>,
     /// The learning router's curve: (episodes, mean recent reward) each time episodes grew.
     pub learning_curve: Vec<(f64, f64)>,
     /// The terminal's size (columns, rows), for the camera view's picture.
@@ -139,6 +145,8 @@ impl App {
             truecolor,
             charts: false,
             history: Vec::new(),
+            model: None,
+            run_tasks: Vec::new(),
             learning_curve: Vec::new(),
             term_size: (80, 24),
             asked: (None, None),
@@ -172,9 +180,25 @@ impl App {
                 }
                 self.snap = Some(*s);
             }
+            Telemetry::Events(events) => events.into_iter().for_each(|e| self.on_event(e)),
             Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
             Telemetry::Stopped => self.say("engine stopped; board all-off"),
         }
+    }
+
+    /// The model file the console was started with, for `kind` when it is of that model's
+    /// family (`R` keeps `--model` for the routers it serves).
+    pub fn model_for(&self, kind: RouterKind) -> Option<PathBuf> {
+        let (family, path) = self.model.as_ref()?;
+        (kind.model_family() == Some(*family)).then(|| path.clone())
+    }
+
+    /// Logs an engine event; a completed task's cycles join this run's chart.
+    fn on_event(&mut self, e: Event) {
+        if let Event::Arrived { cycles, .. } = e {
+            self.run_tasks.push(cycles);
+        }
+        self.say(e.to_string());
     }
 
     /// Says so when the learning router discarded another update.
@@ -277,7 +301,7 @@ impl App {
 
     /// The command asking the engine for the camera picture at the terminal's size.
     pub fn camera_request(&self) -> Command {
-        Command::CameraView(Some(super::draw::camera_box(self.term_size)))
+        Command::CameraView(Some(super::layout::camera_box(self.term_size)))
     }
 
     /// Camera mode: digits and Tab choose a corner, arrows and hjkl move it 1 px (HJKL 10 px),
@@ -448,8 +472,9 @@ impl App {
             Action::RunPause => vec![if running { Command::Pause } else { Command::Run }],
             Action::Step => vec![Command::Step],
             Action::NextRouter => {
-                self.asked.0 = Some(router.next());
-                vec![Command::SetRouter(router.next())]
+                let next = router.next();
+                self.asked.0 = Some(next);
+                vec![Command::SetRouter(next, self.model_for(next))]
             }
             Action::ToggleLearning => self.toggle_learning(),
             Action::Faster | Action::Slower => {

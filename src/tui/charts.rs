@@ -17,13 +17,13 @@ const MEAN_OVER: usize = 20;
 /// Draws the three charts into `area`.
 pub fn draw_charts(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
     let [life, learning, cursor] = Layout::vertical([Constraint::Ratio(1, 3); 3]).areas(area);
-    draw_life(f, app, s, life);
+    draw_life(f, app, life);
     draw_learning(f, app, s, learning);
     draw_cursor(f, app, s, cursor);
 }
 
 /// Cycles per task: the earlier runs' tasks grey, this run's cyan, a running mean yellow.
-fn draw_life(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
+fn draw_life(f: &mut TermFrame, app: &App, area: Rect) {
     let earlier: Vec<(f64, f64)> = app
         .history
         .iter()
@@ -31,9 +31,8 @@ fn draw_life(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
         .map(|(i, &c)| (i as f64, c as f64))
         .collect();
     let base = earlier.len();
-    let now: Vec<(f64, f64)> = s
-        .stats
-        .task_cycles
+    let now: Vec<(f64, f64)> = app
+        .run_tasks
         .iter()
         .enumerate()
         .map(|(i, &c)| ((base + i) as f64, c as f64))

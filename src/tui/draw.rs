@@ -3,8 +3,9 @@
 //! else a half-block window that follows the cursor.
 
 use super::app::{App, KEYS, Mode, Prompt, View};
+use super::layout::camera_layout;
 use crate::chip::Coord;
-use crate::engine::worker::Snapshot;
+use crate::engine::worker::{Snapshot, StepState};
 use ratatui::Frame as TermFrame;
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -143,28 +144,6 @@ fn draw_log(f: &mut TermFrame, app: &App, area: Rect) {
         .map(|l| Line::from(l.as_str()))
         .collect();
     f.render_widget(Paragraph::new(lines).block(block), area);
-}
-
-/// Log lines shown under the camera view.
-const CAMERA_LOG_LINES: u16 = 3;
-
-/// The camera screen's areas for a terminal of `area`: the picture pane, the log, the status.
-fn camera_layout(area: Rect) -> [Rect; 4] {
-    Layout::vertical([
-        Constraint::Length(1),
-        Constraint::Min(3),
-        Constraint::Length(CAMERA_LOG_LINES + 1),
-        Constraint::Length(1),
-    ])
-    .areas(area)
-}
-
-/// The box (width, height in pixels, two per character row) the camera picture must fit in on
-/// a terminal of `size` (columns, rows).
-pub fn camera_box(size: (u16, u16)) -> (u32, u32) {
-    let [_, pane, _, _] = camera_layout(Rect::new(0, 0, size.0, size.1));
-    let inner = Block::default().borders(Borders::ALL).inner(pane);
-    (u32::from(inner.width.max(1)), 2 * u32::from(inner.height.max(1)))
 }
 
 /// The camera screen: the last frame with the registered grid, the corners numbered (the one
@@ -487,20 +466,24 @@ impl Widget for GridView<'_> {
 /// the summary and each droplet's reagent mix.
 fn draw_assay(f: &mut TermFrame, d: &crate::engine::worker::DriverStatus, area: Rect) {
     let rows = area.height.saturating_sub(4).max(1) as usize;
-    let first = d.lines.iter().position(|(st, _)| st != "done").unwrap_or(d.lines.len());
+    let first = d
+        .lines
+        .iter()
+        .position(|(st, _)| *st != StepState::Done)
+        .unwrap_or(d.lines.len());
     let start = first.saturating_sub(rows / 3).min(d.lines.len().saturating_sub(rows));
     let mut lines: Vec<Line> = d.lines[start..]
         .iter()
         .take(rows)
         .map(|(state, label)| {
-            let color = match state.as_str() {
-                "done" => Color::Green,
-                "running" => Color::Yellow,
-                "failed" => Color::Red,
-                _ => Color::Gray,
+            let color = match state {
+                StepState::Done => Color::Green,
+                StepState::Running => Color::Yellow,
+                StepState::Failed => Color::Red,
+                StepState::Waiting => Color::Gray,
             };
             Line::from(vec![
-                Span::styled(format!("{state:<8}"), Style::default().fg(color)),
+                Span::styled(format!("{:<8}", state.name()), Style::default().fg(color)),
                 Span::raw(label.clone()),
             ])
         })
@@ -571,7 +554,7 @@ fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
 /// recent task cycles.
 fn draw_stats(f: &mut TermFrame, app: &App, s: &Snapshot, stats: Rect) {
     let st = &s.stats;
-    let recent = &st.task_cycles[st.task_cycles.len().saturating_sub(10)..];
+    let recent: Vec<u64> = st.recent_task_cycles.iter().rev().take(10).copied().collect();
     let mean = if recent.is_empty() {
         0.0
     } else {
@@ -604,7 +587,7 @@ fn draw_stats(f: &mut TermFrame, app: &App, s: &Snapshot, stats: Rect) {
     ];
     f.render_widget(Paragraph::new(info).wrap(Wrap { trim: true }), text);
     let data: Vec<u64> = st
-        .task_cycles
+        .recent_task_cycles
         .iter()
         .rev()
         .take(spark.width as usize)

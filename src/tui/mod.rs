@@ -7,6 +7,7 @@ pub mod app;
 mod charts;
 pub mod draw;
 pub mod input;
+pub mod layout;
 pub mod replay;
 mod signals;
 
@@ -137,7 +138,11 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .thread_name("dmfb-console")
         .enable_all()
         .build()?;
-    rt.block_on(console(handle, notes, history))
+    let model = opts
+        .model
+        .zip(opts.router.model_family())
+        .map(|(m, family)| (family, m.to_path_buf()));
+    rt.block_on(console(handle, notes, history, model))
 }
 
 /// The engine with its chip's wear and the run's journal from the store, if there is one,
@@ -167,7 +172,12 @@ fn open_store(
 }
 
 /// The console on a started engine: terminal up, loop, terminal down, engine stopped.
-async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>) -> Result<(), ConsoleError> {
+async fn console(
+    mut handle: WorkerHandle,
+    notes: Vec<String>,
+    history: Vec<u64>,
+    model: Option<(crate::route::ModelFamily, std::path::PathBuf)>,
+) -> Result<(), ConsoleError> {
     let mut signals = signals::guard(&handle)?;
     // ratatui::init installs a panic hook that restores the terminal before the message prints;
     // unwinding then drops `handle`, which stops the engine (board all-off).
@@ -176,6 +186,7 @@ async fn console(mut handle: WorkerHandle, notes: Vec<String>, history: Vec<u64>
     let _ = ratatui::crossterm::execute!(std::io::stdout(), ratatui::crossterm::event::EnableBracketedPaste);
     let mut app = App::new(truecolor_terminal());
     app.history = history;
+    app.model = model;
     for note in notes {
         app.say(note);
     }

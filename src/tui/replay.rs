@@ -162,10 +162,8 @@ fn summary(row: &crate::store::CycleRow) -> String {
     if let Some(r) = &row.refused {
         line.push_str(&format!(", refused: {r}"));
     }
-    for e in &row.events {
-        if let Some((kind, _)) = e.as_object().and_then(|o| o.iter().next()) {
-            line.push_str(&format!(", {kind}"));
-        }
+    for e in row.typed_events() {
+        line.push_str(&format!(", {}", e.kind()));
     }
     line
 }

@@ -20,6 +20,7 @@ const LAYERS: &[&[&str]] = &[
     &["store"],
     &["study"],
     &["assay"],
+    &["experiment"],
     &["tui"],
     &["cmd", "fuzzing"],
     &["main"],
@@ -307,4 +308,252 @@ fn router_names_are_spelt_only_in_router_kind() {
     );
     assert!(result_of_string("fnf()->Result<Vec<u8>,String>{"));
     assert!(!result_of_string("fnf()->Result<(),Error>{"));
+}
+
+/// The module path of a file of src/: `rl/ppo.rs` is `[rl, ppo]`, `rl/mod.rs` is `[rl]`.
+fn module_path(file: &Path) -> Vec<String> {
+    let rel = file.strip_prefix(src()).expect("under src");
+    let mut parts: Vec<String> = rel
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().trim_end_matches(".rs").to_string())
+        .collect();
+    if parts.last().is_some_and(|p| p == "mod" || p == "lib" || p == "main") {
+        parts.pop();
+    }
+    parts
+}
+
+/// The file of the longest prefix of `path` that is a module file.
+fn file_of(path: &[String]) -> Option<PathBuf> {
+    (1..=path.len()).rev().find_map(|n| {
+        let dir = path[..n].iter().fold(src(), |d, p| d.join(p));
+        let file = dir.with_extension("rs");
+        let modrs = dir.join("mod.rs");
+        [file, modrs].into_iter().find(|f| f.is_file())
+    })
+}
+
+/// Every path `code` names from `crate::`, `super::` or `self::`, as module paths seen from the
+/// module `here`, with `use` groups (`a::{b::C, d}`) expanded.
+fn named_paths(code: &str, here: &[String]) -> Vec<Vec<String>> {
+    let chars: Vec<char> = code.chars().collect();
+    let mut out = Vec::new();
+    for start in ["crate::", "super::", "self::"] {
+        for (at, _) in code.match_indices(start) {
+            let before = code[..at].chars().last();
+            if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':') {
+                continue;
+            }
+            let at = code[..at].chars().count();
+            let mut base: Vec<String> = match start {
+                "crate::" => Vec::new(),
+                _ => here.to_vec(),
+            };
+            let mut i = at;
+            if start == "crate::" {
+                i += "crate::".len();
+            }
+            // super::super:: … climbs one module each.
+            loop {
+                let rest: String = chars[i..chars.len().min(i + 7)].iter().collect();
+                if rest.starts_with("super::") {
+                    base.pop();
+                    i += 7;
+                } else if rest.starts_with("self::") {
+                    i += 6;
+                } else {
+                    break;
+                }
+            }
+            group(&chars, &mut i, base, &mut out);
+        }
+    }
+    out
+}
+
+/// Reads one path (or `{…}` group of paths) at `chars[*i..]` onto `base`.
+fn group(chars: &[char], i: &mut usize, mut base: Vec<String>, out: &mut Vec<Vec<String>>) {
+    let ident = |i: &mut usize| -> String {
+        let mut s = String::new();
+        while *i < chars.len() && (chars[*i].is_alphanumeric() || chars[*i] == '_') {
+            s.push(chars[*i]);
+            *i += 1;
+        }
+        s
+    };
+    loop {
+        while *i < chars.len() && chars[*i].is_whitespace() {
+            *i += 1;
+        }
+        if chars.get(*i) == Some(&'{') {
+            *i += 1;
+            loop {
+                group(chars, i, base.clone(), out);
+                while *i < chars.len() && chars[*i].is_whitespace() {
+                    *i += 1;
+                }
+                match chars.get(*i) {
+                    Some(',') => *i += 1,
+                    Some('}') => {
+                        *i += 1;
+                        return;
+                    }
+                    _ => return,
+                }
+                while *i < chars.len() && chars[*i].is_whitespace() {
+                    *i += 1;
+                }
+                if chars.get(*i) == Some(&'}') {
+                    *i += 1;
+                    return;
+                }
+            }
+        }
+        let name = ident(i);
+        if name.is_empty() {
+            out.push(base);
+            return;
+        }
+        base.push(name);
+        if chars.get(*i) == Some(&':') && chars.get(*i + 1) == Some(&':') {
+            *i += 2;
+        } else {
+            out.push(base);
+            return;
+        }
+    }
+}
+
+/// Which files of src/ each file names (a file's own module and its ancestors' mod.rs left
+/// out, as a child naming its parent's items is not a dependency between siblings).
+fn file_graph() -> BTreeMap<PathBuf, std::collections::BTreeSet<PathBuf>> {
+    let mut files = Vec::new();
+    rust_files(&src(), &mut files);
+    let mut graph = BTreeMap::new();
+    for f in &files {
+        let here = module_path(f);
+        let code = code_only(&std::fs::read_to_string(f).expect("read"));
+        let mut targets = std::collections::BTreeSet::new();
+        for path in named_paths(&code, &here) {
+            let Some(to) = file_of(&path) else { continue };
+            let to_module = module_path(&to);
+            let ancestor = here.starts_with(&to_module);
+            if &to != f && !ancestor {
+                targets.insert(to);
+            }
+        }
+        graph.insert(f.clone(), targets);
+    }
+    graph
+}
+
+/// The circles of `graph`: each a list of files where each names the next and the last the first.
+fn circles(graph: &BTreeMap<PathBuf, std::collections::BTreeSet<PathBuf>>) -> Vec<Vec<PathBuf>> {
+    // Tarjan's strongly connected components; a component of more than one file is a circle.
+    struct State<'a> {
+        graph: &'a BTreeMap<PathBuf, std::collections::BTreeSet<PathBuf>>,
+        index: BTreeMap<&'a PathBuf, usize>,
+        low: BTreeMap<&'a PathBuf, usize>,
+        stack: Vec<&'a PathBuf>,
+        on: std::collections::BTreeSet<&'a PathBuf>,
+        out: Vec<Vec<PathBuf>>,
+    }
+    fn visit<'a>(s: &mut State<'a>, v: &'a PathBuf) {
+        let n = s.index.len();
+        s.index.insert(v, n);
+        s.low.insert(v, n);
+        s.stack.push(v);
+        s.on.insert(v);
+        for w in s.graph.get(v).into_iter().flatten() {
+            if !s.index.contains_key(w) {
+                visit(s, w);
+                let lw = s.low[w];
+                let lv = s.low.get_mut(v).expect("visited");
+                *lv = (*lv).min(lw);
+            } else if s.on.contains(w) {
+                let iw = s.index[w];
+                let lv = s.low.get_mut(v).expect("visited");
+                *lv = (*lv).min(iw);
+            }
+        }
+        if s.low[v] == s.index[v] {
+            let mut component = Vec::new();
+            while let Some(w) = s.stack.pop() {
+                s.on.remove(w);
+                component.push(w.clone());
+                if w == v {
+                    break;
+                }
+            }
+            if component.len() > 1 {
+                s.out.push(component);
+            }
+        }
+    }
+    let mut s = State {
+        graph,
+        index: BTreeMap::new(),
+        low: BTreeMap::new(),
+        stack: Vec::new(),
+        on: std::collections::BTreeSet::new(),
+        out: Vec::new(),
+    };
+    for v in graph.keys() {
+        if !s.index.contains_key(v) {
+            visit(&mut s, v);
+        }
+    }
+    s.out
+}
+
+#[test]
+fn no_two_files_name_each_other_round_a_circle() {
+    let graph = file_graph();
+    let edges: usize = graph.values().map(|t| t.len()).sum();
+    let shown = |c: &Vec<PathBuf>| -> String {
+        let names: Vec<String> = c
+            .iter()
+            .map(|p| p.strip_prefix(src()).expect("under src").display().to_string())
+            .collect();
+        names.join(" <-> ")
+    };
+    let found: Vec<String> = circles(&graph).iter().map(shown).collect();
+    println!(
+        "file graph: {} files, {edges} file-to-file imports, {} circles",
+        graph.len(),
+        found.len()
+    );
+    assert!(
+        found.is_empty(),
+        "files that import each other round a circle:\n{}",
+        found.join("\n")
+    );
+    assert!(edges > 200, "the check found too few imports: {edges}");
+}
+
+#[test]
+fn the_circle_check_reads_groups_and_climbs() {
+    let here = vec!["cmd".to_string(), "games".to_string()];
+    let code = code_only(
+        "use super::sim::{RunConfig, check};\nuse crate::{chip::Coord, rl::{ppo::X, env}};\nlet y = super::super::engine::E;",
+    );
+    let paths = named_paths(&code, &here);
+    let has = |p: &[&str]| paths.iter().any(|q| q.iter().map(String::as_str).eq(p.iter().copied()));
+    assert!(
+        has(&["cmd", "sim", "RunConfig"]) && has(&["cmd", "sim", "check"]),
+        "{paths:?}"
+    );
+    assert!(
+        has(&["chip", "Coord"]) && has(&["rl", "ppo", "X"]) && has(&["rl", "env"]),
+        "{paths:?}"
+    );
+    assert!(has(&["engine", "E"]), "{paths:?}");
+    let mut g = BTreeMap::new();
+    let (a, b, c) = (PathBuf::from("a"), PathBuf::from("b"), PathBuf::from("c"));
+    g.insert(a.clone(), [b.clone()].into());
+    g.insert(b.clone(), [c.clone()].into());
+    g.insert(c.clone(), [a.clone()].into());
+    assert_eq!(circles(&g).len(), 1);
+    g.insert(c.clone(), Default::default());
+    assert!(circles(&g).is_empty());
 }

@@ -5,7 +5,7 @@
 //! no health, does.
 
 use dmfb::chip::Coord;
-use dmfb::cmd::sim::{Lowered, RunConfig, run_routing};
+use dmfb::experiment::{Lowered, RunSpec, run_routing};
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
 use std::path::Path;
@@ -16,15 +16,18 @@ fn avoidable_crossings(router: RouterKind, seeds: u64) -> Vec<(usize, bool)> {
         Profile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/fabricated-6x6.toml")).expect("profile");
     (1..=seeds)
         .map(|seed| {
-            let mut cfg = RunConfig::for_profile(&profile, 100, seed);
+            let mut cfg = RunSpec::for_profile(&profile, 100, seed);
             cfg.degrade_frac = Some(0.0);
             cfg.lowered = Some(Lowered {
                 at: Coord::new(3, 4),
                 vpp: 150.0,
             });
             let r = run_routing(&profile, router, &cfg).expect("run");
-            let avoidable = r.avoidable_crossings.expect("measured with a lowered electrode");
-            (avoidable.len(), r.first_lowered_failure.is_some())
+            let lowered = r.lowered.expect("measured with a lowered electrode");
+            (
+                lowered.avoidable_crossings.len(),
+                lowered.first_lowered_failure.is_some(),
+            )
         })
         .collect()
 }

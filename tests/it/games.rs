@@ -6,9 +6,8 @@
 
 use dmfb::chip::joint::{Solvability, solvability};
 use dmfb::chip::{Coord, Rect};
-use dmfb::cmd::games::run_games;
-use dmfb::cmd::sim::RunConfig;
-use dmfb::engine::{Event, backend};
+use dmfb::engine::{Event, StallReason, backend};
+use dmfb::experiment::{RunSpec, run_games};
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
 use std::path::Path;
@@ -26,9 +25,11 @@ fn the_space_time_planner_completes_every_game_without_a_broken_rule() {
         ("sim-10x10.toml", 5, 100),
     ] {
         let p = profile(chip);
-        let mut cfg = RunConfig::for_profile(&p, games, 11);
+        let mut cfg = RunSpec::for_profile(&p, games, 11);
         cfg.degrade_frac = Some(0.1);
-        let planner = run_games(&p, RouterKind::SpaceTime, &cfg, agents).expect("games");
+        let planner = run_games(&p, RouterKind::SpaceTime, &cfg, agents)
+            .expect("games")
+            .totals;
         // Five droplets on 10×10 can wall a droplet in behind one that already arrived (an
         // arrived droplet is not moved again): prioritized planning is not complete there.
         let need = if agents <= 3 { games } else { games * 95 / 100 };
@@ -44,7 +45,7 @@ fn the_space_time_planner_completes_every_game_without_a_broken_rule() {
             planner.mean_cycles,
             planner.mean_shortest_path
         );
-        let id_order = run_games(&p, RouterKind::Static, &cfg, agents).expect("games");
+        let id_order = run_games(&p, RouterKind::Static, &cfg, agents).expect("games").totals;
         assert!(
             id_order.completed < games,
             "{chip}: static in id order must show the games are hard"
@@ -167,7 +168,11 @@ fn a_droplet_the_plan_has_wait_long_is_reported_and_not_given_up() {
     let reports: Vec<u64> = events
         .iter()
         .filter_map(|ev| match ev {
-            Event::Stalled { cycles, reason, .. } if reason.contains("as planned") => Some(*cycles),
+            Event::Stalled {
+                cycles,
+                reason: StallReason::WaitingAsPlanned { .. },
+                ..
+            } => Some(*cycles),
             _ => None,
         })
         .collect();

@@ -4,11 +4,10 @@
 //! and files are refused with exit 2, naming what is wrong.
 
 use burn::prelude::*;
-use dmfb::cmd::games::run_games;
-use dmfb::cmd::sim::RunConfig;
+use dmfb::experiment::{RunSpec, run_games};
 use dmfb::profile::Profile;
+use dmfb::rl::config::{PpoConfig, TrainSpec};
 use dmfb::rl::encode::{TEAM_CHANNELS, TeamInput, encode_team};
-use dmfb::rl::ppo::{PpoConfig, TrainSpec};
 use dmfb::rl::team::env::TeamTeacher;
 use dmfb::rl::team::manifest::TeamManifest;
 use dmfb::rl::team::run::{TeamRun, train_team};
@@ -104,10 +103,10 @@ fn a_team_trains_exports_and_routes_games_through_tract_without_a_broken_rule() 
 
     // Games on a wearing chip: every one ends, no frame breaks a rule.
     let profile = Profile::minimal(6, 6);
-    let mut cfg = RunConfig::for_profile(&profile, 40, 5);
+    let mut cfg = RunSpec::for_profile(&profile, 40, 5);
     cfg.degrade_frac = Some(0.1);
-    cfg.models.team_model = Some(manifest_path);
-    let r = run_games(&profile, RouterKind::Marl, &cfg, 2).expect("games");
+    cfg.models.marl = Some(manifest_path);
+    let r = run_games(&profile, RouterKind::Marl, &cfg, 2).expect("games").totals;
     assert_eq!(r.per_task.len(), 40);
     assert_eq!(r.violations, 0);
     assert!(r.completed > 0, "{} of 40", r.completed);

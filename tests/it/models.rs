@@ -6,6 +6,7 @@
 
 use dmfb::profile::Profile;
 use dmfb::rl::env::WearMode;
+use dmfb::rl::environment::Environment;
 use dmfb::rl::export::{Sidecar, seed_in_command};
 use dmfb::rl::team::env::TeamEnv;
 use dmfb::rl::team::manifest::TeamManifest;
@@ -132,18 +133,18 @@ fn every_shipped_model_matches_its_sidecar() {
 
 #[test]
 fn the_shipped_rl_router_routes_healthy_tasks_like_shortest_paths() {
-    use dmfb::cmd::sim::{RunConfig, run_routing};
+    use dmfb::experiment::{RunSpec, run_routing};
     use dmfb::route::RouterKind;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     if !dir.join("rl-10x10.onnx").exists() {
         return;
     }
     let profile = Profile::default_embedded();
-    let mut cfg = RunConfig::for_profile(&profile, 300, 3);
+    let mut cfg = RunSpec::for_profile(&profile, 300, 3);
     cfg.degrade_frac = Some(0.0);
-    cfg.models.model = Some(dir.join("rl-10x10.onnx"));
-    let shortest = run_routing(&profile, RouterKind::Static, &cfg).expect("static");
-    let rl = run_routing(&profile, RouterKind::Rl, &cfg).expect("rl");
+    cfg.models.rl = Some(dir.join("rl-10x10.onnx"));
+    let shortest = run_routing(&profile, RouterKind::Static, &cfg).expect("static").totals;
+    let rl = run_routing(&profile, RouterKind::Rl, &cfg).expect("rl").totals;
     assert!(rl.completed >= 297, "rl completed {}/300", rl.completed);
     assert!(
         rl.mean_cycles <= 1.05 * shortest.mean_cycles,

@@ -10,10 +10,11 @@ use dmfb::board::SimChip;
 use dmfb::engine::worker::{self, Command};
 use dmfb::engine::{Engine, backend};
 use dmfb::profile::Profile;
+use dmfb::rl::config::{PpoConfig, TrainSpec};
 use dmfb::rl::env::{RoutingEnv, WearMode};
 use dmfb::rl::export::export_onnx;
 use dmfb::rl::policy::PolicyNet;
-use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::rl::ppo::Trainer;
 use dmfb::route::RouterKind;
 use dmfb::route::online::ONLINE_BATCH;
 use dmfb::sim::tasks::TaskGenerator;
@@ -237,12 +238,13 @@ fn a_ppo_update_makes_actions_with_positive_advantage_likelier() {
     let mut t = Trainer::new(spec(5, 0, 0), cfg);
     let logps = log_probs(&t.model().valid(), &env, &obs, &actions);
     let ret = vec![0.0; actions.len()];
-    let rollout = dmfb::rl::ppo::Rollout {
+    let rollout = dmfb::rl::rollout::Rollout {
         obs: obs.clone(),
         actions: actions.clone(),
         logps: logps.clone(),
         adv: adv.clone(),
         ret,
+        targets: Vec::new(),
     };
     t.learn(&rollout);
     let after = log_probs(&t.model().valid(), &env, &obs, &actions);

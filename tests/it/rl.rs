@@ -7,10 +7,11 @@ use burn::tensor::TensorData;
 use dmfb::chip::{Coord, Grid};
 use dmfb::health::HealthEstimate;
 use dmfb::profile::MoveModel;
+use dmfb::rl::config::{PpoConfig, TrainSpec};
 use dmfb::rl::env::WearMode;
 use dmfb::rl::export::export_onnx;
 use dmfb::rl::policy::PolicyNet;
-use dmfb::rl::ppo::{PpoConfig, TrainSpec, Trainer};
+use dmfb::rl::ppo::Trainer;
 use dmfb::route::rl::{Policy, RlRouter};
 use dmfb::route::{DropletView, RouteView, Router, RouterKind};
 use rand::{Rng, SeedableRng};
@@ -108,7 +109,7 @@ fn the_training_convolution_gives_the_values_and_gradients_of_burns() {
     // gradients under train-tch); the values, and one SGD step from the gradients, must be
     // those of the plain `forward`.
     use burn::optim::{GradientsParams, SgdConfig};
-    let device = dmfb::rl::ppo::train_device();
+    let device = dmfb::rl::device::train_device();
     let net = PolicyNet::new(3, 10, 7, &device);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
     let values: Vec<f32> = (0..4 * 3 * 100).map(|_| rng.random_range(0.0..1.0)).collect();
@@ -159,7 +160,7 @@ fn ppo_updates_change_the_policy() {
         ..PpoConfig::default()
     };
     let mut t = Trainer::new(spec, cfg);
-    let obs = Tensor::<4>::zeros([1, 3, 5, 5], &dmfb::rl::ppo::infer_device());
+    let obs = Tensor::<4>::zeros([1, 3, 5, 5], &dmfb::rl::device::infer_device());
     let before: Vec<f32> = t
         .model()
         .valid()
@@ -212,7 +213,7 @@ fn a_warm_start_carries_the_convolutions_across_chip_sides_and_refuses_other_cha
     let answer = |t: &Trainer| {
         let mut obs = vec![0.0f32; 3 * 25];
         (obs[6], obs[25 + 18], obs[50 + 12]) = (1.0, 1.0, 1.0);
-        let x = Tensor::<4>::from_data(TensorData::new(obs, [1, 3, 5, 5]), &dmfb::rl::ppo::infer_device());
+        let x = Tensor::<4>::from_data(TensorData::new(obs, [1, 3, 5, 5]), &dmfb::rl::device::infer_device());
         let logits = t.model().valid().forward(x).0;
         logits.into_data().try_into_vec::<f32>().expect("logits")
     };
@@ -254,7 +255,7 @@ fn a_training_run_is_fixed_by_its_seed() {
         };
         let mut t = Trainer::new(spec, cfg);
         t.iterate();
-        let obs = Tensor::<4>::ones([1, 3, 5, 5], &dmfb::rl::ppo::infer_device());
+        let obs = Tensor::<4>::ones([1, 3, 5, 5], &dmfb::rl::device::infer_device());
         let (logits, value) = t.model().valid().forward(obs);
         let mut out: Vec<f32> = logits.into_data().try_into_vec().expect("logits");
         out.extend(value.into_data().try_into_vec::<f32>().expect("value"));

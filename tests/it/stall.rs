@@ -53,7 +53,7 @@ fn stalled(events: &[Event], id: DropletId) -> Option<&Event> {
 
 fn abandoned(events: &[Event], id: DropletId) -> Option<String> {
     events.iter().find_map(|e| match e {
-        Event::Abandoned { id: x, reason, .. } if *x == id => Some(reason.clone()),
+        Event::Abandoned { id: x, reason, .. } if *x == id => Some(reason.to_string()),
         _ => None,
     })
 }

@@ -4,8 +4,8 @@
 
 use dmfb::board::SimChip;
 use dmfb::chip::Coord;
-use dmfb::cmd::sim::{Lowered, RunConfig, run_routing};
 use dmfb::engine::{EngineError, backend};
+use dmfb::experiment::{Lowered, RunSpec, run_routing};
 use dmfb::health::HealthEstimate;
 use dmfb::profile::Profile;
 use dmfb::route::RouterKind;
@@ -200,14 +200,14 @@ fn kill_9_at_random_cycles_loses_at_most_the_cycle_in_flight() {
 /// on the chip worn by an earlier run kept in `store`.
 fn visits(router: RouterKind, seed: u64, store: Option<&Path>) -> Vec<usize> {
     let profile = fabricated();
-    let mut cfg = RunConfig::for_profile(&profile, 30, seed);
+    let mut cfg = RunSpec::for_profile(&profile, 30, seed);
     cfg.lowered = Some(Lowered {
         at: Coord { row: 3, col: 4 },
         vpp: 150.0,
     });
     cfg.store = store.map(|p| (choice(p), info()));
     let r = run_routing(&profile, router, &cfg).expect("run");
-    r.lowered_visits.expect("visits")
+    r.lowered.expect("visits").lowered_visits
 }
 
 #[test]
@@ -216,7 +216,7 @@ fn a_worn_chip_reopened_is_avoided_from_the_first_task() {
     for router in [RouterKind::Adaptive, RouterKind::RlHealth] {
         let worn = dir.join(format!("{router}.sqlite"));
         let profile = fabricated();
-        let mut first = RunConfig::for_profile(&profile, 100, 1);
+        let mut first = RunSpec::for_profile(&profile, 100, 1);
         first.lowered = Some(Lowered {
             at: Coord { row: 3, col: 4 },
             vpp: 150.0,

@@ -6,7 +6,7 @@ use dmfb::chip::{Coord, Frame};
 use dmfb::engine::worker::{self, Command, Telemetry};
 use dmfb::engine::{Engine, backend};
 use dmfb::profile::Profile;
-use dmfb::route::RouterKind;
+use dmfb::route::{ModelFamily, RouterKind};
 use dmfb::tui::app::{App, Mode, View};
 use dmfb::tui::draw::{Palette, draw};
 use ratatui::Terminal;
@@ -39,9 +39,7 @@ fn scene(profile: Profile, truecolor: bool) -> App {
         Duration::from_millis(250),
         0,
     ))));
-    for line in e.take_events().iter().map(worker::describe) {
-        app.say(line);
-    }
+    app.on_telemetry(Telemetry::Events(e.take_events()));
     app.manual.insert(Coord::new(6, 6));
     app.cursor = Coord::new(1, 1);
     app
@@ -196,7 +194,7 @@ fn keys_map_to_commands() {
     }
     assert_eq!(
         app.on_key(key(KeyCode::Char('R'))),
-        vec![Command::SetRouter(RouterKind::Oracle)]
+        vec![Command::SetRouter(RouterKind::Oracle, None)]
     );
     assert_eq!(app.on_key(key(KeyCode::Char(' '))), vec![Command::Run]);
     assert_eq!(
@@ -340,7 +338,7 @@ fn repeated_relative_keys_go_on_from_what_was_asked() {
     let mut seen = Vec::new();
     for _ in 0..3 {
         match app.on_key(key(KeyCode::Char('R')))[..] {
-            [Command::SetRouter(k)] => seen.push(k),
+            [Command::SetRouter(k, _)] => seen.push(k),
             ref other => panic!("{other:?}"),
         }
     }
@@ -490,7 +488,7 @@ fn camera_scene() -> App {
     e.dispense(0).expect("dispense");
     let mut app = App::new(true);
     let mut snap = worker::snapshot(&mut e, false, Duration::from_millis(250), 0);
-    snap.camera = e.camera_view(Some(dmfb::tui::draw::camera_box((80, 24))));
+    snap.camera = e.camera_view(Some(dmfb::tui::layout::camera_box((80, 24))));
     app.on_telemetry(Telemetry::Snapshot(Box::new(snap)));
     app
 }
@@ -498,7 +496,7 @@ fn camera_scene() -> App {
 #[test]
 fn camera_keys_choose_and_move_corners_and_leave() {
     let mut app = camera_scene();
-    let want = Command::CameraView(Some(dmfb::tui::draw::camera_box((80, 24))));
+    let want = Command::CameraView(Some(dmfb::tui::layout::camera_box((80, 24))));
     assert_eq!(app.on_key(key(KeyCode::Char('N'))), vec![want]);
     assert_eq!(app.mode, Mode::Camera(0));
     assert_eq!(app.on_key(key(KeyCode::Right)), vec![Command::NudgeCorner(0, 1.0, 0.0)]);
@@ -557,5 +555,31 @@ fn the_camera_screen_shows_the_frame_the_corners_and_the_keys() {
     assert!(one.is_some(), "corner 1 marked as the one being moved");
     for size in [(20, 8), (200, 60), (5, 3)] {
         render(&app, size.0, size.1);
+    }
+}
+
+#[test]
+fn r_keeps_the_consoles_model_for_the_routers_of_its_family_only() {
+    let mut app = App::new(false);
+    let mut e = engine(Profile::minimal(5, 5));
+    app.on_telemetry(Telemetry::Snapshot(Box::new(worker::snapshot(
+        &mut e,
+        false,
+        Duration::from_millis(250),
+        0,
+    ))));
+    let model = std::path::PathBuf::from("my-rl.onnx");
+    app.model = Some((ModelFamily::Rl, model.clone()));
+    assert_eq!(app.model_for(RouterKind::RlOnline), Some(model.clone()));
+    assert_eq!(app.model_for(RouterKind::Rl), Some(model));
+    assert_eq!(app.model_for(RouterKind::RlHealth), None, "another family: its default");
+    assert_eq!(app.model_for(RouterKind::Static), None);
+    let before = app.snap.as_ref().expect("snap").router;
+    match &app.on_key(key(KeyCode::Char('R')))[..] {
+        [Command::SetRouter(k, m)] => {
+            assert_eq!(*k, before.next());
+            assert_eq!(*m, app.model_for(before.next()));
+        }
+        other => panic!("{other:?}"),
     }
 }

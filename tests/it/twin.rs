@@ -6,7 +6,7 @@
 use crate::common;
 
 use burn::prelude::*;
-use dmfb::cmd::sim::{Lowered, RunConfig, RunResult, run_routing};
+use dmfb::experiment::{Lowered, RunSpec, TaskRun, run_routing};
 use dmfb::profile::Profile;
 use dmfb::rl::env::RoutingEnv;
 use dmfb::rl::ppo::Trainer;
@@ -60,8 +60,8 @@ fn twin_rounds_bring_the_shipped_policy_closer_to_the_teacher_on_this_chips_wear
     assert!(after < before * 0.95, "KL {before:.4} -> {after:.4}");
 }
 
-fn run(profile: &Profile, tasks: usize, lowered: Option<Lowered>) -> RunResult {
-    let mut cfg = RunConfig::for_profile(profile, tasks, 4);
+fn run(profile: &Profile, tasks: usize, lowered: Option<Lowered>) -> TaskRun {
+    let mut cfg = RunSpec::for_profile(profile, tasks, 4);
     cfg.degrade_frac = Some(0.0);
     cfg.lowered = lowered;
     run_routing(profile, RouterKind::RlTwin, &cfg).expect("rl-twin runs")
@@ -75,15 +75,18 @@ fn rounds_follow_the_health_estimate_and_lockstep_runs_repeat() {
         vpp: 150.0,
     });
     let a = run(&profile, 150, lowered);
-    let updates = a.learning_updates.expect("rl-twin reports its rounds");
+    let updates = a.learning.learning_updates.expect("rl-twin reports its rounds");
     assert!(updates >= 1, "a failing electrode starts a round: {a:?}");
-    assert_eq!(a.completed, 150);
+    assert_eq!(a.totals.completed, 150);
     let b = run(&profile, 150, lowered);
-    assert_eq!(a.per_task, b.per_task, "lockstep fine-tuning is reproducible");
-    assert_eq!(b.learning_updates, Some(updates));
+    assert_eq!(
+        a.totals.per_task, b.totals.per_task,
+        "lockstep fine-tuning is reproducible"
+    );
+    assert_eq!(b.learning.learning_updates, Some(updates));
     // A healthy chip's estimate never moves far enough: no round, nothing spent.
     let healthy = run(&profile, 150, None);
-    assert_eq!(healthy.learning_updates, Some(0));
+    assert_eq!(healthy.learning.learning_updates, Some(0));
 }
 
 #[test]

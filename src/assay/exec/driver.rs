@@ -61,7 +61,7 @@ impl crate::engine::worker::Driver for Executor {
                 .steps
                 .iter()
                 .zip(&self.runs)
-                .map(|(p, r)| (r.state.name().to_string(), step_line(p)))
+                .map(|(p, r)| (r.state, step_line(p)))
                 .collect(),
             summary,
             labels,

@@ -661,8 +661,7 @@ impl Executor {
                 e,
                 Event::MoveFailed { .. } | Event::Arrived { .. } | Event::Appeared { .. }
             ) {
-                self.log
-                    .push(format!("cycle {}: {}", self.cycle, crate::engine::worker::describe(&e)));
+                self.log.push(format!("cycle {}: {}", self.cycle, e));
             }
         }
     }

@@ -3,31 +3,7 @@
 
 use super::*;
 
-/// Where a step stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum StepState {
-    /// Its inputs or its module are not ready.
-    Waiting,
-    /// Under way.
-    Running,
-    /// Finished.
-    Done,
-    /// Given up (the assay stops).
-    Failed,
-}
-
-impl StepState {
-    /// The state's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            StepState::Waiting => "waiting",
-            StepState::Running => "running",
-            StepState::Done => "done",
-            StepState::Failed => "failed",
-        }
-    }
-}
+pub use crate::engine::worker::StepState;
 
 /// A detector reading.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -113,7 +113,7 @@ pub fn run(a: DropletArgs) -> Result<(), CmdError> {
     engine
         .set_voltage(a.electrode, vpp)
         .map_err(|e| bad("--vpp", vpp, &e.to_string()))?;
-    chip.lock().place(partner).map_err(crate::cmd::sim::RunError::from)?;
+    chip.lock().place(partner).map_err(crate::experiment::RunError::from)?;
     engine.resync()?;
     let obs = shuttle(&mut engine, a.electrode, partner, a.moves as usize, 50 * a.moves).map_err(shuttle_error)?;
     drop(engine);

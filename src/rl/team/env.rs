@@ -11,6 +11,7 @@ use crate::interlock::Interlock;
 use crate::profile::Profile;
 use crate::rl::encode::{ObsShape, TeamInput, encode_team};
 use crate::rl::env::WearMode;
+use crate::rl::environment::{AgentStep, Environment};
 use crate::sim::degradation::Wear;
 use crate::sim::stream_seed;
 use crate::sim::tasks::{RoutingGame, TaskGenerator};
@@ -46,19 +47,6 @@ pub trait TeamTeacher: Send {
     ) -> Vec<Option<Coord>>;
     /// A new game starts: forget what the last one taught (e.g. a planner's priorities).
     fn reset(&mut self) {}
-}
-
-/// What one agent got from a joint step.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct AgentStep {
-    /// Whether the agent was still routing before the step (an arrived agent does not act).
-    pub acted: bool,
-    /// Its assessment.
-    pub reward: f32,
-    /// Whether its episode ended with this step (it arrived, or the episode hit the cap).
-    pub finished: bool,
-    /// Whether its move was refused by the fluidic rules.
-    pub refused: bool,
 }
 
 /// One multi-droplet environment over a chip.
@@ -140,24 +128,6 @@ impl TeamEnv {
         self.reset();
     }
 
-    /// The observation shape of every agent.
-    pub fn shape(&self) -> ObsShape {
-        self.shape
-    }
-
-    /// Droplets in a game.
-    pub fn agents(&self) -> usize {
-        self.agents
-    }
-
-    /// Starts a new episode with a fresh game (the last one again if the chip found no room).
-    pub fn reset(&mut self) {
-        if let Some(g) = self.games.next_game(self.agents) {
-            self.game = g;
-        }
-        self.start();
-    }
-
     fn start(&mut self) {
         self.blocked.copy_from_slice(&self.fixed);
         for c in self.game.modules.iter().flat_map(Rect::cells) {
@@ -174,73 +144,9 @@ impl TeamEnv {
         }
     }
 
-    /// Whether agent `a` is still routing in this episode.
-    pub fn live(&self, a: usize) -> bool {
-        self.dests[a].is_some()
-    }
-
     /// Where the droplets are, and their destinations while routed.
     pub fn droplets(&self) -> (&[Coord], &[Option<Coord>]) {
         (&self.pos, &self.dests)
-    }
-
-    /// The game's makespan if no droplet waited: its longest shortest path.
-    pub fn lower_bound(&self) -> u32 {
-        (0..self.agents)
-            .map(|a| self.dist[a][self.grid.index(self.game.starts[a])])
-            .filter(|d| *d != UNREACHABLE)
-            .max()
-            .unwrap_or(0)
-    }
-
-    /// Writes agent `a`'s observation into `out` (length `shape().len()`).
-    pub fn observe(&self, a: usize, out: &mut [f32]) {
-        let health = (self.shape.channels > 5).then_some(self.health.as_slice());
-        let input = TeamInput {
-            grid: &self.grid,
-            blocked: &self.blocked,
-            droplets: &self.pos,
-            dests: &self.dests,
-            me: a,
-            health,
-        };
-        encode_team(&input, self.shape, out);
-    }
-
-    /// Takes one joint step (`actions[a]` an index into [`Dir::ALL`], or [`STAY`]; ignored for
-    /// arrived agents), writing each agent's outcome into `out`; returns whether the episode ended.
-    pub fn step(&mut self, actions: &[usize], out: &mut Vec<AgentStep>) -> bool {
-        self.steps += 1;
-        out.clear();
-        out.extend((0..self.agents).map(|a| AgentStep {
-            acted: self.live(a),
-            ..AgentStep::default()
-        }));
-        let targets = self.proposals(actions);
-        let (targets, refused) = self.hold_rule_breakers(targets);
-        let targets = self.through_interlock(targets);
-        let before: Vec<u32> = (0..self.agents).map(|a| self.distance(a)).collect();
-        self.apply(&targets);
-        let ended_by_cap = self.steps >= self.cap;
-        for a in 0..self.agents {
-            if !out[a].acted {
-                continue;
-            }
-            let s = &mut out[a];
-            s.refused = refused[a];
-            s.reward = self.assessment(a, before[a]) + if refused[a] { TEAM_REFUSED } else { 0.0 };
-            if self.pos[a] == self.game.dests[a] {
-                self.dests[a] = None;
-                s.finished = true;
-            }
-        }
-        let done = ended_by_cap || (0..self.agents).all(|a| !self.live(a));
-        if done {
-            for s in out.iter_mut().filter(|s| s.acted) {
-                s.finished = true;
-            }
-        }
-        done
     }
 
     /// The teacher's moves for this state as action distributions, one per agent: all on the
@@ -337,6 +243,94 @@ impl TeamEnv {
         };
         let crowded = (0..self.agents).any(|j| j != a && self.pos[j].manhattan(self.pos[a]) <= 2);
         base + if crowded { TEAM_TOO_CLOSE } else { 0.0 }
+    }
+}
+
+impl Environment for TeamEnv {
+    /// The observation shape of every agent.
+    fn shape(&self) -> ObsShape {
+        self.shape
+    }
+
+    /// Droplets in a game.
+    fn agents(&self) -> usize {
+        self.agents
+    }
+
+    /// Starts a new episode with a fresh game (the last one again if the chip found no room).
+    fn reset(&mut self) {
+        if let Some(g) = self.games.next_game(self.agents) {
+            self.game = g;
+        }
+        self.start();
+    }
+
+    /// Whether agent `a` is still routing in this episode.
+    fn live(&self, a: usize) -> bool {
+        self.dests[a].is_some()
+    }
+
+    /// The game's makespan if no droplet waited: its longest shortest path.
+    fn lower_bound(&self) -> u32 {
+        (0..self.agents)
+            .map(|a| self.dist[a][self.grid.index(self.game.starts[a])])
+            .filter(|d| *d != UNREACHABLE)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Writes agent `a`'s observation into `out` (length `shape().len()`).
+    fn observe(&self, a: usize, out: &mut [f32]) {
+        let health = (self.shape.channels > 5).then_some(self.health.as_slice());
+        let input = TeamInput {
+            grid: &self.grid,
+            blocked: &self.blocked,
+            droplets: &self.pos,
+            dests: &self.dests,
+            me: a,
+            health,
+        };
+        encode_team(&input, self.shape, out);
+    }
+
+    /// Takes one joint step (`actions[a]` an index into [`Dir::ALL`], or [`STAY`]; ignored for
+    /// arrived agents), writing each agent's outcome into `out`; returns whether the episode ended.
+    fn step(&mut self, actions: &[usize], out: &mut Vec<AgentStep>) -> bool {
+        self.steps += 1;
+        out.clear();
+        out.extend((0..self.agents).map(|a| AgentStep {
+            acted: self.live(a),
+            ..AgentStep::default()
+        }));
+        let targets = self.proposals(actions);
+        let (targets, refused) = self.hold_rule_breakers(targets);
+        let targets = self.through_interlock(targets);
+        let before: Vec<u32> = (0..self.agents).map(|a| self.distance(a)).collect();
+        self.apply(&targets);
+        let ended_by_cap = self.steps >= self.cap;
+        for a in 0..self.agents {
+            if !out[a].acted {
+                continue;
+            }
+            let s = &mut out[a];
+            s.refused = refused[a];
+            s.reward = self.assessment(a, before[a]) + if refused[a] { TEAM_REFUSED } else { 0.0 };
+            if self.pos[a] == self.game.dests[a] {
+                self.dests[a] = None;
+                s.finished = true;
+            }
+        }
+        let done = ended_by_cap || (0..self.agents).all(|a| !self.live(a));
+        if done {
+            for s in out.iter_mut().filter(|s| s.acted) {
+                s.finished = true;
+            }
+        }
+        done
+    }
+
+    fn actions(&self) -> usize {
+        TEAM_ACTIONS
     }
 }
 

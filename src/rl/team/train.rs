@@ -1,12 +1,17 @@
 //! Multi-agent PPO over [`TeamEnv`] games: `concurrent` (one policy per agent, each learning from
 //! its own agent's transitions, the paper's best scheme) or `shared` (one policy learning from
-//! every agent's). Each agent's transitions form their own trajectories for GAE; the updates are
-//! the single-droplet trainer's, one [`Trainer`] per policy.
+//! every agent's). Each agent's transitions form their own [`Trajectory`] for the one GAE; the
+//! updates are the one PPO update's, one [`Trainer`] per policy.
 
-use super::env::{AgentStep, TEAM_ACTIONS, TeamEnv, TeamTeacher};
+use super::env::{TEAM_ACTIONS, TeamEnv, TeamTeacher};
 use crate::profile::Profile;
-use crate::rl::policy::{PolicyNet, greedy_action};
-use crate::rl::ppo::{EvalPoint, PpoConfig, Rollout, TrainSpec, Trainer, tensor4, to_vec};
+use crate::rl::config::{PpoConfig, TrainSpec};
+use crate::rl::device::{infer_device, tensor4, to_vec, train_device};
+use crate::rl::environment::{AgentStep, Environment, greedy_play};
+use crate::rl::held_out::EvalPoint;
+use crate::rl::policy::PolicyNet;
+use crate::rl::ppo::Trainer;
+use crate::rl::rollout::{Rollout, Trajectory, sample, sample_teacher};
 use crate::sim::stream_seed;
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -38,19 +43,6 @@ impl Scheme {
             Scheme::Shared => 0,
         }
     }
-}
-
-/// One agent's transitions in one environment during a rollout, in time order.
-#[derive(Debug, Default)]
-struct Column {
-    obs: Vec<f32>,
-    actions: Vec<usize>,
-    logps: Vec<f32>,
-    values: Vec<f32>,
-    rewards: Vec<f32>,
-    finished: Vec<bool>,
-    targets: Vec<f32>,
-    bootstrap: f32,
 }
 
 /// A team's training run.
@@ -92,7 +84,7 @@ impl TeamTrainer {
             .map(|p| {
                 let seed = stream_seed(spec.seed, 50 + p as u64);
                 let mut l = Trainer::learner(TrainSpec { seed, ..spec.clone() }, cfg.clone());
-                let device = crate::rl::ppo::train_device();
+                let device = train_device();
                 l.set_model(PolicyNet::with_action_count(
                     spec.channels,
                     spec.size,
@@ -148,15 +140,13 @@ impl TeamTrainer {
         self.bootstrap(&mut columns);
         let policies = self.learners.len();
         let mut rollouts: Vec<Rollout> = (0..policies).map(|_| Rollout::default()).collect();
-        let mut targets: Vec<Vec<f32>> = vec![Vec::new(); policies];
         for (i, c) in columns.iter().enumerate() {
             let p = self.scheme.policy_of(i % self.agents);
-            append_with_gae(&mut rollouts[p], c, self.cfg.gamma, self.cfg.lambda);
-            targets[p].extend_from_slice(&c.targets);
+            rollouts[p].append(c, self.cfg.gamma, self.cfg.lambda);
         }
-        for ((l, r), t) in self.learners.iter_mut().zip(&rollouts).zip(&targets) {
+        for (l, r) in self.learners.iter_mut().zip(&rollouts) {
             if imitate {
-                l.learn_imitation(r, t);
+                l.learn_imitation(r);
             } else {
                 l.learn(r);
             }
@@ -166,11 +156,11 @@ impl TeamTrainer {
 
     /// Steps every environment `n_steps` times, each live agent acting with its policy (while
     /// imitating, with the teacher's move for a share of the steps, every state labelled with it).
-    fn collect(&mut self, imitate: bool) -> Vec<Column> {
+    fn collect(&mut self, imitate: bool) -> Vec<Trajectory> {
         let n = self.agents;
         let shape = self.envs[0].shape();
         let nets: Vec<PolicyNet> = self.learners.iter().map(|l| l.model().valid()).collect();
-        let mut columns: Vec<Column> = (0..self.envs.len() * n).map(|_| Column::default()).collect();
+        let mut columns: Vec<Trajectory> = (0..self.envs.len() * n).map(|_| Trajectory::default()).collect();
         let mut outcome: Vec<AgentStep> = Vec::with_capacity(n);
         for _ in 0..self.cfg.n_steps {
             let labels: Vec<Vec<[f32; TEAM_ACTIONS]>> = if imitate {
@@ -190,16 +180,15 @@ impl TeamTrainer {
                 }
                 let batch = self.observe_all(&members);
                 let dims = [members.len(), shape.channels, shape.height, shape.width];
-                let (logits, values) = net.forward(tensor4(batch.clone(), dims, &crate::rl::ppo::infer_device()));
+                let (logits, values) = net.forward(tensor4(batch.clone(), dims, &infer_device()));
                 let (logits, values) = (to_vec(logits), to_vec(values));
                 for (m, &(k, a)) in members.iter().enumerate() {
-                    let (mut act, lp) =
-                        Trainer::sample(&mut self.rng, &logits[m * TEAM_ACTIONS..(m + 1) * TEAM_ACTIONS]);
+                    let (mut act, lp) = sample(&mut self.rng, &logits[m * TEAM_ACTIONS..(m + 1) * TEAM_ACTIONS]);
                     let col = &mut columns[k * n + a];
                     if imitate {
                         let label = labels[k][a];
                         if self.rng.random_bool(self.cfg.teacher_share) {
-                            act = Trainer::sample(&mut self.rng, &label.map(|p| if p > 0.0 { 0.0 } else { -1e9 })).0;
+                            act = sample_teacher(&mut self.rng, &label);
                         }
                         col.targets.extend_from_slice(&label);
                     }
@@ -215,7 +204,7 @@ impl TeamTrainer {
                 let done = self.envs[k].step(&actions[k * n..(k + 1) * n], &mut outcome);
                 for (a, s) in outcome.iter().enumerate().filter(|(_, s)| s.acted) {
                     columns[k * n + a].rewards.push(s.reward);
-                    columns[k * n + a].finished.push(s.finished);
+                    columns[k * n + a].dones.push(s.finished);
                     self.running[k] += f64::from(s.reward);
                     self.refused_moves += u64::from(s.refused);
                 }
@@ -253,24 +242,21 @@ impl TeamTrainer {
     }
 
     /// The value of each agent still routing at the rollout's end, to bootstrap its column.
-    fn bootstrap(&self, columns: &mut [Column]) {
+    fn bootstrap(&self, columns: &mut [Trajectory]) {
         let n = self.agents;
         let shape = self.envs[0].shape();
         for (p, l) in self.learners.iter().enumerate() {
             let members: Vec<(usize, usize)> = self
                 .live_members(p)
                 .into_iter()
-                .filter(|&(k, a)| columns[k * n + a].finished.last() == Some(&false))
+                .filter(|&(k, a)| columns[k * n + a].dones.last() == Some(&false))
                 .collect();
             if members.is_empty() {
                 continue;
             }
             let batch = self.observe_all(&members);
             let dims = [members.len(), shape.channels, shape.height, shape.width];
-            let (_, values) = l
-                .model()
-                .valid()
-                .forward(tensor4(batch, dims, &crate::rl::ppo::infer_device()));
+            let (_, values) = l.model().valid().forward(tensor4(batch, dims, &infer_device()));
             for (m, v) in to_vec(values).into_iter().enumerate() {
                 let (k, a) = members[m];
                 columns[k * n + a].bootstrap = v;
@@ -311,27 +297,6 @@ impl TeamTrainer {
     }
 }
 
-/// GAE over one agent's column, appended to `r`: a finished transition ends its trajectory, the
-/// last unfinished one bootstraps from the column's value after the rollout.
-fn append_with_gae(r: &mut Rollout, c: &Column, gamma: f32, lambda: f32) {
-    let len = c.rewards.len();
-    let mut adv = vec![0f32; len];
-    let (mut next_adv, mut next_v) = (0f32, c.bootstrap);
-    for s in (0..len).rev() {
-        let live = if c.finished[s] { 0.0 } else { 1.0 };
-        let delta = c.rewards[s] + gamma * next_v * live - c.values[s];
-        next_adv = delta + gamma * lambda * live * next_adv;
-        adv[s] = next_adv;
-        next_v = c.values[s];
-    }
-    let obs_len = if len == 0 { 0 } else { c.obs.len() / c.actions.len() };
-    r.obs.extend_from_slice(&c.obs[..len * obs_len]);
-    r.actions.extend_from_slice(&c.actions[..len]);
-    r.logps.extend_from_slice(&c.logps[..len]);
-    r.ret.extend(adv.iter().zip(&c.values).map(|(a, v)| a + v));
-    r.adv.extend(adv);
-}
-
 /// The held-out games a team is scored on.
 #[derive(Debug, Clone, Copy)]
 pub struct HeldGames {
@@ -365,36 +330,5 @@ pub fn evaluate_team(nets: &[PolicyNet], scheme: Scheme, held: &HeldGames, games
     if !held.modules {
         env.set_module_share(0.0);
     }
-    let shape = env.shape();
-    let mut obs = vec![0f32; shape.len()];
-    let mut outcome = Vec::new();
-    let (mut ok, mut ratio) = (0usize, 0f64);
-    for _ in 0..games {
-        env.reset();
-        let bound = env.lower_bound().max(1);
-        let mut steps = 0u32;
-        loop {
-            let mut actions = vec![0usize; held.agents];
-            for (a, act) in actions.iter_mut().enumerate().filter(|(a, _)| env.live(*a)) {
-                env.observe(a, &mut obs);
-                let dims = [1, shape.channels, shape.height, shape.width];
-                let (logits, _) =
-                    nets[scheme.policy_of(a)].forward(tensor4(obs.clone(), dims, &crate::rl::ppo::infer_device()));
-                let l = to_vec(logits);
-                *act = greedy_action(&l[..TEAM_ACTIONS]);
-            }
-            steps += 1;
-            if env.step(&actions, &mut outcome) {
-                if (0..held.agents).all(|a| !env.live(a)) {
-                    ok += 1;
-                    ratio += f64::from(steps) / f64::from(bound);
-                }
-                break;
-            }
-        }
-    }
-    (
-        ok as f64 / games as f64,
-        if ok > 0 { ratio / ok as f64 } else { f64::NAN },
-    )
+    greedy_play(&mut env, nets, |a| scheme.policy_of(a), games)
 }

@@ -1,9 +1,12 @@
-//! Multi-droplet games for `dmfb eval --agents N`: N droplets placed at once on a simulated
+//! Multi-droplet games (`dmfb eval --agents N`): N droplets placed at once on a simulated
 //! chip, each routed to its own destination, stepped until every one has arrived, been given up
 //! by the engine's stall handling, or the cycle cap. A game's figure is its makespan (cycles
 //! until the last droplet arrived); it completes when every droplet arrived.
 
-use super::sim::{RunConfig, RunError, RunResult, check_count, simulated_engine};
+use super::error::{MAX_TASKS, RunError, check_count};
+use super::spec::RunSpec;
+use super::tasks::simulated_engine;
+use super::totals::{Learning, RunTotals};
 use crate::board::SimChip;
 use crate::chip::joint::{DEFAULT_STATE_LIMIT, Solvability, solvability};
 use crate::chip::{Coord, DropletId, rules};
@@ -48,29 +51,39 @@ impl From<Solvability> for Verdict {
     }
 }
 
-/// Runs `router` over `cfg.tasks` seeded games of `agents` droplets; `per_task` holds each
-/// game's makespan, `per_task_completed` whether every droplet arrived and `incomplete_games`
-/// the verdict on each game that did not complete.
-pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents: usize) -> Result<RunResult, RunError> {
-    check_count("--tasks", cfg.tasks, super::sim::MAX_TASKS)?;
+/// Outcome of one run of one router over multi-droplet games: the totals (`per_task` holds each
+/// game's makespan, `per_task_completed` whether every droplet arrived, the shortest path is the
+/// game's lower bound) and the verdict on each game that did not complete.
+#[derive(Debug, Clone, Serialize)]
+pub struct GameRun {
+    /// The run's figures.
+    #[serde(flatten)]
+    pub totals: RunTotals,
+    /// What a learning router did.
+    #[serde(flatten)]
+    pub learning: Learning,
+    /// Each game that did not complete, with whether it had a solution at all.
+    pub incomplete_games: Vec<IncompleteGame>,
+}
+
+/// Runs `router` over `spec.tasks` seeded games of `agents` droplets.
+pub fn run_games(profile: &Profile, router: RouterKind, spec: &RunSpec, agents: usize) -> Result<GameRun, RunError> {
+    check_count("--tasks", spec.tasks, MAX_TASKS)?;
     check_count("--agents", agents, MAX_AGENTS)?;
-    let (mut engine, chip, _) = simulated_engine(profile, router, cfg)?;
+    let (mut engine, chip, _) = simulated_engine(profile, router, spec)?;
     let fixed = engine.blocked().to_vec();
-    let mut games = TaskGenerator::new(profile.grid(), fixed, stream_seed(cfg.seed, 5));
-    let mut out = RunResult::empty(router, cfg);
+    let mut games = TaskGenerator::new(profile.grid(), fixed, stream_seed(spec.seed, 5));
+    let mut out = RunTotals::empty(router, spec.tasks);
     let mut incomplete = Vec::new();
     let mut shortest_total = 0u64;
-    for index in 0..cfg.tasks {
+    for index in 0..spec.tasks {
         let game = games
             .next_game(agents)
             .ok_or_else(|| RunError::NoGame(profile.label(), agents))?;
         let ids = start_game(&mut engine, &chip, &game)?;
         shortest_total += game_lower_bound(&engine, &game);
-        let (cycles, all) = play(&mut engine, &chip, &ids, cfg.cycle_cap * agents as u64, &mut out)?;
-        out.per_task.push(cycles);
-        out.per_task_completed.push(all);
-        out.cycles_total += cycles;
-        out.completed += usize::from(all);
+        let (cycles, all) = play(&mut engine, &chip, &ids, spec.cycle_cap * agents as u64, &mut out)?;
+        out.record(cycles, all);
         if !all {
             let verdict = solvability(
                 engine.grid(),
@@ -84,11 +97,14 @@ pub fn run_games(profile: &Profile, router: RouterKind, cfg: &RunConfig, agents:
                 verdict: verdict.into(),
             });
         }
-        cfg.progress.inc(1);
+        spec.progress.tick();
     }
-    out.incomplete_games = Some(incomplete);
-    out.finish(&engine, shortest_total);
-    Ok(out)
+    let learning = out.finish(&engine, shortest_total);
+    Ok(GameRun {
+        totals: out,
+        learning,
+        incomplete_games: incomplete,
+    })
 }
 
 /// Places the game's droplets, blocks its modules and routes each; their ids in game order.
@@ -130,7 +146,7 @@ fn play(
     chip: &SimChip,
     ids: &[DropletId],
     cap: u64,
-    out: &mut RunResult,
+    out: &mut RunTotals,
 ) -> Result<(u64, bool), RunError> {
     let mut before: Vec<Coord> = chip.lock().droplets().iter().map(|d| d.pos).collect();
     let mut arrived = vec![false; ids.len()];
