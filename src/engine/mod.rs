@@ -3,10 +3,12 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod backend;
+pub mod driver;
 mod event;
 pub mod journal;
 mod plan;
 mod request;
+pub mod telemetry;
 pub mod worker;
 
 use crate::board::{Board, BoardError, DropletSensor, HealthTruth, SensorError};

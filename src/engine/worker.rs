@@ -4,12 +4,11 @@
 //! blocks on the board, the camera and the policy. It paces cycles, runs manual frames N times,
 //! and leaves the board all-off whenever it stops.
 
-use super::{Engine, Event, Stats};
-use crate::chip::{Coord, DropletId, Frame, Rect};
-use crate::route::{LearningStats, RouterKind};
-use crate::sim::stream_seed;
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64Mcg;
+use super::Engine;
+use super::driver::Driver;
+use super::telemetry::{Live, Publisher, Telemetry};
+use crate::chip::{Coord, DropletId, Frame};
+use crate::route::RouterKind;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
@@ -17,15 +16,55 @@ use std::time::Duration;
 use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
 use tokio::time::{Instant, Interval, MissedTickBehavior, interval_at};
 
+/// What a [`Job`] does: its work on the engine, returning what to tell the console.
+type JobWork = Box<dyn FnOnce(&mut Engine) -> Vec<Telemetry> + Send>;
+
+/// A console's own work on the engine, run on the engine's thread between cycles.
+pub struct Job {
+    label: &'static str,
+    run: JobWork,
+}
+
+impl Job {
+    /// Work named `label` (what tests and logs know it by).
+    pub fn new(label: &'static str, run: impl FnOnce(&mut Engine) -> Vec<Telemetry> + Send + 'static) -> Self {
+        Self {
+            label,
+            run: Box::new(run),
+        }
+    }
+
+    /// Its name.
+    pub fn label(&self) -> &'static str {
+        self.label
+    }
+
+    /// Does it on `engine`.
+    pub fn run(self, engine: &mut Engine) -> Vec<Telemetry> {
+        (self.run)(engine)
+    }
+}
+
+impl std::fmt::Debug for Job {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Job({})", self.label)
+    }
+}
+
+/// Jobs are told apart by their names.
+impl PartialEq for Job {
+    fn eq(&self, other: &Self) -> bool {
+        self.label == other.label
+    }
+}
+
 /// What the console asks of the engine.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub enum Command {
     /// Dispense a droplet from reservoir `0`.
     Dispense(usize),
     /// Route droplet `id` to an electrode.
     Route(DropletId, Coord),
-    /// Give a free droplet (dispensing one if none) a random destination.
-    RandomTask,
     /// Fire a manual frame `times` times at the cycle period.
     Fire(Frame, u32),
     /// Set an electrode's drive voltage (Vpp).
@@ -48,13 +87,9 @@ pub enum Command {
     DriveAbort,
     /// Panic key: stop everything, cancel tasks and repeats, de-energise the board.
     AllOff,
-    /// Show the camera's last frame with the grid drawn over it, fitted into this box
-    /// (width, height pixels), in every snapshot; `None` stops it.
-    CameraView(Option<(u32, u32)>),
-    /// Move the camera registration's corner `0` (0-3: top-left, clockwise) by (dx, dy) pixels.
-    NudgeCorner(usize, f64, f64),
-    /// Write the camera corners in use into the profile's `[camera]` section.
-    SaveCorners,
+    /// Work of the console's own run on the engine's thread between cycles (a random task,
+    /// the camera's picture and corners); what it returns is sent as telemetry.
+    Job(Job),
     /// Stop the worker (the board is left all-off).
     Quit,
 }
@@ -64,146 +99,6 @@ impl Command {
     pub fn is_stop(&self) -> bool {
         matches!(self, Command::AllOff | Command::Quit)
     }
-}
-
-/// Something that drives the engine's cycles itself (an assay run): once started, the worker's
-/// cycles are its steps instead of plain routing steps.
-pub trait Driver: Send {
-    /// One cycle.
-    fn step(&mut self, engine: &mut Engine) -> Result<(), super::EngineError>;
-    /// Whether it has finished (every step done, or one failed).
-    fn finished(&self) -> bool;
-    /// Log lines written since the last call.
-    fn take_log(&mut self) -> Vec<String>;
-    /// Stops it now: the board all-off, its running work marked failed; returns what to log.
-    fn abort(&mut self, engine: &mut Engine) -> Vec<String>;
-    /// What the console shows of it.
-    fn status(&self, engine: &Engine) -> DriverStatus;
-}
-
-/// Where a driver's step (an assay step) stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum StepState {
-    /// Its inputs or its module are not ready.
-    Waiting,
-    /// Under way.
-    Running,
-    /// Finished.
-    Done,
-    /// Given up (the assay stops).
-    Failed,
-}
-
-impl StepState {
-    /// The state's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            StepState::Waiting => "waiting",
-            StepState::Running => "running",
-            StepState::Done => "done",
-            StepState::Failed => "failed",
-        }
-    }
-}
-
-impl std::fmt::Display for StepState {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// What the console shows of a driver: a title, one (state, label) line per step, a summary.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct DriverStatus {
-    /// E.g. "NuIP (protocols/nuip.toml)".
-    pub title: String,
-    /// Per step: its state and its label.
-    pub lines: Vec<(StepState, String)>,
-    /// One line: steps done, cycles, readings.
-    pub summary: String,
-    /// Droplet labels to show on the grid: (position, short reagent mix).
-    pub labels: Vec<(Coord, String)>,
-}
-
-/// A droplet as the console sees it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct DropletInfo {
-    /// Id.
-    pub id: DropletId,
-    /// Position.
-    pub pos: Coord,
-    /// Destination, if routed.
-    pub dest: Option<Coord>,
-    /// Cycles on the current task.
-    pub cycles: u64,
-}
-
-/// Everything the console draws, copied out of the engine after each change.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Snapshot {
-    /// Chip name.
-    pub chip: String,
-    /// Board description.
-    pub backend: String,
-    /// The router.
-    pub router: RouterKind,
-    /// Rows and columns.
-    pub size: (usize, usize),
-    /// Missing electrodes, row-major.
-    pub missing: Vec<bool>,
-    /// Off-limits electrodes (modules and missing), row-major.
-    pub blocked: Vec<bool>,
-    /// Fixed and task modules.
-    pub modules: Vec<(String, Rect)>,
-    /// Reservoirs: id, reagent, port.
-    pub reservoirs: Vec<(String, String, Coord)>,
-    /// Droplets.
-    pub droplets: Vec<DropletInfo>,
-    /// Electrodes energised in the last cycle.
-    pub energised: Vec<Coord>,
-    /// Drive voltage per electrode, Vpp.
-    pub voltages: Vec<f64>,
-    /// Nominal drive voltage, Vpp.
-    pub nominal_vpp: f64,
-    /// Actuation counts.
-    pub counts: Vec<u64>,
-    /// Estimated health (posterior mean), row-major.
-    pub health: Vec<f64>,
-    /// The whole health estimate (the cursor chart carries it to other counts).
-    pub estimate: crate::health::HealthEstimate,
-    /// Moves observed from each electrode that failed, row-major.
-    pub failed: Vec<u64>,
-    /// True health (simulator only; empty otherwise).
-    pub truth: Vec<f64>,
-    /// Session statistics.
-    pub stats: Stats,
-    /// Whether cycles run continuously.
-    pub running: bool,
-    /// Cycle period, ms.
-    pub period_ms: u64,
-    /// Manual repeats still to fire.
-    pub repeats_left: u32,
-    /// Online learning, when the router learns (`rl-online`).
-    pub learning: Option<LearningStats>,
-    /// The loaded driver (an assay), if any.
-    pub driver: Option<DriverStatus>,
-    /// The camera's corners (and the thumbnail while the console asks for it); `None` without
-    /// a camera.
-    pub camera: Option<crate::board::CameraView>,
-}
-
-/// What the worker reports.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Telemetry {
-    /// The current state.
-    Snapshot(Box<Snapshot>),
-    /// The engine's events since the last report.
-    Events(Vec<Event>),
-    /// The worker's own lines: its answers to commands and a driver's log.
-    Log(Vec<String>),
-    /// The worker stopped; the board is all-off.
-    Stopped,
 }
 
 /// The engine has stopped and takes no more commands.
@@ -335,14 +230,13 @@ struct Worker {
     period: Duration,
     running: bool,
     manual: Option<(Frame, u32)>,
-    rng: Pcg64Mcg,
     driver: Option<Box<dyn Driver>>,
     driving: bool,
-    /// The box the console wants the camera thumbnail in, while it shows the camera.
-    camera_box: Option<(u32, u32)>,
     /// Stops the console has sent, and those this worker has reached in its queue.
     stops_asked: Arc<AtomicU64>,
     stops_done: u64,
+    /// What the console has been told.
+    publisher: Publisher,
 }
 
 /// A cycle timer of `period` whose first tick is one period from now.
@@ -354,19 +248,17 @@ fn cycle_timer(period: Duration) -> Interval {
 
 impl Worker {
     fn new(engine: Engine, period_ms: u64, out: UnboundedSender<Telemetry>) -> Self {
-        let seed = stream_seed(engine.profile().simulator.seed, 11);
         Self {
             engine,
             out,
             period: Duration::from_millis(period_ms.max(1)),
             running: true,
             manual: None,
-            rng: Pcg64Mcg::seed_from_u64(seed),
             driver: None,
             driving: false,
-            camera_box: None,
             stops_asked: Arc::new(AtomicU64::new(0)),
             stops_done: 0,
+            publisher: Publisher::new(),
         }
     }
 
@@ -469,7 +361,11 @@ impl Worker {
                 )),
                 Err(e) => self.log(format!("route refused: {e}")),
             },
-            Command::RandomTask => self.random_task(),
+            Command::Job(job) => {
+                for t in job.run(&mut self.engine) {
+                    let _ = self.out.send(t);
+                }
+            }
             Command::Fire(frame, times) => {
                 if times == 0 {
                     self.log("fire refused: repeat count must be at least 1".into());
@@ -518,33 +414,7 @@ impl Worker {
                     Err(e) => self.log(format!("ALL OFF failed: {e}")),
                 }
             }
-            Command::CameraView(fit) => self.camera_box = fit,
-            Command::NudgeCorner(i, dx, dy) => match self.engine.nudge_corner(i, dx, dy) {
-                Ok(c) => self.log(format!(
-                    "camera corner {} moved to ({:.1}, {:.1})",
-                    i + 1,
-                    c[i.min(3)][0],
-                    c[i.min(3)][1]
-                )),
-                Err(e) => self.log(e.to_string()),
-            },
-            Command::SaveCorners => self.save_corners(),
             Command::Quit => {}
-        }
-    }
-
-    /// Writes the corners in use into the profile file the engine was started with.
-    fn save_corners(&mut self) {
-        let Some(view) = self.engine.camera_view(None) else {
-            return self.log(format!("corners not saved: {}", crate::board::SensorError::NoCamera));
-        };
-        let path = self.engine.profile().source.clone();
-        if path == std::path::Path::new(crate::profile::DEFAULT_PROFILE_NAME) {
-            return self.log("corners not saved: the embedded profile has no file (start with --profile FILE)".into());
-        }
-        match crate::profile::write_camera_corners(&path, view.corners, view.resolution) {
-            Ok(_) => self.log(format!("camera corners written to {}", path.display())),
-            Err(e) => self.log(format!("corners not saved: {e}")),
         }
     }
 
@@ -569,128 +439,19 @@ impl Worker {
         let _ = self.out.send(Telemetry::Log(lines));
     }
 
-    /// `t`: a random task for an idle droplet, dispensing one first when none is idle, so one
-    /// key both dispenses and routes.
-    fn random_task(&mut self) {
-        let Some(id) = self.idle_droplet().or_else(|| self.dispense_for_task()) else {
-            return;
-        };
-        match random_destination(&self.engine, id, &mut self.rng) {
-            Some(dest) => self.handle(Command::Route(id, dest)),
-            None => self.log("random task: no free destination".into()),
-        }
-    }
-
-    /// The first droplet with no destination.
-    fn idle_droplet(&self) -> Option<DropletId> {
-        self.engine.droplets().iter().find(|d| d.dest.is_none()).map(|d| d.id)
-    }
-
-    /// Dispenses from a random source reservoir for a random task; the new droplet, or `None`
-    /// (logged) when there is no source or the dispense was refused or failed.
-    fn dispense_for_task(&mut self) -> Option<DropletId> {
-        let p = self.engine.profile();
-        let sources: Vec<usize> = (0..p.reservoirs.len()).filter(|&i| p.dispenses(i)).collect();
-        if sources.is_empty() {
-            self.log("random task: no free droplet and no reservoir to dispense from".into());
-            return None;
-        }
-        let r = sources[self.rng.random_range(0..sources.len())];
-        self.log(format!(
-            "random task: dispensing from {}",
-            self.engine.profile().reservoirs[r].id
-        ));
-        if let Err(e) = self.engine.dispense(r) {
-            self.log(format!("dispense failed: {e}"));
-            return None;
-        }
-        self.idle_droplet()
-    }
-
     fn publish(&mut self) {
         let events = self.engine.take_events();
         if !events.is_empty() {
             let _ = self.out.send(Telemetry::Events(events));
         }
-        let mut snap = snapshot(
-            &mut self.engine,
-            self.running,
-            self.period,
-            self.manual.as_ref().map_or(0, |m| m.1),
-        );
-        snap.driver = self.driver.as_ref().map(|d| d.status(&self.engine));
-        snap.camera = self.engine.camera_view(self.camera_box);
-        let _ = self.out.send(Telemetry::Snapshot(Box::new(snap)));
-    }
-}
-
-/// A destination for droplet `id`'s random task: a free electrode it can reach, not where it
-/// stands, more than two electrodes from every other droplet and more than one from every other
-/// droplet's destination (so the tasks can all be done).
-pub fn random_destination(engine: &Engine, id: DropletId, rng: &mut impl Rng) -> Option<Coord> {
-    let grid = engine.grid();
-    let blocked = engine.blocked();
-    let me = engine.droplets().iter().find(|d| d.id == id)?;
-    let reach = crate::chip::paths::bfs_distances(grid, blocked, me.pos);
-    let others: Vec<_> = engine.droplets().iter().filter(|d| d.id != id).collect();
-    let targets: Vec<Coord> = grid
-        .coords()
-        .filter(|c| grid.is_electrode(*c) && !blocked[grid.index(*c)] && *c != me.pos)
-        .filter(|c| reach[grid.index(*c)] != crate::chip::paths::UNREACHABLE)
-        .filter(|c| {
-            others
-                .iter()
-                .all(|d| d.pos.chebyshev(*c) > 2 && d.dest.is_none_or(|g| g.chebyshev(*c) > 1))
-        })
-        .collect();
-    (!targets.is_empty()).then(|| targets[rng.random_range(0..targets.len())])
-}
-
-/// Copies what the console draws out of the engine.
-pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_left: u32) -> Snapshot {
-    let p = engine.profile().clone();
-    let grid = engine.grid().clone();
-    let mut modules: Vec<(String, Rect)> = p.modules.iter().map(|m| m.name.clone()).zip(p.module_rects()).collect();
-    modules.extend(engine.task_modules().iter().map(|m| ("task module".to_string(), *m)));
-    let truth = engine.truth().to_vec();
-    Snapshot {
-        chip: p.name.clone(),
-        backend: engine.board_name(),
-        router: engine.router_kind(),
-        size: (grid.rows(), grid.cols()),
-        missing: grid.missing_mask().to_vec(),
-        blocked: engine.blocked().to_vec(),
-        modules,
-        reservoirs: p
-            .reservoirs
-            .iter()
-            .enumerate()
-            .filter_map(|(i, r)| p.port(i).map(|c| (r.id.clone(), r.reagent.clone(), c)))
-            .collect(),
-        droplets: engine
-            .droplets()
-            .iter()
-            .map(|d| DropletInfo {
-                id: d.id,
-                pos: d.pos,
-                dest: d.dest,
-                cycles: d.task_cycles,
-            })
-            .collect(),
-        energised: engine.last_frame().electrodes.clone(),
-        voltages: engine.voltages().to_vec(),
-        nominal_vpp: p.drive.vpp,
-        counts: engine.health().counts().to_vec(),
-        health: (0..grid.len()).map(|i| engine.health().mean(i)).collect(),
-        estimate: engine.health().clone(),
-        failed: (0..grid.len()).map(|i| engine.health().observations(i).1).collect(),
-        truth,
-        stats: engine.stats().clone(),
-        running,
-        period_ms: period.as_millis() as u64,
-        repeats_left,
-        learning: engine.learning(),
-        driver: None,
-        camera: None,
+        let live = Live {
+            running: self.running,
+            period: self.period,
+            repeats_left: self.manual.as_ref().map_or(0, |m| m.1),
+            driver: self.driver.as_ref().map(|d| d.status(&self.engine)),
+            camera: self.engine.camera_view(None),
+        };
+        let telemetry = self.publisher.next(&mut self.engine, live);
+        let _ = self.out.send(telemetry);
     }
 }

@@ -7,7 +7,7 @@ use super::read::{CycleRow, cycles};
 use super::{Store, StoreError};
 use crate::chip::{Coord, Grid};
 use crate::engine::Stats;
-use crate::engine::worker::{DropletInfo, Snapshot};
+use crate::engine::telemetry::{DropletInfo, Snapshot};
 use crate::health::{ElectrodeState, HealthEstimate};
 use crate::profile::{MoveModel, Profile};
 use crate::route::RouterKind;

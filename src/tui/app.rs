@@ -1,13 +1,18 @@
 //! The console's state and its update: keys become engine commands, telemetry replaces the
 //! snapshot. No I/O here, so key sequences are unit-tested directly.
 
+use super::session;
 use crate::chip::{Coord, DropletId, Frame};
 use crate::engine::Event;
-use crate::engine::worker::{Command, Snapshot, Telemetry};
-use crate::route::{ModelFamily, RouterKind};
+use crate::engine::telemetry::{Snapshot, Telemetry};
+use crate::engine::worker::Command;
+use crate::route::{LearningStats, ModelFamily, RouterKind};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::collections::{BTreeSet, VecDeque};
 use std::path::PathBuf;
+
+/// The seed stream the console's random tasks are drawn from.
+const RANDOM_TASK_SEED: u64 = 11;
 
 /// Lines kept in the event log.
 pub const LOG_CAP: usize = 200;
@@ -118,6 +123,10 @@ pub struct App {
     pub charts: bool,
     /// Cycles per task of the chip's earlier runs (from the store), oldest first.
     pub history: Vec<u64>,
+    /// The camera's last picture asked for, while the camera screen is up.
+    pub picture: Option<crate::board::CameraView>,
+    /// Random tasks asked for (`t`), each seeding its own draw.
+    pub random_tasks: u64,
     /// The `--model` the console was started with and the family it serves.
     pub model: Option<(ModelFamily, PathBuf)>,
     /// Cycles of each task completed in this run, oldest first (from the engine's events).
@@ -146,6 +155,8 @@ impl App {
             charts: false,
             history: Vec::new(),
             model: None,
+            picture: None,
+            random_tasks: 0,
             run_tasks: Vec::new(),
             learning_curve: Vec::new(),
             term_size: (80, 24),
@@ -165,25 +176,40 @@ impl App {
     pub fn on_telemetry(&mut self, t: Telemetry) {
         match t {
             Telemetry::Snapshot(s) => {
-                let (rows, cols) = s.size;
-                self.cursor = Coord::new(
-                    self.cursor.row.min(rows.saturating_sub(1)),
-                    self.cursor.col.min(cols.saturating_sub(1)),
-                );
-                self.note_learning(&s);
-                self.note_discarded(&s);
-                if self.asked.0 == Some(s.router) {
-                    self.asked.0 = None;
+                let before = self.snap.as_ref().and_then(|p| p.learning);
+                self.on_snapshot(*s, before);
+            }
+            Telemetry::Update(u) => {
+                // An update without a snapshot before it has nothing to apply to.
+                if let Some(mut s) = self.snap.take() {
+                    let before = s.learning;
+                    s.apply(*u);
+                    self.on_snapshot(s, before);
                 }
-                if self.asked.1 == Some(s.period_ms) {
-                    self.asked.1 = None;
-                }
-                self.snap = Some(*s);
             }
             Telemetry::Events(events) => events.into_iter().for_each(|e| self.on_event(e)),
             Telemetry::Log(lines) => lines.into_iter().for_each(|l| self.say(l)),
+            Telemetry::Camera(view) => self.picture = view.map(|v| *v),
             Telemetry::Stopped => self.say("engine stopped; board all-off"),
         }
+    }
+
+    /// Takes in the engine's state now; `before` is what learning stood at in the last one.
+    fn on_snapshot(&mut self, s: Snapshot, before: Option<LearningStats>) {
+        let (rows, cols) = s.size;
+        self.cursor = Coord::new(
+            self.cursor.row.min(rows.saturating_sub(1)),
+            self.cursor.col.min(cols.saturating_sub(1)),
+        );
+        self.note_learning(&s);
+        self.note_discarded(&s, before);
+        if self.asked.0 == Some(s.router) {
+            self.asked.0 = None;
+        }
+        if self.asked.1 == Some(s.period_ms) {
+            self.asked.1 = None;
+        }
+        self.snap = Some(s);
     }
 
     /// The model file the console was started with, for `kind` when it is of that model's
@@ -202,8 +228,8 @@ impl App {
     }
 
     /// Says so when the learning router discarded another update.
-    fn note_discarded(&mut self, s: &Snapshot) {
-        let before = self.snap.as_ref().and_then(|p| p.learning).map_or(0, |l| l.discarded);
+    fn note_discarded(&mut self, s: &Snapshot, before: Option<LearningStats>) {
+        let before = before.map_or(0, |l| l.discarded);
         if let Some(l) = s.learning.filter(|l| l.discarded > before) {
             self.say(format!(
                 "learning: an update failed (weights not finite) and was discarded ({} so far); \
@@ -301,7 +327,16 @@ impl App {
 
     /// The command asking the engine for the camera picture at the terminal's size.
     pub fn camera_request(&self) -> Command {
-        Command::CameraView(Some(super::layout::camera_box(self.term_size)))
+        Command::Job(session::camera_picture(super::layout::camera_box(self.term_size)))
+    }
+
+    /// What the console asks of the engine at each render tick: the camera's picture while the
+    /// camera screen is up.
+    pub fn on_tick(&self) -> Vec<Command> {
+        match self.mode {
+            Mode::Camera(_) => vec![self.camera_request()],
+            _ => Vec::new(),
+        }
     }
 
     /// Camera mode: digits and Tab choose a corner, arrows and hjkl move it 1 px (HJKL 10 px),
@@ -320,20 +355,20 @@ impl App {
             _ => None,
         };
         if let Some((dx, dy)) = nudge {
-            return vec![Command::NudgeCorner(corner, dx, dy)];
+            return vec![Command::Job(session::nudge_corner(corner, dx, dy))];
         }
         match code {
             KeyCode::Char(ch @ '1'..='4') => self.mode = Mode::Camera(ch as usize - '1' as usize),
             KeyCode::Tab => self.mode = Mode::Camera((corner + 1) % 4),
-            KeyCode::Char('w') => return vec![Command::SaveCorners],
+            KeyCode::Char('w') => return vec![Command::Job(session::save_corners())],
             KeyCode::Esc | KeyCode::Char('N') => {
                 self.mode = Mode::Normal;
-                return vec![Command::CameraView(None)];
+                self.picture = None;
             }
             _ => {
-                let mut commands = self.key_normal(code);
+                let commands = self.key_normal(code);
                 if self.mode != Mode::Camera(corner) {
-                    commands.push(Command::CameraView(None));
+                    self.picture = None;
                 }
                 return commands;
             }
@@ -464,7 +499,11 @@ impl App {
                 self.quit = true;
                 vec![Command::Quit]
             }
-            Action::RandomTask => vec![Command::RandomTask],
+            Action::RandomTask => {
+                self.random_tasks += 1;
+                let seed = crate::sim::stream_seed(RANDOM_TASK_SEED, self.random_tasks);
+                vec![Command::Job(session::random_task(seed))]
+            }
             Action::AssayRun => vec![Command::DriveStart],
             Action::AssayAbort => vec![Command::DriveAbort],
             Action::FireOnce => vec![Command::Fire(Frame::of(self.manual.iter().copied()), 1)],

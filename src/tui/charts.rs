@@ -3,7 +3,7 @@
 //! the health estimate of the cursor electrode against its count.
 
 use super::app::App;
-use crate::engine::worker::Snapshot;
+use crate::engine::telemetry::Snapshot;
 use ratatui::Frame as TermFrame;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Style};

@@ -5,7 +5,8 @@
 use super::app::{App, KEYS, Mode, Prompt, View};
 use super::layout::camera_layout;
 use crate::chip::Coord;
-use crate::engine::worker::{Snapshot, StepState};
+use crate::engine::driver::{DriverStatus, StepState};
+use crate::engine::telemetry::Snapshot;
 use ratatui::Frame as TermFrame;
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -162,7 +163,8 @@ fn draw_camera_screen(f: &mut TermFrame, app: &App, s: &Snapshot, corner: usize)
     let block = Block::default().borders(Borders::ALL).title(title);
     let inner = block.inner(pane);
     f.render_widget(block, pane);
-    if let Some(view) = &s.camera {
+    // The picture asked for at the screen's size, else the corners alone.
+    if let Some(view) = app.picture.as_ref().or(s.camera.as_ref()) {
         CameraPicture {
             view,
             corner,
@@ -464,7 +466,7 @@ impl Widget for GridView<'_> {
 
 /// The loaded assay: its steps with their states (a window round the first unfinished one),
 /// the summary and each droplet's reagent mix.
-fn draw_assay(f: &mut TermFrame, d: &crate::engine::worker::DriverStatus, area: Rect) {
+fn draw_assay(f: &mut TermFrame, d: &DriverStatus, area: Rect) {
     let rows = area.height.saturating_sub(4).max(1) as usize;
     let first = d
         .lines
@@ -629,7 +631,7 @@ fn draw_help(f: &mut TermFrame, area: Rect) {
 }
 
 /// The online-learning summary: updates swapped in and the recent reward per episode.
-fn learning_line(s: &crate::engine::worker::Snapshot) -> String {
+fn learning_line(s: &crate::engine::telemetry::Snapshot) -> String {
     match s.learning {
         None => "learning: off".into(),
         Some(l) => format!(

@@ -9,10 +9,12 @@ pub mod draw;
 pub mod input;
 pub mod layout;
 pub mod replay;
+pub mod session;
 mod signals;
 
 use crate::engine::backend::{self, BackendError, BackendKind};
-use crate::engine::worker::{self, Telemetry, WorkerHandle};
+use crate::engine::telemetry::Telemetry;
+use crate::engine::worker::{self, WorkerHandle};
 use crate::profile::{Profile, ProfileError};
 use crate::route::{RouteError, RouterKind};
 use app::App;
@@ -24,6 +26,10 @@ use std::time::Duration;
 
 /// Smallest time between two redraws (~20 Hz).
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
+
+/// Render ticks between requests for the camera's picture while the camera screen is up (5 a
+/// second).
+const PICTURE_EVERY: u64 = 4;
 
 pub use signals::SIGNAL_GRACE;
 
@@ -130,7 +136,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
     notes.extend(opts.notes.iter().cloned());
     let driver = opts.plan.map(|plan| {
         let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
-        Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn worker::Driver>
+        Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn crate::engine::driver::Driver>
     });
     let handle = worker::spawn_with(engine, period, driver);
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -309,7 +315,7 @@ async fn event_loop(
     let mut input = input::spawn(handle.sender())?;
     let mut frames = tokio::time::interval(FRAME_INTERVAL);
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut dirty = true;
+    let (mut dirty, mut ticks) = (true, 0u64);
     app.term_size = terminal.size().map(|s| (s.width, s.height))?;
     while !app.quit {
         match next_event(handle, &mut input, &mut frames, signals).await? {
@@ -337,9 +343,17 @@ async fn event_loop(
                 }
                 dirty = true;
             }
-            ConsoleEvent::Render if dirty => {
-                terminal.draw(|f| draw::draw(f, app))?;
-                dirty = false;
+            ConsoleEvent::Render => {
+                ticks += 1;
+                if ticks % PICTURE_EVERY == 0 {
+                    for c in app.on_tick() {
+                        let _ = handle.send(c);
+                    }
+                }
+                if dirty {
+                    terminal.draw(|f| draw::draw(f, app))?;
+                    dirty = false;
+                }
             }
             ConsoleEvent::Signal => break,
             ConsoleEvent::InputClosed => {
@@ -348,7 +362,6 @@ async fn event_loop(
                     "the terminal's input closed",
                 ));
             }
-            ConsoleEvent::Render => {}
         }
     }
     Ok(())

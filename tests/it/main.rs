@@ -27,6 +27,7 @@ mod stall;
 mod store;
 mod study;
 mod symmetry;
+mod telemetry;
 mod tmux_e2e;
 mod tui;
 mod twin;

@@ -543,7 +543,7 @@ fn nuip_on_a_reopened_chip_keeps_off_the_electrode_that_failed_yesterday() {
 }
 
 /// The console drawn from `snap` at 100×32, as text (the header aside: a replay says so there).
-fn frame_text(snap: &dmfb::engine::worker::Snapshot) -> String {
+fn frame_text(snap: &dmfb::engine::telemetry::Snapshot) -> String {
     let mut app = dmfb::tui::app::App::new(false);
     app.snap = Some(snap.clone());
     let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(100, 32)).expect("terminal");
@@ -569,7 +569,7 @@ fn a_replayed_run_shows_each_cycle_as_it_was_live() {
     let (mut engine, session) = store::attach(&choice(&path), "sim", &info(), engine).expect("attach");
     let mut live = Vec::new();
     let mut record = |engine: &mut dmfb::engine::Engine| {
-        let mut s = dmfb::engine::worker::snapshot(engine, false, Duration::ZERO, 0);
+        let mut s = dmfb::engine::telemetry::snapshot(engine, false, Duration::ZERO, 0);
         s.truth.clear();
         live.push(s);
     };

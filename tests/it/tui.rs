@@ -3,7 +3,8 @@
 //! worker (dispense → route → arrive).
 
 use dmfb::chip::{Coord, Frame};
-use dmfb::engine::worker::{self, Command, Telemetry};
+use dmfb::engine::telemetry::{self, Telemetry};
+use dmfb::engine::worker::{self, Command};
 use dmfb::engine::{Engine, backend};
 use dmfb::profile::Profile;
 use dmfb::route::{ModelFamily, RouterKind};
@@ -33,7 +34,7 @@ fn scene(profile: Profile, truecolor: bool) -> App {
     e.set_voltage(Coord::new(2, 7), 150.0).expect("lower");
     e.actuate(Frame::of([Coord::new(7, 2)])).expect("manual frame");
     let mut app = App::new(truecolor);
-    app.on_telemetry(Telemetry::Snapshot(Box::new(worker::snapshot(
+    app.on_telemetry(Telemetry::Snapshot(Box::new(telemetry::snapshot(
         &mut e,
         false,
         Duration::from_millis(250),
@@ -292,7 +293,7 @@ fn all_off_is_not_kept_waiting_behind_queued_commands() {
     let mut app = App::new(false);
     pump(&mut handle, &mut app, |a| a.snap.is_some());
     for c in [
-        Command::RandomTask,
+        Command::Job(dmfb::tui::session::random_task(1)),
         Command::Fire(Frame::of([Coord::new(5, 5)]), 99_999_999),
     ] {
         handle.send(c).expect("send");
@@ -470,7 +471,7 @@ fn a_random_task_never_goes_where_the_droplet_is_or_beside_another_destination()
     let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(3);
     for _ in 0..500 {
         for &id in &ids[1..] {
-            let dest = worker::random_destination(&e, id, &mut rng).expect("a destination");
+            let dest = dmfb::tui::session::random_destination(&e, id, &mut rng).expect("a destination");
             let me = e.droplets().iter().find(|d| d.id == id).expect("droplet").pos;
             assert_ne!(dest, me);
             assert!(dest.chebyshev(Coord::new(5, 5)) > 1, "{dest} beside #1's destination");
@@ -479,46 +480,91 @@ fn a_random_task_never_goes_where_the_droplet_is_or_beside_another_destination()
 }
 
 /// A console on the simulator seen through the camera, with one frame taken and the camera
-/// picture asked for at 80×24.
-fn camera_scene() -> App {
+/// picture asked for at 80×24; and its engine.
+fn camera_scene() -> (App, Engine) {
     let p = default_profile();
     let router = RouterKind::Adaptive.build(None, 10, 10, false).expect("router");
     let spec = p.simulator.clone();
     let (mut e, _chip) = backend::simulated_camera(p, &spec, 1, router, Default::default()).expect("camera engine");
     e.dispense(0).expect("dispense");
     let mut app = App::new(true);
-    let mut snap = worker::snapshot(&mut e, false, Duration::from_millis(250), 0);
-    snap.camera = e.camera_view(Some(dmfb::tui::layout::camera_box((80, 24))));
+    let snap = telemetry::snapshot(&mut e, false, Duration::from_millis(250), 0);
     app.on_telemetry(Telemetry::Snapshot(Box::new(snap)));
-    app
+    (app, e)
+}
+
+/// Runs the jobs among `commands` on `e` as the worker would, giving `app` what they return.
+fn run_jobs(commands: Vec<Command>, e: &mut Engine, app: &mut App) -> Vec<&'static str> {
+    let mut labels = Vec::new();
+    for c in commands {
+        let Command::Job(job) = c else {
+            panic!("{c:?} is not a job")
+        };
+        labels.push(job.label());
+        for t in job.run(e) {
+            app.on_telemetry(t);
+        }
+    }
+    labels
 }
 
 #[test]
 fn camera_keys_choose_and_move_corners_and_leave() {
-    let mut app = camera_scene();
-    let want = Command::CameraView(Some(dmfb::tui::layout::camera_box((80, 24))));
-    assert_eq!(app.on_key(key(KeyCode::Char('N'))), vec![want]);
+    let (mut app, mut e) = camera_scene();
+    let corners = |e: &mut Engine| e.camera_view(None).expect("camera").corners;
+    let start = corners(&mut e);
+    let asked = app.on_key(key(KeyCode::Char('N')));
+    assert_eq!(run_jobs(asked, &mut e, &mut app), ["camera picture"]);
     assert_eq!(app.mode, Mode::Camera(0));
-    assert_eq!(app.on_key(key(KeyCode::Right)), vec![Command::NudgeCorner(0, 1.0, 0.0)]);
-    assert_eq!(
-        app.on_key(key(KeyCode::Char('K'))),
-        vec![Command::NudgeCorner(0, 0.0, -10.0)]
+    let picture = app.picture.as_ref().expect("the picture came back");
+    let fit = dmfb::tui::layout::camera_box((80, 24));
+    let thumb = picture.thumbnail.as_ref().expect("a thumbnail at the screen's size");
+    assert!(
+        thumb.width <= fit.0 && thumb.height <= fit.1,
+        "{}x{} in {fit:?}",
+        thumb.width,
+        thumb.height
     );
+    assert_eq!(app.on_tick().len(), 1, "the camera screen asks for pictures");
+    let moved = |app: &mut App, e: &mut Engine, code| {
+        let c = app.on_key(key(code));
+        run_jobs(c, e, app);
+        corners(e)
+    };
+    let after = moved(&mut app, &mut e, KeyCode::Right);
+    assert_eq!(after[0], [start[0][0] + 1.0, start[0][1]]);
+    let after = moved(&mut app, &mut e, KeyCode::Char('K'));
+    assert_eq!(after[0], [start[0][0] + 1.0, start[0][1] - 10.0]);
     assert_eq!(app.on_key(key(KeyCode::Char('3'))), vec![]);
-    assert_eq!(
-        app.on_key(key(KeyCode::Char('h'))),
-        vec![Command::NudgeCorner(2, -1.0, 0.0)]
+    let after = moved(&mut app, &mut e, KeyCode::Char('h'));
+    assert_eq!(after[2], [start[2][0] - 1.0, start[2][1]]);
+    assert!(
+        app.log.back().is_some_and(|l| l.contains("camera corner 3 moved")),
+        "{:?}",
+        app.log.back()
     );
     app.on_key(key(KeyCode::Tab));
     assert_eq!(app.mode, Mode::Camera(3));
-    assert_eq!(app.on_key(key(KeyCode::Char('w'))), vec![Command::SaveCorners]);
+    let w = app.on_key(key(KeyCode::Char('w')));
+    assert_eq!(run_jobs(w, &mut e, &mut app), ["save corners"]);
+    assert!(
+        app.log
+            .back()
+            .is_some_and(|l| l.contains("corners not saved") || l.contains("written")),
+        "{:?}",
+        app.log.back()
+    );
     assert_eq!(
         app.on_key(key(KeyCode::Char('x'))),
         vec![Command::AllOff],
         "the panic key works here too"
     );
-    assert_eq!(app.on_key(key(KeyCode::Esc)), vec![Command::CameraView(None)]);
+    assert_eq!(app.on_key(key(KeyCode::Esc)), vec![]);
     assert_eq!(app.mode, Mode::Normal);
+    assert!(
+        app.picture.is_none() && app.on_tick().is_empty(),
+        "no pictures asked for after"
+    );
     let mut plain = scene(default_profile(), false);
     assert_eq!(plain.on_key(key(KeyCode::Char('N'))), vec![]);
     assert!(
@@ -531,8 +577,9 @@ fn camera_keys_choose_and_move_corners_and_leave() {
 
 #[test]
 fn the_camera_screen_shows_the_frame_the_corners_and_the_keys() {
-    let mut app = camera_scene();
-    app.on_key(key(KeyCode::Char('N')));
+    let (mut app, mut e) = camera_scene();
+    let asked = app.on_key(key(KeyCode::Char('N')));
+    run_jobs(asked, &mut e, &mut app);
     let t = render(&app, 80, 24);
     let buf = t.backend().buffer();
     let text: String = buf.content().iter().map(|c| c.symbol()).collect();
@@ -562,7 +609,7 @@ fn the_camera_screen_shows_the_frame_the_corners_and_the_keys() {
 fn r_keeps_the_consoles_model_for_the_routers_of_its_family_only() {
     let mut app = App::new(false);
     let mut e = engine(Profile::minimal(5, 5));
-    app.on_telemetry(Telemetry::Snapshot(Box::new(worker::snapshot(
+    app.on_telemetry(Telemetry::Snapshot(Box::new(telemetry::snapshot(
         &mut e,
         false,
         Duration::from_millis(250),

@@ -2,7 +2,7 @@
 
 use super::*;
 
-impl crate::engine::worker::Driver for Executor {
+impl crate::engine::driver::Driver for Executor {
     fn step(&mut self, engine: &mut Engine) -> Result<(), EngineError> {
         Executor::step(self, engine)
     }
@@ -39,7 +39,7 @@ impl crate::engine::worker::Driver for Executor {
         lines
     }
 
-    fn status(&self, engine: &Engine) -> crate::engine::worker::DriverStatus {
+    fn status(&self, engine: &Engine) -> crate::engine::driver::DriverStatus {
         let done = self.runs.iter().filter(|r| r.state == StepState::Done).count();
         let mut summary = format!("{done}/{} steps done, cycle {}", self.runs.len(), self.cycle);
         for r in &self.readings {
@@ -54,7 +54,7 @@ impl crate::engine::worker::Driver for Executor {
                 Some((d.pos, short_mix(&self.plan.droplets[k])))
             })
             .collect();
-        crate::engine::worker::DriverStatus {
+        crate::engine::driver::DriverStatus {
             title: format!("{} ({})", self.plan.name, self.plan.file),
             lines: self
                 .plan

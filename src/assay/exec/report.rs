@@ -3,7 +3,7 @@
 
 use super::*;
 
-pub use crate::engine::worker::StepState;
+pub use crate::engine::driver::StepState;
 
 /// A detector reading.
 #[derive(Debug, Clone, PartialEq, Serialize)]
