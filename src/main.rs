@@ -72,7 +72,13 @@ fn run_code(e: &RunError) -> i32 {
 fn console_code(e: &ConsoleError) -> i32 {
     match e {
         ConsoleError::Profile(_) | ConsoleError::Route(_) | ConsoleError::Store(_) | ConsoleError::NoTerminal => 2,
-        ConsoleError::Backend(BackendError::Profile(_) | BackendError::NotBuilt) => 2,
+        ConsoleError::Backend(
+            BackendError::Profile(_)
+            | BackendError::NotBuilt { .. }
+            | BackendError::SimulatorSensor { .. }
+            | BackendError::Frames
+            | BackendError::Vision(_),
+        ) => 2,
         ConsoleError::Backend(_) | ConsoleError::Terminal(_) => 1,
         ConsoleError::Signal(sig) => 128 + sig,
     }

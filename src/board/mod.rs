@@ -15,9 +15,33 @@ use std::sync::{Arc, Mutex, MutexGuard};
 /// Errors from a board backend.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BoardError {
-    /// The hardware link failed (SPI/GPIO).
-    #[error("board I/O failed: {0}")]
-    Io(String),
+    /// A write on the SPI bus failed, with the bus's own kind of error.
+    #[error("board I/O failed: {what}: {kind:?}")]
+    Spi {
+        /// What was being done.
+        what: &'static str,
+        /// The bus's error kind.
+        kind: embedded_hal::spi::ErrorKind,
+    },
+    /// A GPIO pin could not be set, with the pin's own kind of error.
+    #[error("board I/O failed: {what}: {kind:?}")]
+    Pin {
+        /// What was being done.
+        what: &'static str,
+        /// The pin's error kind.
+        kind: embedded_hal::digital::ErrorKind,
+    },
+    /// The Pi's GPIO or SPI device could not be opened.
+    #[error("board I/O failed: {link}: {detail}")]
+    Open {
+        /// "GPIO" or "SPI".
+        link: &'static str,
+        /// The driver's message.
+        detail: String,
+    },
+    /// The wiring names a bus or chip select the Pi does not have.
+    #[error("board wiring: {0}")]
+    Wiring(String),
     /// The backend cannot do this (e.g. lower a voltage without a mechanism).
     #[error("{0}")]
     Unsupported(String),
@@ -98,18 +122,22 @@ pub trait DropletSensor: Send {
     /// Positions of every droplet on the array (unordered; ids are the engine's business).
     fn observe(&mut self) -> Result<Vec<Coord>, SensorError>;
 
-    /// The camera's registration and, when `thumbnail` gives a box `(width, height)`, the last
-    /// frame fitted into it with the grid drawn over it; `None` for a sensor without a camera.
-    fn camera_view(&mut self, _thumbnail: Option<(u32, u32)>) -> Option<CameraView> {
+    /// The camera this sensor sees through, if it is one.
+    fn camera(&mut self) -> Option<&mut dyn Camera> {
         None
     }
+}
+
+/// What the console does with a camera: shows its view and moves its registration's corners.
+pub trait Camera {
+    /// The registration and, when `thumbnail` gives a box `(width, height)`, the last frame
+    /// fitted into it with the grid drawn over it.
+    fn view(&mut self, thumbnail: Option<(u32, u32)>) -> CameraView;
 
     /// Moves registration corner `corner` (0 top-left, 1 top-right, 2 bottom-right, 3
     /// bottom-left) by (`dx`, `dy`) camera pixels; returns the corners now in use. Refused, with
-    /// the old corners kept, when the sensor has no camera or the corners make no array.
-    fn nudge_corner(&mut self, _corner: usize, _dx: f64, _dy: f64) -> Result<[[f64; 2]; 4], SensorError> {
-        Err(SensorError::NoCamera)
-    }
+    /// the old corners kept, when the corners make no array.
+    fn nudge_corner(&mut self, corner: usize, dx: f64, dy: f64) -> Result<[[f64; 2]; 4], SensorError>;
 }
 
 /// The simulator's true health, for the oracle router and the console's true-health view: only

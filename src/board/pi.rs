@@ -99,7 +99,10 @@ impl embedded_hal::digital::OutputPin for OptionalPin {
 }
 
 fn gpio_err(e: rppal::gpio::Error) -> BoardError {
-    BoardError::Io(format!("GPIO: {e}"))
+    BoardError::Open {
+        link: "GPIO",
+        detail: e.to_string(),
+    }
 }
 
 /// Opens the profile's chain on this Pi and latches all-off.
@@ -118,18 +121,25 @@ pub fn open(profile: &Profile) -> Result<PiBoard, BoardError> {
             let b = match bus {
                 0 => Bus::Spi0,
                 1 => Bus::Spi1,
-                other => return Err(BoardError::Io(format!("SPI bus '{other}' is not supported (0 or 1)"))),
+                other => {
+                    return Err(BoardError::Wiring(format!(
+                        "SPI bus '{other}' is not supported (0 or 1)"
+                    )));
+                }
             };
             let ss = match chip_select {
                 0 => SlaveSelect::Ss0,
                 1 => SlaveSelect::Ss1,
                 other => {
-                    return Err(BoardError::Io(format!(
+                    return Err(BoardError::Wiring(format!(
                         "chip select '{other}' is not supported (0 or 1)"
                     )));
                 }
             };
-            let spi = Spi::new(b, ss, clock_hz, Mode::Mode0).map_err(|e| BoardError::Io(format!("SPI: {e}")))?;
+            let spi = Spi::new(b, ss, clock_hz, Mode::Mode0).map_err(|e| BoardError::Open {
+                link: "SPI",
+                detail: e.to_string(),
+            })?;
             let oe = oe_pin.map(out).transpose()?;
             (
                 PiBus::Spi(spi),

@@ -107,8 +107,14 @@ where
     label: String,
 }
 
-fn io<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> BoardError + '_ {
-    move |e| BoardError::Io(format!("{what}: {e:?}"))
+/// An SPI error as a board error, keeping the bus's kind.
+fn spi_err<E: embedded_hal::spi::Error>(what: &'static str) -> impl FnOnce(E) -> BoardError {
+    move |e| BoardError::Spi { what, kind: e.kind() }
+}
+
+/// A pin error as a board error, keeping the pin's kind.
+fn pin_err<E: embedded_hal::digital::Error>(what: &'static str) -> impl FnOnce(E) -> BoardError {
+    move |e| BoardError::Pin { what, kind: e.kind() }
 }
 
 impl<SPI, LATCH, OE, D> ShiftRegisterBoard<SPI, LATCH, OE, D>
@@ -139,10 +145,10 @@ where
             duty: Vec::new(),
             label,
         };
-        b.oe.set_high().map_err(io("OE high"))?;
-        b.latch.set_low().map_err(io("RCLK low"))?;
+        b.oe.set_high().map_err(pin_err("OE high"))?;
+        b.latch.set_low().map_err(pin_err("RCLK low"))?;
         b.shift(&Frame::empty(), false)?;
-        b.oe.set_low().map_err(io("OE low"))?;
+        b.oe.set_low().map_err(pin_err("OE low"))?;
         Ok(b)
     }
 
@@ -156,11 +162,11 @@ where
         let on_rail: &[Coord] = if rail { &self.on_rail } else { &[] };
         let bytes = self.map.pack(&self.map.bits_for(frame, on_rail));
         // SER/SRCLK: every bit is sampled on an SRCLK rising edge (SPI mode 0).
-        self.spi.write(&bytes).map_err(io("SPI write"))?;
-        self.spi.flush().map_err(io("SPI flush"))?;
+        self.spi.write(&bytes).map_err(spi_err("SPI write"))?;
+        self.spi.flush().map_err(spi_err("SPI flush"))?;
         // RCLK rising edge: the storage register (the relay outputs) takes the new vector.
-        self.latch.set_high().map_err(io("RCLK high"))?;
-        self.latch.set_low().map_err(io("RCLK low"))?;
+        self.latch.set_high().map_err(pin_err("RCLK high"))?;
+        self.latch.set_low().map_err(pin_err("RCLK low"))?;
         Ok(())
     }
 

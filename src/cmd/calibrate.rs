@@ -99,12 +99,6 @@ fn rounded(corners: [[f64; 2]; 4]) -> [[f64; 2]; 4] {
     corners.map(|c| c.map(|v| (v * 10.0).round() / 10.0))
 }
 
-/// Rewrites `[camera].corners` (creating `[camera]` if needed) in the profile text, keeping
-/// everything else as written.
-pub fn with_corners(text: &str, corners: [[f64; 2]; 4], resolution: [u32; 2]) -> Result<String, EditError> {
-    with_calibration(text, corners, resolution, None)
-}
-
 /// Rewrites `[camera].corners` and, when given, `[camera].threshold` (creating `[camera]` if
 /// needed) in the profile text, keeping everything else as written.
 pub fn with_calibration(

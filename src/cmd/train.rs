@@ -7,6 +7,7 @@ use crate::rl::env::WearMode;
 use crate::rl::team::env::TeamTeacher;
 use crate::rl::team::run::{TeamRun, train_team};
 use crate::rl::team::train::Scheme;
+use crate::route::RouterKind;
 use crate::route::marl::PlannerTeacher;
 use clap::Args;
 use std::ops::RangeInclusive;
@@ -325,6 +326,7 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
             warm_start: args.warm_start.as_deref(),
             resume: args.resume,
             command: &command,
+            kind: RouterKind::Marl.name(),
         };
         let last = train_team(spec, cfg, &run)?;
         println!(

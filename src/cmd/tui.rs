@@ -4,7 +4,7 @@ use super::CmdError;
 use super::args::ProfileArg;
 use super::store::StoreArgs;
 use crate::assay::{Plan, Protocol};
-use crate::engine::backend::BackendKind;
+use crate::engine::backend::{BackendKind, BackendSpec, SensorKind};
 use crate::route::RouterKind;
 use crate::tui::{ConsoleOptions, run_console};
 use clap::Args;
@@ -15,9 +15,18 @@ use std::path::PathBuf;
 pub struct TuiArgs {
     #[command(flatten)]
     profile: ProfileArg,
-    /// Backend: the simulator or the bench.
+    /// The board: the simulator, or the bench's relay board (a build with --features pi).
     #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
     backend: BackendKind,
+    /// What sees the droplets: the board's own (the simulator, or the bench's camera), the
+    /// simulator through rendered frames, recorded frames (--frames), the V4L2 camera, or none
+    /// (open loop: manual frames and voltages only, routing refused).
+    #[arg(long, value_enum, default_value_t = SensorKind::Auto)]
+    sensor: SensorKind,
+    /// The image files `--sensor frames` sees the chip through (a file or a folder, in name
+    /// order).
+    #[arg(long)]
+    frames: Option<PathBuf>,
     /// The router.
     #[arg(long, value_enum, default_value_t = RouterKind::Adaptive)]
     router: RouterKind,
@@ -32,8 +41,9 @@ pub struct TuiArgs {
     #[arg(long)]
     protocol: Option<PathBuf>,
     /// On the simulator, see the droplets through the camera pipeline (rendered frames of the
-    /// profile's camera view and the detector), as on the bench; `N` shows the camera.
-    #[arg(long)]
+    /// profile's camera view and the detector), as on the bench; `N` shows the camera. The same
+    /// as `--sensor rendered`.
+    #[arg(long, conflicts_with = "sensor")]
     camera: bool,
     #[command(flatten)]
     store: StoreArgs,
@@ -61,14 +71,19 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
     let mut inputs = args.profile.inputs();
     inputs.extend(args.protocol.iter().map(|p| ("--protocol", p.as_path())));
     inputs.extend(args.model.iter().map(|p| ("--model", p.as_path())));
+    inputs.extend(args.frames.iter().map(|p| ("--frames", p.as_path())));
+    let backend = BackendSpec {
+        board: args.backend,
+        sensor: if args.camera { SensorKind::Rendered } else { args.sensor },
+        frames: args.frames.clone(),
+    };
     Ok(run_console(ConsoleOptions {
         profile: args.profile.profile.as_deref(),
-        backend: args.backend,
+        backend,
         router: args.router,
         model: args.model.as_deref(),
         period_ms: args.period_ms,
         plan,
-        camera: args.camera,
         store: args.store.choice(true, &inputs)?,
         notes,
     })?)

@@ -97,6 +97,8 @@ pub struct Engine {
     board: Box<dyn Board>,
     sensor: Box<dyn DropletSensor>,
     truth_source: Option<Box<dyn HealthTruth>>,
+    /// No sensor sees the droplets: routing is refused.
+    open_loop: bool,
     router: Box<dyn Router>,
     health: HealthEstimate,
     fixed_blocked: Vec<bool>,
@@ -153,6 +155,7 @@ impl Engine {
             board,
             sensor,
             truth_source: None,
+            open_loop: false,
             router,
             journal: None,
             cycle_events: Vec::new(),
@@ -168,6 +171,17 @@ impl Engine {
     pub fn with_truth(mut self, truth: Box<dyn HealthTruth>) -> Self {
         self.truth_source = Some(truth);
         self
+    }
+
+    /// The engine without a sensor: manual frames and voltages only, routing refused.
+    pub fn open_loop(mut self) -> Self {
+        self.open_loop = true;
+        self
+    }
+
+    /// Whether it runs without a sensor.
+    pub fn is_open_loop(&self) -> bool {
+        self.open_loop
     }
 
     /// The engine recording every cycle in `journal` from now on.
@@ -286,17 +300,23 @@ impl Engine {
     /// The camera's registration (and, for a box `(width, height)`, a thumbnail of its last
     /// frame with the grid drawn over it); `None` when the sensor has no camera.
     pub fn camera_view(&mut self, thumbnail: Option<(u32, u32)>) -> Option<crate::board::CameraView> {
-        self.sensor.camera_view(thumbnail)
+        self.sensor.camera().map(|c| c.view(thumbnail))
     }
 
     /// Moves the camera registration's corner `corner` by (`dx`, `dy`) pixels; the next cycle
     /// sees droplets through the new corners. Returns the corners now in use.
     pub fn nudge_corner(&mut self, corner: usize, dx: f64, dy: f64) -> Result<[[f64; 2]; 4], SensorError> {
-        self.sensor.nudge_corner(corner, dx, dy)
+        match self.sensor.camera() {
+            Some(c) => c.nudge_corner(corner, dx, dy),
+            None => Err(SensorError::NoCamera),
+        }
     }
 
-    /// The board's description.
+    /// The board's description (and, without a sensor, that it runs open loop).
     pub fn board_name(&self) -> String {
+        if self.open_loop {
+            return format!("{}, open loop: no sensor, routing refused", self.board.describe());
+        }
         self.board.describe()
     }
 
@@ -349,8 +369,12 @@ impl Engine {
         self.task_modules = modules;
     }
 
-    /// Sends droplet `id` to `dest`. Refused when `dest` is off limits or not an electrode.
+    /// Sends droplet `id` to `dest`. Refused when `dest` is off limits or not an electrode, and
+    /// always in open loop.
     pub fn route(&mut self, id: DropletId, dest: Coord) -> Result<(), RequestError> {
+        if self.open_loop {
+            return Err(RequestError::OpenLoop);
+        }
         if !self.grid.is_electrode(dest) {
             return Err(RequestError::NotAnElectrode(dest));
         }

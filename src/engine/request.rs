@@ -11,6 +11,9 @@ pub enum RequestError {
     /// A destination that is not an electrode.
     #[error("destination {0} is not an electrode of this chip")]
     NotAnElectrode(Coord),
+    /// Routing without a sensor: the engine cannot see where droplets are.
+    #[error("open loop: no sensor sees the droplets, so routing is refused (manual frames and voltages work)")]
+    OpenLoop,
     /// A destination inside a module.
     #[error("destination {0} lies inside a module")]
     InsideModule(Coord),

@@ -71,7 +71,6 @@ pub struct HealthEstimate {
     /// Log posterior weights, `HYPOTHESES` per electrode; index 0 is "healthy".
     log_w: Vec<f64>,
     mean: Vec<f64>,
-    std: Vec<f64>,
     observed: Vec<u64>,
     failed: Vec<u64>,
 }
@@ -105,7 +104,6 @@ impl HealthEstimate {
             counts: vec![0; cells],
             log_w: prior.iter().copied().cycle().take(cells * HYPOTHESES).collect(),
             mean: vec![0.0; cells],
-            std: vec![0.0; cells],
             observed: vec![0; cells],
             failed: vec![0; cells],
         };
@@ -117,24 +115,20 @@ impl HealthEstimate {
 
     fn refresh(&mut self, i: usize) {
         let n = self.counts[i];
-        let (m, m2) = self.moments(i, n);
-        self.mean[i] = m;
-        self.std[i] = (m2 - m * m).max(0.0).sqrt();
+        self.mean[i] = self.expected(i, n);
     }
 
-    /// The posterior's first two moments of electrode `i`'s success rate at count `n`.
-    fn moments(&self, i: usize, n: u64) -> (f64, f64) {
+    /// The posterior mean of electrode `i`'s success rate at count `n`.
+    fn expected(&self, i: usize, n: u64) -> f64 {
         let lw = &self.log_w[i * HYPOTHESES..(i + 1) * HYPOTHESES];
         let top = lw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let w: Vec<f64> = lw.iter().map(|l| (l - top).exp()).collect();
         let total: f64 = w.iter().sum();
-        let (mut m, mut m2) = (0.0, 0.0);
+        let mut m = 0.0;
         for (h, wh) in w.iter().enumerate() {
-            let p = success_prob(h, n);
-            m += wh / total * p;
-            m2 += wh / total * p * p;
+            m += wh / total * success_prob(h, n);
         }
-        (m, m2)
+        m
     }
 
     /// Whether electrode `i` has failed more often than chance explains (more than twice the
@@ -150,7 +144,7 @@ impl HealthEstimate {
     /// (the posterior as it stands, carried to another count): the console's health-vs-count
     /// chart.
     pub fn forecast(&self, i: usize, n: u64) -> f64 {
-        self.moments(i, n).0
+        self.expected(i, n)
     }
 
     /// Records that electrode `i` was energised for one cycle.
@@ -176,11 +170,6 @@ impl HealthEstimate {
     /// Posterior mean of electrode `i`'s move success rate at its current count.
     pub fn mean(&self, i: usize) -> f64 {
         self.mean[i]
-    }
-
-    /// Posterior standard deviation of electrode `i`'s move success rate.
-    pub fn std_dev(&self, i: usize) -> f64 {
-        self.std[i]
     }
 
     /// Times electrode `i` has been energised.

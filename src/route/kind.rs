@@ -95,11 +95,6 @@ impl RouterKind {
         }
     }
 
-    /// The kind named `name`, if any.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
-    }
-
     /// The policy family the router runs, if it runs one.
     pub fn model_family(self) -> Option<ModelFamily> {
         match self {

@@ -43,7 +43,7 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> RouteError {
 impl Team {
     /// Loads the team of the manifest at `path` and checks that it serves a `rows`×`cols` chip.
     pub fn load(path: &Path, rows: usize, cols: usize) -> Result<Self, RouteError> {
-        let m = TeamManifest::load(path).map_err(|e| RouteError::Model {
+        let m = TeamManifest::load(path, RouterKind::Marl.name()).map_err(|e| RouteError::Model {
             path: path.display().to_string(),
             reason: match e {
                 crate::rl::TrainError::Manifest { reason, .. } => reason,
@@ -131,7 +131,7 @@ impl MarlRouter {
     pub fn new(mut teams: Vec<Team>) -> Result<Self, RouteError> {
         if teams.is_empty() {
             return Err(RouteError::Unavailable {
-                router: "marl".into(),
+                router: RouterKind::Marl.to_string(),
                 reason: "no team model given".into(),
             });
         }
@@ -248,7 +248,7 @@ pub fn default_teams(rows: usize, cols: usize) -> Result<Vec<PathBuf>, RouteErro
         }
     }
     Err(RouteError::Unavailable {
-        router: "marl".into(),
+        router: RouterKind::Marl.to_string(),
         reason: format!(
             "no team model for a {rows}x{cols} chip in {} (train one with dmfb train --agents, or pass --team-model)",
             dir.display()

@@ -12,7 +12,7 @@ pub mod replay;
 pub mod session;
 mod signals;
 
-use crate::engine::backend::{self, BackendError, BackendKind};
+use crate::engine::backend::{self, BackendError, BackendKind, BackendSpec};
 use crate::engine::telemetry::Telemetry;
 use crate::engine::worker::{self, WorkerHandle};
 use crate::profile::{Profile, ProfileError};
@@ -38,8 +38,8 @@ pub use signals::SIGNAL_GRACE;
 pub struct ConsoleOptions<'a> {
     /// Profile path; `None` = the embedded default.
     pub profile: Option<&'a Path>,
-    /// The simulator or the bench.
-    pub backend: BackendKind,
+    /// The board (the simulator or the bench's relay board) and what sees the droplets.
+    pub backend: BackendSpec,
     /// The router.
     pub router: RouterKind,
     /// Policy model for the learned routers.
@@ -48,8 +48,6 @@ pub struct ConsoleOptions<'a> {
     pub period_ms: Option<u64>,
     /// A protocol checked against the profile, loaded for `A` to run.
     pub plan: Option<crate::assay::Plan>,
-    /// On the simulator, see droplets through the camera pipeline (the bench always does).
-    pub camera: bool,
     /// The bench store to keep the chip's wear and the run in; none for `--no-store`.
     pub store: Option<crate::store::StoreChoice>,
     /// Lines for the log when the console opens (warnings about the model).
@@ -117,7 +115,7 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         return Err(ConsoleError::NoTerminal);
     }
     let profile = Profile::load_or_default(opts.profile)?;
-    let period = opts.period_ms.unwrap_or(match opts.backend {
+    let period = opts.period_ms.unwrap_or(match opts.backend.board {
         BackendKind::Sim => profile.drive.cycle_ms.min(250),
         BackendKind::Pi => profile.drive.cycle_ms,
     });
@@ -125,17 +123,11 @@ pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         .router
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;
     let seed = profile.simulator.seed;
-    let engine = if opts.camera && opts.backend == BackendKind::Sim {
-        let spec = profile.simulator.clone();
-        let conditions = crate::vision::synth::Conditions::default();
-        backend::simulated_camera(profile, &spec, seed, router, conditions)?.0
-    } else {
-        backend::open(profile, opts.backend, router)?
-    };
+    let engine = backend::build(profile, &opts.backend, router)?.engine;
     let (engine, mut notes, history) = open_store(&opts, engine)?;
     notes.extend(opts.notes.iter().cloned());
     let driver = opts.plan.map(|plan| {
-        let sim_seed = (opts.backend == BackendKind::Sim).then_some(seed);
+        let sim_seed = (opts.backend.board == BackendKind::Sim).then_some(seed);
         Box::new(crate::assay::Executor::new(&plan, &engine, sim_seed)) as Box<dyn crate::engine::driver::Driver>
     });
     let handle = worker::spawn_with(engine, period, driver);
@@ -171,7 +163,7 @@ fn open_store(
         protocol: opts.plan.as_ref().map(|p| std::path::PathBuf::from(&p.file)),
         seed: None,
     };
-    let (engine, session) = crate::store::attach(choice, &opts.backend.to_string(), &info, engine)?;
+    let (engine, session) = crate::store::attach(choice, &opts.backend.board.to_string(), &info, engine)?;
     let mut notes = vec![session.describe()];
     notes.extend(session.warning.clone().map(|w| format!("warning: {w}")));
     Ok((engine, notes, session.task_history))

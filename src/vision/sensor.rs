@@ -8,7 +8,7 @@ use super::calibrate::overlay_thumbnail;
 use super::detect::{Detection, Detector};
 use super::register::Registration;
 use super::source::FrameSource;
-use crate::board::{CameraView, DropletSensor, SensorError, Thumbnail};
+use crate::board::{Camera, CameraView, DropletSensor, SensorError, Thumbnail};
 use crate::chip::Coord;
 use image::RgbImage;
 
@@ -86,7 +86,13 @@ impl<S: FrameSource> DropletSensor for CameraSensor<S> {
         result
     }
 
-    fn camera_view(&mut self, thumbnail: Option<(u32, u32)>) -> Option<CameraView> {
+    fn camera(&mut self) -> Option<&mut dyn Camera> {
+        Some(self)
+    }
+}
+
+impl<S: FrameSource> Camera for CameraSensor<S> {
+    fn view(&mut self, thumbnail: Option<(u32, u32)>) -> CameraView {
         let frame = self.last_frame.as_ref();
         let resolution = frame.map_or([0, 0], |f| [f.width(), f.height()]);
         let thumbnail = thumbnail.zip(frame).map(|(fit, f)| {
@@ -97,11 +103,11 @@ impl<S: FrameSource> DropletSensor for CameraSensor<S> {
                 rgb: t.into_raw(),
             }
         });
-        Some(CameraView {
+        CameraView {
             corners: self.corners,
             resolution,
             thumbnail,
-        })
+        }
     }
 
     fn nudge_corner(&mut self, corner: usize, dx: f64, dy: f64) -> Result<[[f64; 2]; 4], SensorError> {

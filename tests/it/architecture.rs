@@ -289,6 +289,8 @@ fn router_names_are_spelt_only_in_router_kind() {
         "rl-online",
         "rl-health",
         "rl-twin",
+        "space-time",
+        "marl",
     ];
     let mut files = Vec::new();
     rust_files(&src(), &mut files);

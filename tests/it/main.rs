@@ -2,6 +2,7 @@
 
 mod architecture;
 mod assay;
+mod backend;
 mod bench;
 mod common;
 mod first_failure;

@@ -51,6 +51,7 @@ fn tiny_team(dir: &Path, scheme: Scheme) -> PathBuf {
         warm_start: None,
         resume: false,
         command: "test",
+        kind: "marl",
         teacher: Some(&make),
     };
     train_team(spec(6, 2048, 1024), PpoConfig::default(), &run).expect("train");
@@ -61,7 +62,7 @@ fn tiny_team(dir: &Path, scheme: Scheme) -> PathBuf {
 fn a_team_trains_exports_and_routes_games_through_tract_without_a_broken_rule() {
     let dir = scratch("routes");
     let manifest_path = tiny_team(&dir, Scheme::Concurrent);
-    let m = TeamManifest::load(&manifest_path).expect("manifest");
+    let m = TeamManifest::load(&manifest_path, "marl").expect("manifest");
     assert_eq!((m.agents, m.scheme, m.steps), (2, Scheme::Concurrent, 2048));
     assert_eq!(m.policies, vec!["marl-6x6-2.agent0.onnx", "marl-6x6-2.agent1.onnx"]);
     let curve = std::fs::read_to_string(dir.join("marl-6x6-2.curve.csv")).expect("curve");
@@ -132,7 +133,7 @@ fn a_team_trains_exports_and_routes_games_through_tract_without_a_broken_rule() 
 #[test]
 fn a_shared_team_has_one_policy_for_every_agent() {
     let dir = scratch("shared");
-    let m = TeamManifest::load(&tiny_team(&dir, Scheme::Shared)).expect("manifest");
+    let m = TeamManifest::load(&tiny_team(&dir, Scheme::Shared), "marl").expect("manifest");
     assert_eq!(m.policies, vec!["marl-6x6-2.shared.onnx"]);
 }
 

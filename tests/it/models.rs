@@ -78,7 +78,7 @@ fn every_shipped_team_matches_its_manifest() {
         })
         .collect();
     for path in &manifests {
-        let m = TeamManifest::load(path).expect("manifest");
+        let m = TeamManifest::load(path, "marl").expect("manifest");
         assert!(m.command.starts_with("dmfb train "), "{}", path.display());
         let team = Team::load(path, m.board_size, m.board_size).expect("team loads");
         assert_eq!(team.agents, m.agents);

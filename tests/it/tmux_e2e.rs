@@ -492,6 +492,7 @@ fn the_bench_backend_without_a_bench_is_a_clear_refusal() {
             err.contains("--features pi,camera"),
             "the refusal should say how to build the bench: {err}"
         );
+        assert!(err.contains("--backend pi"), "and what asked for it: {err}");
     }
 }
 

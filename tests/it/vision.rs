@@ -2,6 +2,7 @@
 //! glare and dyed and clear droplets, against a reference frame taken under other light, and
 //! in single-frame mode.
 
+use dmfb::board::Camera;
 use dmfb::chip::{Coord, rules};
 use dmfb::profile::Profile;
 use dmfb::vision::camera_or_default;
@@ -180,16 +181,12 @@ fn nudged_corners_move_what_the_camera_sees_and_a_bow_tie_is_refused() {
     for corner in 0..4 {
         sensor.nudge_corner(corner, -35.0, 0.0).expect("nudge back");
     }
-    let before = sensor.camera_view(None).expect("a camera").corners;
+    let before = sensor.view(None).corners;
     let e = sensor.nudge_corner(0, 600.0, 0.0).expect_err("top-left past top-right");
     assert!(matches!(e, SensorError::Corners(_)), "{e}");
     assert!(sensor.nudge_corner(4, 1.0, 0.0).is_err(), "there is no fifth corner");
     assert!(sensor.nudge_corner(1, f64::NAN, 0.0).is_err(), "a NaN move");
-    assert_eq!(
-        sensor.camera_view(None).expect("a camera").corners,
-        before,
-        "refusals keep the corners"
-    );
+    assert_eq!(sensor.view(None).corners, before, "refusals keep the corners");
     assert_eq!(sensor.observe().expect("observe"), vec![Coord::new(4, 4)]);
 }
 
@@ -197,12 +194,9 @@ fn nudged_corners_move_what_the_camera_sees_and_a_bow_tie_is_refused() {
 fn the_camera_view_is_the_frame_fitted_into_the_box_with_the_grid_drawn() {
     use dmfb::board::DropletSensor;
     let mut sensor = camera_on_one_droplet();
-    assert!(
-        sensor.camera_view(Some((80, 60))).expect("view").thumbnail.is_none(),
-        "no frame yet"
-    );
+    assert!(sensor.view(Some((80, 60))).thumbnail.is_none(), "no frame yet");
     sensor.observe().expect("observe");
-    let view = sensor.camera_view(Some((100, 60))).expect("view");
+    let view = sensor.view(Some((100, 60)));
     assert_eq!(view.resolution, [640, 480]);
     let t = view.thumbnail.expect("a thumbnail");
     assert_eq!(
@@ -218,9 +212,5 @@ fn the_camera_view_is_the_frame_fitted_into_the_box_with_the_grid_drawn() {
     assert_ne!(t.pixel(1, 1), [255, 0, 255]);
     let sim = dmfb::board::SimChip::new(dmfb::sim::Simulator::new(&Profile::default_embedded(), 1));
     let mut plain: Box<dyn DropletSensor> = Box::new(sim);
-    assert!(
-        plain.camera_view(Some((80, 60))).is_none(),
-        "the simulator has no camera"
-    );
-    assert!(plain.nudge_corner(0, 1.0, 1.0).is_err());
+    assert!(plain.camera().is_none(), "the simulator has no camera");
 }

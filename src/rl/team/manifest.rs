@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// What a team manifest holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TeamManifest {
-    /// Always "marl".
+    /// The router that runs the team (`marl`).
     pub kind: String,
     /// Droplets the team was trained to route at once.
     pub agents: usize,
@@ -98,8 +98,9 @@ pub fn team_channel_names(channels: usize) -> Vec<String> {
 }
 
 impl TeamManifest {
-    /// Reads and checks a manifest; the error says what is wrong.
-    pub fn load(path: &Path) -> Result<Self, TrainError> {
+    /// Reads and checks a manifest of `kind` (the router's name that runs it); the error says
+    /// what is wrong.
+    pub fn load(path: &Path, kind: &str) -> Result<Self, TrainError> {
         let bad = |reason: String| TrainError::Manifest {
             path: path.to_path_buf(),
             reason,
@@ -114,8 +115,8 @@ impl TeamManifest {
             Err(e) => return Err(TrainError::io(path)(e)),
         };
         let m: Self = serde_json::from_str(&text).map_err(|e| bad(format!("not a team manifest: {e}")))?;
-        if m.kind != "marl" {
-            return Err(bad(format!("kind is {:?}, expected \"marl\"", m.kind)));
+        if m.kind != kind {
+            return Err(bad(format!("kind is {:?}, expected {kind:?}", m.kind)));
         }
         if !(1..=8).contains(&m.agents) {
             return Err(bad(format!("agents = {} (must be 1 to 8)", m.agents)));

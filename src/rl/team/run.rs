@@ -33,6 +33,8 @@ pub struct TeamRun<'a> {
     pub resume: bool,
     /// The command line, for the manifest.
     pub command: &'a str,
+    /// The router that runs the team, the manifest's kind.
+    pub kind: &'a str,
     /// Makes one environment's teacher for the first `spec.imitate_steps` joint steps.
     pub teacher: Option<&'a dyn Fn() -> Box<dyn TeamTeacher>>,
 }
@@ -80,7 +82,7 @@ pub fn train_team(spec: TrainSpec, cfg: PpoConfig, run: &TeamRun) -> Result<Eval
     }
     bar.finish();
     let last = last.unwrap_or_else(|| score(&mut trainer, started));
-    export(&trainer, &files, &last, run.command)?;
+    export(&trainer, &files, &last, run)?;
     Ok(last)
 }
 
@@ -167,7 +169,7 @@ fn save(trainer: &mut TeamTrainer, files: &TeamFiles) -> Result<(), TrainError> 
 }
 
 /// Exports every policy and writes the manifest.
-fn export(trainer: &TeamTrainer, files: &TeamFiles, last: &EvalPoint, command: &str) -> Result<(), TrainError> {
+fn export(trainer: &TeamTrainer, files: &TeamFiles, last: &EvalPoint, run: &TeamRun) -> Result<(), TrainError> {
     let spec = &trainer.spec;
     let mut policies = Vec::new();
     for (p, l) in trainer.learners().iter().enumerate() {
@@ -180,7 +182,7 @@ fn export(trainer: &TeamTrainer, files: &TeamFiles, last: &EvalPoint, command: &
         );
     }
     let manifest = TeamManifest {
-        kind: "marl".into(),
+        kind: run.kind.into(),
         agents: trainer.agents,
         scheme: trainer.scheme,
         board_size: spec.size,
@@ -191,7 +193,7 @@ fn export(trainer: &TeamTrainer, files: &TeamFiles, last: &EvalPoint, command: &
         steps: trainer.steps_done,
         success: last.success,
         makespan_ratio: last.path_ratio.is_finite().then_some(last.path_ratio),
-        command: command.to_string(),
+        command: run.command.to_string(),
     };
     let text = serde_json::to_string_pretty(&manifest)?;
     crate::files::write_via(&files.manifest, |tmp| std::fs::write(tmp, text + "\n"))
