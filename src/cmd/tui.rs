@@ -77,6 +77,7 @@ pub fn run(args: TuiArgs) -> Result<(), CmdError> {
         sensor: if args.camera { SensorKind::Rendered } else { args.sensor },
         frames: args.frames.clone(),
     };
+    backend.check().map_err(crate::tui::ConsoleError::from)?;
     Ok(run_console(ConsoleOptions {
         profile: args.profile.profile.as_deref(),
         backend,

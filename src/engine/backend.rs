@@ -184,18 +184,28 @@ pub struct Built {
     pub chip: Option<SimChip>,
 }
 
+impl BackendSpec {
+    /// Refuses a sensor that cannot serve the board, and `--frames` without `--sensor frames`
+    /// or the other way round (checked before anything is opened).
+    pub fn check(&self) -> Result<(), BackendError> {
+        let sensor = self.sensor();
+        if (sensor == SensorKind::Frames) != self.frames.is_some() {
+            return Err(BackendError::Frames);
+        }
+        if self.board == BackendKind::Pi && matches!(sensor, SensorKind::Sim | SensorKind::Rendered) {
+            return Err(BackendError::SimulatorSensor { sensor });
+        }
+        Ok(())
+    }
+}
+
 /// An engine over `spec`'s board and sensor, the simulator with the profile's own settings.
 pub fn build(profile: Profile, spec: &BackendSpec, router: Box<dyn Router>) -> Result<Built, BackendError> {
+    spec.check()?;
     let sensor = spec.sensor();
-    if (sensor == SensorKind::Frames) != spec.frames.is_some() {
-        return Err(BackendError::Frames);
-    }
     match spec.board {
         BackendKind::Sim => simulator_board(profile, spec, sensor, router),
         BackendKind::Pi => {
-            if matches!(sensor, SensorKind::Sim | SensorKind::Rendered) {
-                return Err(BackendError::SimulatorSensor { sensor });
-            }
             if sensor == SensorKind::Camera && !cfg!(all(feature = "pi", feature = "camera")) {
                 return Err(BackendError::NotBuilt {
                     part: "the bench (--backend pi, seen by its camera)",

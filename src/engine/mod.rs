@@ -681,6 +681,11 @@ impl Engine {
     /// Dispenses a droplet from reservoir `index` onto its port (one cycle).
     pub fn dispense(&mut self, index: usize) -> Result<CycleReport, EngineError> {
         let report = self.dispense_frame(index)?;
+        if self.open_loop && report.refused.is_none() {
+            self.log(Event::Note(format!(
+                "open loop: reservoir #{index} fired; no sensor sees the droplet, so none is tracked"
+            )));
+        }
         self.commit(report)
     }
 

@@ -20,6 +20,12 @@ fn say(line: String) -> Vec<Telemetry> {
 /// source reservoir when none is idle, so one key both dispenses and routes.
 pub fn random_task(seed: u64) -> Job {
     Job::new("random task", move |engine| {
+        if engine.is_open_loop() {
+            return say(format!(
+                "random task refused: {}",
+                crate::engine::RequestError::OpenLoop
+            ));
+        }
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let mut lines = Vec::new();
         let Some(id) = idle_droplet(engine).or_else(|| dispense_for_task(engine, &mut rng, &mut lines)) else {

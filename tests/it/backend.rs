@@ -72,6 +72,18 @@ fn without_a_sensor_the_engine_runs_open_loop_fires_frames_and_refuses_routes() 
     assert_eq!(engine.health().count(engine.grid().index(Coord::new(4, 4))), 1);
     assert_eq!(engine.route(1, Coord::new(5, 5)), Err(RequestError::OpenLoop));
     assert!(RequestError::OpenLoop.to_string().contains("routing is refused"));
+    // Trying the console: `d` and `t` in open loop said nothing at all.
+    engine.take_events();
+    engine.dispense(0).expect("a reservoir fires");
+    let said: Vec<String> = engine.take_events().iter().map(|e| e.to_string()).collect();
+    assert!(
+        said.iter()
+            .any(|l| l.contains("open loop") && l.contains("none is tracked")),
+        "{said:?}"
+    );
+    let told = dmfb::tui::session::random_task(1).run(&mut engine);
+    let text = format!("{told:?}");
+    assert!(text.contains("random task refused: open loop"), "{text}");
 }
 
 #[test]
@@ -115,8 +127,37 @@ fn the_relay_board_in_a_build_without_it_names_the_features() {
     let p = profile();
     let e = build(p.clone(), &BackendSpec::of(BackendKind::Pi), router(&p)).err();
     let text = e.map(|e| e.to_string()).unwrap_or_default();
-    assert!(text.contains("--features pi,camera"), "the bench with its camera: {text}");
+    assert!(
+        text.contains("--features pi,camera"),
+        "the bench with its camera: {text}"
+    );
     let alone = spec(BackendKind::Pi, SensorKind::None, None);
-    let text = build(p.clone(), &alone, router(&p)).err().map(|e| e.to_string()).unwrap_or_default();
-    assert!(text.contains("relay board") && text.contains("--features pi:"), "the board alone: {text}");
+    let text = build(p.clone(), &alone, router(&p))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        text.contains("relay board") && text.contains("--features pi:"),
+        "the board alone: {text}"
+    );
+}
+
+#[test]
+fn a_sensor_the_board_cannot_use_is_refused_before_the_console_wants_a_terminal() {
+    for (args, says) in [
+        (&["tui", "--sensor", "frames"][..], "--frames DIR"),
+        (&["tui", "--frames", "x.png"][..], "--frames needs --sensor frames"),
+        (
+            &["tui", "--backend", "pi", "--sensor", "rendered"][..],
+            "sees only the simulator's chip",
+        ),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dmfb"))
+            .args(args)
+            .output()
+            .expect("run dmfb");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
 }
