@@ -15,7 +15,7 @@ use std::path::PathBuf;
 pub struct TuiArgs {
     #[command(flatten)]
     profile: ProfileArg,
-    /// The board: the simulator, or the bench's relay board (a build with --features pi).
+    /// The board: the simulator, or the bench's relay board (a build with the pi feature).
     #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
     backend: BackendKind,
     /// What sees the droplets: the board's own (the simulator, or the bench's camera), the
