@@ -81,6 +81,12 @@ pub enum Refusal {
     /// Dispensing from a reservoir that only takes droplets in.
     #[error("reservoir #{0} is a sink: it has nothing to dispense")]
     Sink(usize),
+    /// Dispensing from a reservoir that has drawn a droplet in this run (waste or output):
+    /// what it would dispense is no longer its reagent.
+    #[error(
+        "reservoir #{0} has taken a droplet in (waste or output) this run: it would dispense that, not its reagent"
+    )]
+    TookIn(usize),
     /// A reservoir port that a routed droplet is heading for (a droplet dispensed there would
     /// block it for good).
     #[error("reservoir port {port} is droplet #{droplet}'s destination or next to it")]

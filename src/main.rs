@@ -71,7 +71,11 @@ fn run_code(e: &RunError) -> i32 {
 
 fn console_code(e: &ConsoleError) -> i32 {
     match e {
-        ConsoleError::Profile(_) | ConsoleError::Route(_) | ConsoleError::Store(_) | ConsoleError::NoTerminal => 2,
+        ConsoleError::Profile(_)
+        | ConsoleError::Route(_)
+        | ConsoleError::Store(_)
+        | ConsoleError::NoTerminal
+        | ConsoleError::DumbTerminal(_) => 2,
         ConsoleError::Backend(
             BackendError::Profile(_)
             | BackendError::NotBuilt { .. }

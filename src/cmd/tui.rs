@@ -33,8 +33,8 @@ pub struct TuiArgs {
     /// ONNX policy for the rl, rl-raw, rl-online, rl-health or rl-twin router.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Cycle period in ms, 10 to 60 000 as `+`/`-` allow (default: the profile's, at most
-    /// 250 ms on the simulator).
+    /// Cycle period in ms, 10 to 60 000 as `+`/`-` allow (default: the profile's
+    /// drive.cycle_ms, on the simulator as on the bench).
     #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     period_ms: Option<u64>,
     /// A protocol to load (checked against the profile first); `A` runs it, `X` aborts it.

@@ -3,6 +3,7 @@
 //! console drives it from a worker thread over channels ([`worker`]).
 
 pub mod backend;
+pub mod bench_state;
 pub mod driver;
 mod event;
 pub mod journal;
@@ -99,6 +100,9 @@ pub struct Engine {
     truth_source: Option<Box<dyn HealthTruth>>,
     /// No sensor sees the droplets: routing is refused.
     open_loop: bool,
+    /// Per reservoir, whether it has drawn a droplet in this run (waste, output): it is not
+    /// dispensed from again.
+    took_in: Vec<bool>,
     router: Box<dyn Router>,
     health: HealthEstimate,
     fixed_blocked: Vec<bool>,
@@ -136,6 +140,7 @@ impl Engine {
     ) -> Result<Self, EngineError> {
         let grid = profile.grid();
         let fixed_blocked = profile.fixed_blocked();
+        let profile_reservoirs = profile.reservoirs.len();
         let mut engine = Self {
             interlock: Interlock::new(&profile),
             health: HealthEstimate::new(grid.len()),
@@ -156,6 +161,7 @@ impl Engine {
             sensor,
             truth_source: None,
             open_loop: false,
+            took_in: vec![false; profile_reservoirs],
             router,
             journal: None,
             cycle_events: Vec::new(),
@@ -369,6 +375,15 @@ impl Engine {
         self.task_modules = modules;
     }
 
+    /// Another droplet on or beside `dest` (the fluidic rules keep droplet `id` from arriving
+    /// while it stays there), if any.
+    pub fn destination_taken(&self, id: DropletId, dest: Coord) -> Option<(DropletId, Coord)> {
+        self.droplets
+            .iter()
+            .find(|d| d.id != id && d.pos.chebyshev(dest) <= 1)
+            .map(|d| (d.id, d.pos))
+    }
+
     /// Sends droplet `id` to `dest`. Refused when `dest` is off limits or not an electrode, and
     /// always in open loop.
     pub fn route(&mut self, id: DropletId, dest: Coord) -> Result<(), RequestError> {
@@ -410,7 +425,7 @@ impl Engine {
         if !self.grid.is_electrode(c) {
             return Err(RequestError::OffChip(c));
         }
-        request::check_voltage(&self.profile.drive, vpp)?;
+        request::check_voltage(&self.profile, c, vpp)?;
         self.board.set_voltage_ratio(c, vpp / self.profile.drive.vpp)?;
         let i = self.grid.index(c);
         self.voltages[i] = vpp;
@@ -696,6 +711,9 @@ impl Engine {
         };
         if !self.profile.dispenses(index) {
             return Ok(self.refuse(Refusal::Sink(index)));
+        }
+        if self.took_in.get(index).copied().unwrap_or(false) {
+            return Ok(self.refuse(Refusal::TookIn(index)));
         }
         let heading = self
             .droplets

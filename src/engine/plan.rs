@@ -142,7 +142,7 @@ impl Engine {
                     (Some(x), Some(y)) if y == id => Some(x),
                     _ => None,
                 });
-            let drained = allow.drains.iter().any(|&r| self.profile.port(r) == Some(at));
+            let drained = allow.drains.iter().copied().find(|&r| self.profile.port(r) == Some(at));
             match partner.and_then(|p| alive(p, &self.droplets).map(|pos| (p, pos))) {
                 Some((kept, pos)) => {
                     report.merged.push((kept, id));
@@ -152,7 +152,10 @@ impl Engine {
                         at: pos,
                     });
                 }
-                None if drained => {
+                None if drained.is_some() => {
+                    if let Some(taken) = drained.and_then(|r| self.took_in.get_mut(r)) {
+                        *taken = true;
+                    }
                     report.drained.push(id);
                     events.push(Event::Drained { id, port: at });
                 }

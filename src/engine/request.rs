@@ -3,7 +3,7 @@
 
 use crate::board::BoardError;
 use crate::chip::{Coord, DropletId};
-use crate::profile::{Drive, Lowering};
+use crate::profile::{Drive, Lowering, Profile};
 
 /// Why the engine refused a request; nothing was energised.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -46,6 +46,11 @@ pub enum RequestError {
         /// The highest allowed (the nominal drive).
         max: f64,
     },
+    /// A rail bench lowers only the electrodes wired to a rail relay.
+    #[error(
+        "electrode {0} has no rail relay in the profile's wiring (wiring.rail_bits lists the electrodes this bench can lower)"
+    )]
+    NoRailRelay(Coord),
     /// The board refused the setting.
     #[error(transparent)]
     Board(#[from] BoardError),
@@ -54,11 +59,30 @@ pub enum RequestError {
     Journal(String),
 }
 
-/// Checks that the bench described by `drive` can drive an electrode at `vpp`.
-pub(super) fn check_voltage(drive: &Drive, vpp: f64) -> Result<(), RequestError> {
+/// Checks that the bench described by `profile` can drive electrode `c` at `vpp`: the
+/// drive's lowering allows the voltage, and on a rail bench the wiring has `c`'s rail relay
+/// (the simulator holds to the same wiring, so what a session does can be done on the bench).
+pub(super) fn check_voltage(profile: &Profile, c: Coord, vpp: f64) -> Result<(), RequestError> {
+    let drive = &profile.drive;
     if (vpp - drive.vpp).abs() < 1e-9 {
         return Ok(());
     }
+    check_level(drive, vpp)?;
+    let wired = || {
+        profile
+            .wiring_or_default()
+            .rail_bits
+            .iter()
+            .any(|e| (e[0], e[1]) == (c.row, c.col))
+    };
+    match drive.lowering {
+        Lowering::Rail { .. } if !wired() => Err(RequestError::NoRailRelay(c)),
+        _ => Ok(()),
+    }
+}
+
+/// Checks that the bench described by `drive` can give `vpp` at all.
+fn check_level(drive: &Drive, vpp: f64) -> Result<(), RequestError> {
     match drive.lowering {
         Lowering::None => Err(RequestError::NoLowering),
         Lowering::Rail { rail_vpp } if (vpp - rail_vpp).abs() > 1e-9 => Err(RequestError::OffRail {

@@ -3,10 +3,12 @@
 //! the electrodes whose count, estimate, voltage or true health moved), so a cycle's telemetry
 //! costs the same however long the run.
 
+use super::bench_state::BenchState;
 use super::driver::DriverStatus;
 use super::{Engine, Event, Stats};
 use crate::chip::{Coord, DropletId, Rect};
 use crate::health::ElectrodeState;
+use crate::profile::ModuleKind;
 use crate::route::{LearningStats, RouterKind};
 use std::time::Duration;
 
@@ -21,6 +23,17 @@ pub struct DropletInfo {
     pub dest: Option<Coord>,
     /// Cycles on the current task.
     pub cycles: u64,
+}
+
+/// A module as the console draws it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModuleView {
+    /// Its name in the profile ("task module" for a task's).
+    pub name: String,
+    /// Its kind; `None` for a random task's module (routing avoids it).
+    pub kind: Option<ModuleKind>,
+    /// Where it is.
+    pub rect: Rect,
 }
 
 /// Everything the console draws, copied out of the engine after each change.
@@ -39,7 +52,7 @@ pub struct Snapshot {
     /// Off-limits electrodes (modules and missing), row-major.
     pub blocked: Vec<bool>,
     /// Fixed and task modules.
-    pub modules: Vec<(String, Rect)>,
+    pub modules: Vec<ModuleView>,
     /// Reservoirs: id, reagent, port.
     pub reservoirs: Vec<(String, String, Coord)>,
     /// Droplets.
@@ -64,6 +77,8 @@ pub struct Snapshot {
     pub stats: Stats,
     /// Whether cycles run continuously.
     pub running: bool,
+    /// What the header says the bench is doing.
+    pub state: BenchState,
     /// Cycle period, ms.
     pub period_ms: u64,
     /// Manual repeats still to fire.
@@ -85,7 +100,7 @@ pub struct SnapshotUpdate {
     /// Off-limits electrodes, when they changed (a task's modules).
     pub blocked: Option<Vec<bool>>,
     /// Fixed and task modules, when they changed.
-    pub modules: Option<Vec<(String, Rect)>>,
+    pub modules: Option<Vec<ModuleView>>,
     /// Droplets.
     pub droplets: Vec<DropletInfo>,
     /// Electrodes energised in the last cycle.
@@ -98,6 +113,8 @@ pub struct SnapshotUpdate {
     pub stats: Stats,
     /// Whether cycles run continuously.
     pub running: bool,
+    /// What the header says the bench is doing.
+    pub state: BenchState,
     /// Cycle period, ms.
     pub period_ms: u64,
     /// Manual repeats still to fire.
@@ -143,6 +160,7 @@ impl Snapshot {
         self.energised = u.energised;
         self.stats = u.stats;
         self.running = u.running;
+        self.state = u.state;
         self.period_ms = u.period_ms;
         self.repeats_left = u.repeats_left;
         self.learning = u.learning;
@@ -187,6 +205,8 @@ pub enum Telemetry {
 pub struct Live {
     /// Whether cycles run continuously.
     pub running: bool,
+    /// What the header says.
+    pub state: BenchState,
     /// Cycle period.
     pub period: Duration,
     /// Manual repeats still to fire.
@@ -227,6 +247,7 @@ impl Publisher {
             let mut snap = snapshot(engine, live.running, live.period, live.repeats_left);
             snap.driver = live.driver;
             snap.camera = live.camera;
+            snap.state = live.state;
             self.sent = Some(Sent::of(engine, &snap));
             return Telemetry::Snapshot(Box::new(snap));
         };
@@ -271,6 +292,7 @@ impl Sent {
             truth: truth_all,
             stats: engine.stats().clone(),
             running: live.running,
+            state: live.state,
             period_ms: live.period.as_millis() as u64,
             repeats_left: live.repeats_left,
             learning: engine.learning(),
@@ -310,12 +332,30 @@ impl Sent {
     }
 }
 
+impl ModuleView {
+    /// The profile's fixed modules.
+    pub fn of_profile(p: &crate::profile::Profile) -> Vec<ModuleView> {
+        p.modules
+            .iter()
+            .zip(p.module_rects())
+            .map(|(m, rect)| ModuleView {
+                name: m.name.clone(),
+                kind: Some(m.kind),
+                rect,
+            })
+            .collect()
+    }
+}
+
 /// The fixed and the task's modules, named.
-fn modules(engine: &Engine) -> Vec<(String, Rect)> {
-    let p = engine.profile();
-    let mut modules: Vec<(String, Rect)> = p.modules.iter().map(|m| m.name.clone()).zip(p.module_rects()).collect();
-    modules.extend(engine.task_modules().iter().map(|m| ("task module".to_string(), *m)));
-    modules
+fn modules(engine: &Engine) -> Vec<ModuleView> {
+    let fixed = ModuleView::of_profile(engine.profile()).into_iter();
+    let task = engine.task_modules().iter().map(|rect| ModuleView {
+        name: "task module".into(),
+        kind: None,
+        rect: *rect,
+    });
+    fixed.chain(task).collect()
 }
 
 /// The droplets as the console sees them.
@@ -363,6 +403,7 @@ pub fn snapshot(engine: &mut Engine, running: bool, period: Duration, repeats_le
         truth,
         stats: engine.stats().clone(),
         running,
+        state: if running { BenchState::Idle } else { BenchState::Paused },
         period_ms: period.as_millis() as u64,
         repeats_left,
         learning: engine.learning(),

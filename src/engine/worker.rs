@@ -5,7 +5,8 @@
 //! and leaves the board all-off whenever it stops.
 
 use super::Engine;
-use super::driver::Driver;
+use super::bench_state::{BenchState, Happening};
+use super::driver::{Driver, StepState};
 use super::telemetry::{Live, Publisher, Telemetry};
 use crate::chip::{Coord, DropletId, Frame};
 use crate::route::RouterKind;
@@ -23,6 +24,7 @@ type JobWork = Box<dyn FnOnce(&mut Engine) -> Vec<Telemetry> + Send>;
 pub struct Job {
     label: &'static str,
     run: JobWork,
+    work: bool,
 }
 
 impl Job {
@@ -31,7 +33,15 @@ impl Job {
         Self {
             label,
             run: Box::new(run),
+            work: false,
         }
+    }
+
+    /// Marks it as work the operator asked the bench to do (a random task): it ends a latched
+    /// ALL OFF or assay end in the header's state.
+    pub fn asking_work(mut self) -> Self {
+        self.work = true;
+        self
     }
 
     /// Its name.
@@ -98,6 +108,20 @@ impl Command {
     /// ALL OFF and quit: the commands no queue may delay.
     pub fn is_stop(&self) -> bool {
         matches!(self, Command::AllOff | Command::Quit)
+    }
+
+    /// Whether it asks the bench for work (which leaves an ALL OFF or an assay's end).
+    pub fn asks_work(&self) -> bool {
+        match self {
+            Command::Dispense(_)
+            | Command::Route(..)
+            | Command::Fire(..)
+            | Command::Run
+            | Command::Step
+            | Command::DriveStart => true,
+            Command::Job(job) => job.work,
+            _ => false,
+        }
     }
 }
 
@@ -237,6 +261,8 @@ struct Worker {
     stops_done: u64,
     /// What the console has been told.
     publisher: Publisher,
+    /// What the header says.
+    state: BenchState,
 }
 
 /// A cycle timer of `period` whose first tick is one period from now.
@@ -259,6 +285,7 @@ impl Worker {
             stops_asked: Arc::new(AtomicU64::new(0)),
             stops_done: 0,
             publisher: Publisher::new(),
+            state: BenchState::default(),
         }
     }
 
@@ -328,6 +355,12 @@ impl Worker {
             if d.finished() {
                 self.driving = false;
                 let _ = self.engine.all_off();
+                let failed = d
+                    .status(&self.engine)
+                    .lines
+                    .iter()
+                    .any(|(st, _)| *st == StepState::Failed);
+                self.happen(Happening::AssayEnded { failed });
             }
             let _ = self.out.send(Telemetry::Log(lines));
             r
@@ -338,6 +371,7 @@ impl Worker {
             self.running = false;
             self.manual = None;
             let _ = self.engine.all_off();
+            self.happen(Happening::AllOff);
             self.log(format!("paused, board all-off: {e}"));
         } else if let Ok(r) = &result
             && r.refused.is_some()
@@ -348,19 +382,16 @@ impl Worker {
     }
 
     fn handle(&mut self, c: Command) {
+        if c.asks_work() {
+            self.happen(Happening::Asked);
+        }
         match c {
             Command::Dispense(i) => {
                 if let Err(e) = self.engine.dispense(i) {
                     self.log(format!("dispense failed: {e}"));
                 }
             }
-            Command::Route(id, dest) => match self.engine.route(id, dest) {
-                Ok(()) => self.log(format!(
-                    "routing droplet #{id} to {dest} with {}",
-                    self.engine.router_kind()
-                )),
-                Err(e) => self.log(format!("route refused: {e}")),
-            },
+            Command::Route(id, dest) => self.route(id, dest),
             Command::Job(job) => {
                 for t in job.run(&mut self.engine) {
                     let _ = self.out.send(t);
@@ -409,12 +440,32 @@ impl Worker {
                 for id in ids {
                     self.engine.cancel(id);
                 }
+                self.happen(Happening::AllOff);
                 match self.engine.all_off() {
                     Ok(()) => self.log("ALL OFF: board de-energised, tasks cancelled, paused".into()),
                     Err(e) => self.log(format!("ALL OFF failed: {e}")),
                 }
             }
             Command::Quit => {}
+        }
+    }
+
+    /// Routes droplet `id` to `dest`, warning when another droplet is on or beside it.
+    fn route(&mut self, id: DropletId, dest: Coord) {
+        let taken = self.engine.destination_taken(id, dest);
+        match self.engine.route(id, dest) {
+            Ok(()) => self.log(format!(
+                "routing droplet #{id} to {dest} with {}",
+                self.engine.router_kind()
+            )),
+            Err(e) => return self.log(format!("route refused: {e}")),
+        }
+        if let Some((other, at)) = taken {
+            let k = self.engine.profile().routing.stall_cycles;
+            self.log(format!(
+                "warning: droplet #{other} at {at} is on or beside {dest}; unless it moves, #{id} stalls \
+                 and its task is given up after {k} cycles (routing.stall_cycles)"
+            ));
         }
     }
 
@@ -437,9 +488,20 @@ impl Worker {
         self.driving = false;
         let lines = d.abort(&mut self.engine);
         let _ = self.out.send(Telemetry::Log(lines));
+        self.happen(Happening::AssayAborted);
+    }
+
+    /// Moves the header's state on.
+    fn happen(&mut self, h: Happening) {
+        self.state = self.state.next(h);
     }
 
     fn publish(&mut self) {
+        self.happen(Happening::Settled {
+            running: self.running,
+            busy: self.cycle_due(),
+            driving: self.driving,
+        });
         let events = self.engine.take_events();
         if !events.is_empty() {
             let _ = self.out.send(Telemetry::Events(events));
@@ -450,6 +512,7 @@ impl Worker {
             repeats_left: self.manual.as_ref().map_or(0, |m| m.1),
             driver: self.driver.as_ref().map(|d| d.status(&self.engine)),
             camera: self.engine.camera_view(None),
+            state: self.state,
         };
         let telemetry = self.publisher.next(&mut self.engine, live);
         let _ = self.out.send(telemetry);

@@ -131,7 +131,10 @@ impl Store {
             Some((key, old_hash, _)) if old_hash == hash => Some(key),
             Some((_, _, old_grid)) if old_grid != grid => return Err(grid_changed(spec, old_grid, grid)),
             Some((key, old_hash, _)) => match on_change {
-                ProfileChange::Refuse => return Err(profile_changed(spec, old_hash, hash)),
+                ProfileChange::Refuse => {
+                    let changed = self.changed_keys(key, spec.profile)?;
+                    return Err(profile_changed(spec, old_hash, hash, changed));
+                }
                 ProfileChange::KeepWear | ProfileChange::NewChip => {
                     self.rehash(key, &hash)?;
                     warning = Some(format!(
@@ -171,6 +174,33 @@ impl Store {
             )
             .optional()
             .map_err(|e| StoreError::sql(&self.path, e))
+    }
+
+    /// What changed between the profile of chip `key`'s last run and `now`, in one line.
+    fn changed_keys(&self, key: i64, now: &Profile) -> Result<String, StoreError> {
+        let last: Option<String> = self
+            .conn
+            .query_row(
+                "SELECT profile FROM runs WHERE chip = ?1 ORDER BY id DESC LIMIT 1",
+                [key],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| StoreError::sql(&self.path, e))?;
+        let old = last.and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+        let (Some(old), Ok(new)) = (old, serde_json::to_value(now)) else {
+            return Ok("the store keeps no earlier profile of this chip to compare".into());
+        };
+        let diff = profile_diff(&old, &new);
+        if diff.is_empty() {
+            return Ok("no key differs from the chip's last run".into());
+        }
+        let more = diff.len().saturating_sub(CHANGED_SHOWN);
+        let mut text = format!("changed: {}", diff[..diff.len().min(CHANGED_SHOWN)].join(", "));
+        if more > 0 {
+            text.push_str(&format!(" and {more} more"));
+        }
+        Ok(text)
     }
 
     fn rehash(&self, key: i64, hash: &str) -> Result<(), StoreError> {
@@ -259,11 +289,69 @@ impl Store {
     }
 }
 
-fn profile_changed(spec: &ChipSpec<'_>, old: String, new: String) -> StoreError {
+fn profile_changed(spec: &ChipSpec<'_>, old: String, new: String, changed: String) -> StoreError {
     StoreError::ProfileChanged {
         chip: spec.id.clone(),
         old,
         new,
+        changed,
+    }
+}
+
+/// Most changed keys named before "and N more".
+const CHANGED_SHOWN: usize = 8;
+
+/// The keys whose values differ between two profiles as JSON (the free-text description
+/// and the source path left out), as `key old → new`, dotted and indexed.
+pub fn profile_diff(old: &serde_json::Value, new: &serde_json::Value) -> Vec<String> {
+    let mut out = Vec::new();
+    diff_into("", old, new, &mut out);
+    out
+}
+
+fn diff_into(at: &str, old: &serde_json::Value, new: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    let join = |k: &str| {
+        if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        }
+    };
+    match (old, new) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys.into_iter().filter(|k| at.is_empty() || !k.is_empty()) {
+                if at.is_empty() && (k == "description" || k == "source") {
+                    continue;
+                }
+                let none = Value::Null;
+                diff_into(&join(k), a.get(k).unwrap_or(&none), b.get(k).unwrap_or(&none), out);
+            }
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                diff_into(&format!("{at}[{i}]"), x, y, out);
+            }
+        }
+        (a, b) if a != b => out.push(format!("{at} {} → {}", short(a), short(b))),
+        _ => {}
+    }
+}
+
+/// A value in at most 40 characters.
+fn short(v: &serde_json::Value) -> String {
+    let text = if v.is_null() {
+        "(none)".to_string()
+    } else {
+        v.to_string()
+    };
+    if text.chars().count() <= 40 {
+        text
+    } else {
+        format!("{}…", text.chars().take(39).collect::<String>())
     }
 }
 

@@ -74,7 +74,7 @@ pub enum StoreError {
     },
     /// The chip's profile changed since the store last saw it.
     #[error(
-        "chip '{chip}' was last used with another profile (hash {old} → {new}); pass --keep-wear to keep its wear, or --new-chip to start it fresh"
+        "chip '{chip}' was last used with another profile (hash {old} → {new}; {changed}); pass --keep-wear to keep its wear, or --new-chip to start it fresh"
     )]
     ProfileChanged {
         /// The chip id.
@@ -83,6 +83,8 @@ pub enum StoreError {
         old: String,
         /// Hash of the profile now.
         new: String,
+        /// The keys that changed since the chip's last run, with their old and new values.
+        changed: String,
     },
     /// The chip's grid changed, so its wear cannot be kept.
     #[error(

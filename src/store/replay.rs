@@ -7,7 +7,8 @@ use super::read::{CycleRow, cycles};
 use super::{Store, StoreError};
 use crate::chip::{Coord, Grid};
 use crate::engine::Stats;
-use crate::engine::telemetry::{DropletInfo, Snapshot};
+use crate::engine::bench_state::BenchState;
+use crate::engine::telemetry::{DropletInfo, ModuleView, Snapshot};
 use crate::health::{ElectrodeState, HealthEstimate};
 use crate::profile::{MoveModel, Profile};
 use crate::route::RouterKind;
@@ -219,7 +220,7 @@ impl ReplayCursor {
             size: (grid.rows(), grid.cols()),
             missing: grid.missing_mask().to_vec(),
             blocked: p.fixed_blocked(),
-            modules: p.modules.iter().map(|m| m.name.clone()).zip(p.module_rects()).collect(),
+            modules: ModuleView::of_profile(p),
             reservoirs: p
                 .reservoirs
                 .iter()
@@ -237,6 +238,7 @@ impl ReplayCursor {
             truth: Vec::new(),
             stats: s.stats.clone(),
             running: false,
+            state: BenchState::Paused,
             period_ms: 0,
             repeats_left: 0,
             learning: None,

@@ -135,6 +135,8 @@ pub struct App {
     pub learning_curve: Vec<(f64, f64)>,
     /// The terminal's size (columns, rows), for the camera view's picture.
     pub term_size: (u16, u16),
+    /// How many log entries the log view is scrolled up from the newest (0: following).
+    pub log_scroll: usize,
     /// The router and cycle period last asked for and not yet in a snapshot: `R`, `+` and `-`
     /// pressed several times before the engine answers go on from what was asked.
     pub asked: (Option<RouterKind>, Option<u64>),
@@ -160,6 +162,7 @@ impl App {
             run_tasks: Vec::new(),
             learning_curve: Vec::new(),
             term_size: (80, 24),
+            log_scroll: 0,
             asked: (None, None),
         }
     }
@@ -170,6 +173,23 @@ impl App {
             self.log.pop_front();
         }
         self.log.push_back(line.into());
+        // Scrolled up, the view stays on the entries it shows.
+        if self.log_scroll > 0 {
+            self.log_scroll = (self.log_scroll + 1).min(self.log.len().saturating_sub(1));
+        }
+    }
+
+    /// Scrolls the log for PgUp, PgDn and End (in every mode); false for any other key.
+    fn scroll_log(&mut self, code: KeyCode) -> bool {
+        const PAGE: usize = 4;
+        let most = self.log.len().saturating_sub(1);
+        self.log_scroll = match code {
+            KeyCode::PageUp => (self.log_scroll + PAGE).min(most),
+            KeyCode::PageDown => self.log_scroll.saturating_sub(PAGE),
+            KeyCode::End => 0,
+            _ => return false,
+        };
+        true
     }
 
     /// Takes in telemetry from the worker.
@@ -288,6 +308,9 @@ impl App {
             self.manual.clear();
             return vec![Command::AllOff];
         }
+        if self.scroll_log(key.code) {
+            return Vec::new();
+        }
         match self.mode.clone() {
             Mode::Help => {
                 self.mode = Mode::Normal;
@@ -327,7 +350,11 @@ impl App {
 
     /// The command asking the engine for the camera picture at the terminal's size.
     pub fn camera_request(&self) -> Command {
-        Command::Job(session::camera_picture(super::layout::camera_box(self.term_size)))
+        let beside = self.snap.as_ref().is_some_and(|s| s.driver.is_some());
+        Command::Job(session::camera_picture(super::layout::camera_box(
+            self.term_size,
+            beside,
+        )))
     }
 
     /// What the console asks of the engine at each render tick: the camera's picture while the
@@ -755,6 +782,11 @@ pub const KEYS: &[KeyRow] = &[
         &[('N', Action::Camera)],
     ),
     row("q / Ctrl-C", "quit (board left all-off)", &[('q', Action::Quit)]),
+    row(
+        "PgUp / PgDn, End",
+        "scroll the log older / newer, back to the newest",
+        &[],
+    ),
     row("?", "this help", &[('?', Action::Help)]),
 ];
 

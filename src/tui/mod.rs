@@ -4,12 +4,15 @@
 //! SIGINT/SIGTERM/SIGHUP.
 
 pub mod app;
+mod camera;
 mod charts;
 pub mod draw;
+pub mod grid;
 pub mod input;
 pub mod layout;
 pub mod replay;
 pub mod session;
+mod side;
 mod signals;
 
 use crate::engine::backend::{self, BackendError, BackendKind, BackendSpec};
@@ -75,9 +78,28 @@ pub enum ConsoleError {
     /// Standard input or output is not a terminal.
     #[error("the console needs a terminal on stdin and stdout (for headless runs use dmfb sim or dmfb eval)")]
     NoTerminal,
+    /// The terminal cannot address the cursor (`TERM=dumb` or unset).
+    #[error(
+        "the console needs a terminal with cursor addressing, and TERM is '{0}' (set TERM=xterm-256color, or for headless runs use dmfb sim or dmfb eval)"
+    )]
+    DumbTerminal(String),
     /// A signal stopped the console (the board was left all-off).
     #[error("stopped by signal {0}")]
     Signal(i32),
+}
+
+/// Refuses to start without a terminal on stdin and stdout, or on one that cannot address
+/// the cursor, before anything is opened.
+pub fn check_terminal() -> Result<(), ConsoleError> {
+    use std::io::IsTerminal;
+    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+        return Err(ConsoleError::NoTerminal);
+    }
+    let term = std::env::var("TERM").unwrap_or_default();
+    if term.is_empty() || term == "dumb" {
+        return Err(ConsoleError::DumbTerminal(term));
+    }
+    Ok(())
 }
 
 /// Whether the terminal advertises 24-bit colour.
@@ -110,15 +132,10 @@ enum ConsoleEvent {
 
 /// Opens the console and runs it until the operator quits or a signal arrives.
 pub fn run_console(opts: ConsoleOptions) -> Result<(), ConsoleError> {
-    use std::io::IsTerminal;
-    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
-        return Err(ConsoleError::NoTerminal);
-    }
+    check_terminal()?;
     let profile = Profile::load_or_default(opts.profile)?;
-    let period = opts.period_ms.unwrap_or(match opts.backend.board {
-        BackendKind::Sim => profile.drive.cycle_ms.min(250),
-        BackendKind::Pi => profile.drive.cycle_ms,
-    });
+    // The profile's cycle, on the simulator as on the bench (`+`/`-` change it).
+    let period = opts.period_ms.unwrap_or(profile.drive.cycle_ms);
     let router = opts
         .router
         .build(opts.model, profile.grid.rows, profile.grid.cols, false)?;

@@ -26,10 +26,7 @@ struct Player {
 
 /// Runs the replay console until `q` or a signal.
 pub fn run_replay(cursor: ReplayCursor, cps: f64) -> Result<(), ConsoleError> {
-    use std::io::IsTerminal;
-    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
-        return Err(ConsoleError::NoTerminal);
-    }
+    super::check_terminal()?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async move {
         let mut terminal = ratatui::try_init().inspect_err(|_| ratatui::restore())?;

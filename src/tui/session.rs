@@ -40,6 +40,7 @@ pub fn random_task(seed: u64) -> Job {
         }
         vec![Telemetry::Log(lines)]
     })
+    .asking_work()
 }
 
 /// The first droplet with no destination.

@@ -4,6 +4,7 @@ mod architecture;
 mod assay;
 mod backend;
 mod bench;
+mod bench_rules;
 mod common;
 mod first_failure;
 mod fuzz_corpora;

@@ -423,6 +423,8 @@ fn a_changed_profile_is_the_operators_choice() {
         err.contains("chip 'bench-7' was last used with another profile") && err.contains("--keep-wear"),
         "{err}"
     );
+    // Which key changed, not only the hashes (issue 48).
+    assert!(err.contains("changed: drive.cycle_ms 1000 → 900"), "{err}");
     let kept = call(&["--keep-wear", "--json"]);
     let kept: serde_json::Value = serde_json::from_slice(&kept.stdout).expect("json");
     assert!(kept["store"]["age"]["cycles"].as_u64().expect("cycles") > 0, "{kept}");

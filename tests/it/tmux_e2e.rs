@@ -323,6 +323,23 @@ fn a_dropped_session_still_leaves_the_board_all_off() {
 }
 
 #[test]
+fn a_dumb_terminal_is_told_what_the_console_needs() {
+    if !have_tmux() {
+        return;
+    }
+    let s = Session::start("dumb");
+    let bin = env!("CARGO_BIN_EXE_dmfb");
+    let d = s.dir.display();
+    s.type_line(&format!("TERM=dumb {bin} tui --no-store 2>{d}/stderr; echo $? >{d}/rc"));
+    assert_eq!(s.wait_file("rc").trim(), "2");
+    let stderr = std::fs::read_to_string(s.dir.join("stderr")).unwrap_or_default();
+    assert!(
+        stderr.contains("cursor addressing") && stderr.contains("'dumb'"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn eval_on_a_terminal_shows_progress_on_stderr_and_keeps_stdout_json() {
     if !have_tmux() {
         return;
@@ -358,9 +375,18 @@ fn nuip_runs_to_the_end_in_the_console() {
         return;
     }
     let s = nuip_console("nuip");
-    s.wait_for("assay NuIP");
+    // The header's state at each stage: idle before anything started, the assay running,
+    // then done (issue 48: it said RUNNING at all three).
+    let before = s.wait_for("assay NuIP");
+    assert!(before.contains(" IDLE "), "nothing started yet:\n{before}");
     s.keys(&["A"]);
+    s.wait_for(" ASSAY RUNNING ");
     let screen = s.wait_for("complete in");
+    let screen = if screen.contains(" ASSAY DONE ") {
+        screen
+    } else {
+        s.wait_for(" ASSAY DONE ")
+    };
     assert!(screen.contains("18/18 steps done"), "every step done:\n{screen}");
     assert!(
         screen.contains("reading resuspended"),
@@ -390,6 +416,12 @@ fn aborting_an_assay_leaves_the_board_all_off() {
     s.keys(&["X"]);
     let screen = s.wait_for("board all-off");
     assert!(screen.contains("assay aborted at cycle"), "{screen}");
+    let screen = if screen.contains(" ABORTED ") {
+        screen
+    } else {
+        s.wait_for(" ABORTED ")
+    };
+    assert!(!screen.contains("RUNNING"), "the header after the abort:\n{screen}");
     assert!(!screen.contains("18/18 steps done"), "stopped mid-run:\n{screen}");
     s.keys(&["q"]);
     assert_eq!(s.wait_file("rc").trim(), "0");
@@ -520,7 +552,7 @@ fn paste(s: &Session, text: &str, bracketed: bool) {
 fn until_all_off(s: &Session, since: Instant) -> (Duration, String) {
     loop {
         let screen = s.screen();
-        if screen.contains("ALL OFF: board de-energised") && screen.contains(" PAUSED ") {
+        if screen.contains("ALL OFF: board de-energised") && screen.contains(" ALL OFF ") {
             return (since.elapsed(), screen);
         }
         assert!(

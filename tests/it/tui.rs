@@ -517,7 +517,7 @@ fn camera_keys_choose_and_move_corners_and_leave() {
     assert_eq!(run_jobs(asked, &mut e, &mut app), ["camera picture"]);
     assert_eq!(app.mode, Mode::Camera(0));
     let picture = app.picture.as_ref().expect("the picture came back");
-    let fit = dmfb::tui::layout::camera_box((80, 24));
+    let fit = dmfb::tui::layout::camera_box((80, 24), false);
     let thumb = picture.thumbnail.as_ref().expect("a thumbnail at the screen's size");
     assert!(
         thumb.width <= fit.0 && thumb.height <= fit.1,
@@ -628,5 +628,111 @@ fn r_keeps_the_consoles_model_for_the_routers_of_its_family_only() {
             assert_eq!(*m, app.model_for(before.next()));
         }
         other => panic!("{other:?}"),
+    }
+}
+
+/// The fabricated 6×6 with NuIP loaded, `cycles` cycles into the assay, a droplet dispensed by
+/// hand beside it, and a long log line.
+fn assay_scene(cycles: usize) -> App {
+    use dmfb::assay::{Executor, Plan, Protocol};
+    use dmfb::engine::bench_state::BenchState;
+    use dmfb::engine::driver::Driver;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let p = Profile::load(&root.join("profiles/fabricated-6x6.toml")).expect("profile");
+    // Relative, so that the assay's title (which names the file) is the same in every checkout.
+    let plan = Plan::new(
+        &Protocol::load(std::path::Path::new("protocols/nuip.toml")).expect("nuip"),
+        &p,
+    )
+    .expect("plan");
+    let router = RouterKind::Adaptive.build(None, 6, 6, false).expect("router");
+    let spec = p.simulator.clone();
+    let mut e = backend::simulated(p, &spec, 1, router).expect("engine").0;
+    let mut ex = Executor::new(&plan, &e, Some(1));
+    for _ in 0..cycles {
+        ex.step(&mut e).expect("assay cycle");
+    }
+    let mut snap = telemetry::snapshot(&mut e, true, Duration::from_millis(1000), 0);
+    snap.driver = Some(ex.status(&e));
+    snap.state = BenchState::AssayRunning;
+    let mut app = App::new(false);
+    app.on_telemetry(Telemetry::Snapshot(Box::new(snap)));
+    app.on_telemetry(Telemetry::Events(e.take_events()));
+    app.say(
+        "the chip's age on reopening: (0,0) 12, (0,1) 40, (1,1) 3, (2,2) 310, (2,3) 297, (3,2) 305, (3,3) 288, \
+         (4,1) 51 firings; the most worn electrode is (2,2)",
+    );
+    app.cursor = Coord::new(2, 2);
+    app
+}
+
+#[test]
+fn an_assay_on_the_fabricated_chip_matches_its_snapshots_at_three_sizes() {
+    let app = assay_scene(12);
+    for (w, h) in [(80, 24), (100, 30), (120, 40)] {
+        let screen = render(&app, w, h).backend().to_string();
+        insta::assert_snapshot!(format!("nuip_{w}x{h}"), screen);
+        for must in [
+            "x:ALL OFF",
+            "q:quit",
+            "ASSAY RUNNING",
+            "mx",
+            "mg",
+            "dt",
+            "assay NuIP",
+            "droplets",
+            "(2,2)",
+        ] {
+            assert!(screen.contains(must), "{w}x{h}: '{must}' not on screen\n{screen}");
+        }
+    }
+}
+
+#[test]
+fn a_long_log_line_wraps_and_the_log_scrolls() {
+    let mut app = assay_scene(0);
+    let screen = render(&app, 80, 24).backend().to_string();
+    assert!(
+        screen.contains("most worn electrode is (2,2)"),
+        "the end of the wrapped line\n{screen}"
+    );
+    for i in 0..20 {
+        app.say(format!("line {i}"));
+    }
+    let newest = render(&app, 80, 24).backend().to_string();
+    assert!(newest.contains("line 19") && !newest.contains("line 5 "));
+    app.on_key(key(KeyCode::PageUp));
+    app.on_key(key(KeyCode::PageUp));
+    let older = render(&app, 80, 24).backend().to_string();
+    assert!(older.contains("line 11") && !older.contains("line 19"), "{older}");
+    assert!(older.contains("newer below"), "the log says it is scrolled\n{older}");
+    app.on_key(key(KeyCode::End));
+    assert!(render(&app, 80, 24).backend().to_string().contains("line 19"));
+}
+
+#[test]
+fn below_the_smallest_size_the_console_says_so_and_still_stops() {
+    let mut app = scene(default_profile(), false);
+    let screen = render(&app, 50, 12).backend().to_string();
+    insta::assert_snapshot!("too_small_50x12", screen);
+    assert!(screen.contains("too small") && screen.contains("x: ALL OFF") && screen.contains("q: quit"));
+    assert_eq!(app.on_key(key(KeyCode::Char('x'))), vec![Command::AllOff]);
+    assert_eq!(app.on_key(key(KeyCode::Char('q'))), vec![Command::Quit]);
+}
+
+#[test]
+fn every_mode_keeps_the_stop_key_on_the_key_bar_at_80_columns() {
+    let mut app = scene(default_profile(), false);
+    for mode in [
+        Mode::Normal,
+        Mode::PickReservoir,
+        Mode::RouteDest(1),
+        Mode::Typing(dmfb::tui::app::Prompt::Voltage(Coord::new(1, 1)), "150".into()),
+    ] {
+        app.mode = mode.clone();
+        let screen = render(&app, 80, 24).backend().to_string();
+        let bar = screen.lines().last().expect("a key bar").to_string();
+        assert!(bar.contains("x:ALL OFF"), "{mode:?}: {bar}");
+        assert!(bar.contains("quit"), "{mode:?}: {bar}");
     }
 }
