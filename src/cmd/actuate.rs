@@ -1,5 +1,6 @@
 //! `dmfb actuate`: fire a frame N times through the interlock on the simulator, for
-//! degradation studies; counts before and after.
+//! degradation studies; counts before and after. It drives a chip, so the chip's wear is kept
+//! in the bench store by default (`--no-store` keeps nothing).
 
 use super::CmdError;
 use super::args::{JsonArg, ProfileArg, to_json};
@@ -23,9 +24,15 @@ pub struct ActuateArgs {
     /// Times to fire, 1 to 10 000 000.
     #[arg(long, allow_negative_numbers = true, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10_000_000))]
     times: u32,
-    /// Period between firings, ms, at most 60 000 (the board holds each for the profile's cycle).
+    /// Time from one firing's start to the next, ms, at most 60 000 (default 0: back to back,
+    /// as fast as the simulator fires; a bench holds each frame for the profile's
+    /// drive.cycle_ms).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=60_000))]
     period_ms: u64,
+    /// Drive one electrode below nominal while firing, ROW,COL:VPP (degradation injection; the
+    /// profile's drive.lowering and wiring must allow it).
+    #[arg(long)]
+    lower: Option<crate::experiment::Lowered>,
     #[command(flatten)]
     store: super::store::StoreArgs,
     #[command(flatten)]
@@ -45,6 +52,10 @@ pub struct ActuateReport {
     pub after: Vec<u64>,
     /// Wall time, seconds.
     pub seconds: f64,
+    /// The period asked for between firings, ms (0: back to back).
+    pub period_ms: u64,
+    /// The electrode driven below nominal, and at what, if any.
+    pub lowered: Option<(Coord, f64)>,
 }
 
 /// Fires `electrodes` `times` times through the engine (interlock included) on the simulator,
@@ -55,6 +66,7 @@ pub fn actuate(
     electrodes: &[Coord],
     times: u32,
     period: Duration,
+    lower: Option<crate::experiment::Lowered>,
     store: Option<&crate::store::StoreChoice>,
 ) -> Result<ActuateReport, CmdError> {
     super::args::check_electrodes("--electrode", electrodes, profile)?;
@@ -79,6 +91,13 @@ pub fn actuate(
             .map(|c| chip.lock().counts()[grid.index(*c)])
             .collect()
     };
+    if let Some(l) = lower {
+        engine.set_voltage(l.at, l.vpp).map_err(|e| CmdError::BadArg {
+            flag: "--lower",
+            value: format!("{}:{}", l.at, l.vpp),
+            reason: e.to_string(),
+        })?;
+    }
     let before = count(&chip);
     let frame = Frame::of(electrodes.iter().copied());
     let start = Instant::now();
@@ -100,6 +119,8 @@ pub fn actuate(
         before,
         after: count(&chip),
         seconds: start.elapsed().as_secs_f64(),
+        period_ms: period.as_millis() as u64,
+        lowered: lower.map(|l| (l.at, l.vpp)),
     })
 }
 
@@ -111,7 +132,8 @@ pub fn run(args: ActuateArgs) -> Result<(), CmdError> {
         &args.electrodes,
         args.times,
         Duration::from_millis(args.period_ms),
-        args.store.choice(false, &args.profile.inputs())?.as_ref(),
+        args.lower,
+        args.store.choice(true, &args.profile.inputs())?.as_ref(),
     )?;
     if args.json.json {
         println!("{}", to_json(&r)?);
@@ -119,7 +141,14 @@ pub fn run(args: ActuateArgs) -> Result<(), CmdError> {
         for (k, c) in r.electrodes.iter().enumerate() {
             println!("electrode {c}: {} -> {} actuations", r.before[k], r.after[k]);
         }
-        println!("{} firings in {:.2} s, board all-off", r.times, r.seconds);
+        if let Some((c, vpp)) = r.lowered {
+            println!("electrode {c} driven at {vpp} Vpp");
+        }
+        let period = match r.period_ms {
+            0 => "back to back (no --period-ms)".to_string(),
+            ms => format!("every {ms} ms"),
+        };
+        println!("{} firings {period} in {:.2} s, board all-off", r.times, r.seconds);
     }
     Ok(())
 }

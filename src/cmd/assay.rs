@@ -18,6 +18,9 @@ pub enum AssayAction {
     /// Check a protocol against a chip: names, volumes, reservoirs and modules.
     Check(CheckArgs),
     /// Run a protocol on the simulated chip (on the bench, load it in the console: `dmfb tui --backend pi --protocol P`).
+    ///
+    /// A simulation: nothing is kept unless --store is given, so a seed always gives the same
+    /// run.
     Run(RunArgs),
     /// Convert an MFSim assay graph (NODE/EDGE lines) into a protocol file.
     Import(ImportArgs),

@@ -72,10 +72,10 @@ pub fn render_table(r: &EvalReport) -> String {
     type Cell = fn(&RouterSummary) -> String;
     let rows: [(&str, Cell); 10] = [
         ("mean cycles", |x| format!("{:.2}", x.mean_cycles)),
-        ("mean if done", |x| {
+        ("mean of done", |x| {
             x.mean_completed_makespan.map_or("-".into(), |b| format!("{b:.2}"))
         }),
-        ("lower bound", |x| {
+        ("bound of all", |x| {
             x.mean_lower_bound.map_or("-".into(), |b| format!("{b:.2}"))
         }),
         ("refusals", |x| x.refusals.map_or("-".into(), |v| format!("{v:.0}"))),
@@ -99,7 +99,7 @@ pub fn render_table(r: &EvalReport) -> String {
         if r.agents.is_none()
             && matches!(
                 label,
-                "mean if done" | "lower bound" | "refusals" | "of solvable" | "unsolvable"
+                "mean of done" | "bound of all" | "refusals" | "of solvable" | "unsolvable"
             )
         {
             continue;
@@ -109,6 +109,13 @@ pub fn render_table(r: &EvalReport) -> String {
             let _ = write!(s, "{:>12}", f(&r.routers[name]));
         }
         s.push('\n');
+    }
+    if r.agents.is_some() {
+        let _ = writeln!(
+            s,
+            "mean of done: makespan over the completed games only (the easier ones), so it may sit \
+             below bound of all, the mean lower bound (longest shortest path) over every game"
+        );
     }
     for name in &r.order {
         if let Some(d) = r.routers[name].learning_discarded {
@@ -128,7 +135,15 @@ pub fn run(args: EvalArgs) -> Result<(), CmdError> {
     let total = (args.routers.len() as u64)
         .saturating_mul(args.seeds as u64)
         .saturating_mul(args.tasks as u64);
-    let bar = progress::bar(total, if args.agents > 1 { "games" } else { "tasks" });
+    // The bar counts every router's run of every task: say so, so the total reads right.
+    let unit = if args.agents > 1 { "games" } else { "tasks" };
+    let what = format!(
+        "{unit} ({} routers × {} seeds × {})",
+        args.routers.len(),
+        args.seeds,
+        args.tasks
+    );
+    let bar = progress::bar(total, &what);
     let cfg = EvalSpec {
         routers: args.routers,
         tasks: args.tasks,

@@ -39,8 +39,14 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Open the console.
+    ///
+    /// It drives a chip: the chip's wear and the run are kept in the bench store by default
+    /// (--no-store keeps nothing).
     Tui(tui::TuiArgs),
     /// Run N seeded routing tasks headless with one router.
+    ///
+    /// A simulation: nothing is kept unless --store is given, so a seed always gives the same
+    /// run.
     Sim(sim::SimArgs),
     /// Compare routers on the same seeded tasks and wear (the paper's Fig. 8).
     Eval(eval::EvalArgs),
@@ -49,6 +55,9 @@ pub enum Command {
     /// Score a routing policy as training does: the bare network, greedy, on held-out tasks.
     Score(score::ScoreArgs),
     /// Fire electrodes N times for degradation studies (counts before and after).
+    ///
+    /// It drives a chip: the chip's wear is kept in the bench store by default, so a second
+    /// sequence goes on from the first (--no-store keeps nothing).
     Actuate(actuate::ActuateArgs),
     /// Detect droplets in one camera image.
     Detect(detect::DetectArgs),

@@ -81,33 +81,83 @@ pub fn run_runs(args: RunsArgs) -> Result<(), CmdError> {
     }
     if runs.is_empty() {
         println!("no runs in {}", path.display());
+        return Ok(());
     }
-    for r in &runs {
-        println!("{}", line(r));
-    }
+    println!("{}", table(&runs));
     Ok(())
 }
 
-/// One run as a line: id, chip, command, router, cycles, and whether it ended.
-/// The text a store holds is printed escaped: a damaged or hostile file cannot send the terminal
-/// its escape sequences.
-fn line(r: &RunSummary) -> String {
+/// The runs as a table under a header: id, chip, start (UTC), command, every router used,
+/// seed, protocol, cycles, and how it ended. The text a store holds is printed escaped: a
+/// damaged or hostile file cannot send the terminal its escape sequences.
+fn table(runs: &[RunSummary]) -> String {
     use crate::profile::shown;
-    let ended = if r.ended_ms.is_some() { "ended" } else { "interrupted" };
-    let seed = r.seed.map(|s| format!(" seed {s}")).unwrap_or_default();
-    let protocol = r
-        .protocol
-        .as_deref()
-        .map(|p| format!(" protocol {}", shown(p)))
-        .unwrap_or_default();
-    format!(
-        "{:>5}  {}  {} {}{seed}{protocol}  {} cycles  {ended}",
-        r.id,
-        shown(&r.chip),
-        shown(&r.command),
-        shown(r.router.as_deref().unwrap_or("-")),
-        r.cycles
-    )
+    let header = [
+        "run",
+        "chip",
+        "started (UTC)",
+        "command",
+        "routers",
+        "seed",
+        "protocol",
+        "cycles",
+        "end",
+    ];
+    let rows: Vec<[String; 9]> = runs
+        .iter()
+        .map(|r| {
+            let routers = if r.routers.is_empty() {
+                r.router.clone().unwrap_or_else(|| "-".into())
+            } else {
+                r.routers.join("→")
+            };
+            [
+                r.id.to_string(),
+                shown(&r.chip),
+                r.started.clone(),
+                shown(&r.command),
+                shown(&routers),
+                r.seed.map_or("-".into(), |s| s.to_string()),
+                r.protocol.as_deref().map_or("-".into(), shown),
+                r.cycles.to_string(),
+                end(r).to_string(),
+            ]
+        })
+        .collect();
+    let mut widths: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
+    for row in &rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let line = |cells: Vec<&str>| {
+        let padded: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .enumerate()
+            .map(|(k, (c, w))| {
+                if matches!(k, 0 | 5 | 7) {
+                    format!("{c:>w$}")
+                } else {
+                    format!("{c:<w$}")
+                }
+            })
+            .collect();
+        padded.join("  ").trim_end().to_string()
+    };
+    let mut out = vec![line(header.to_vec())];
+    out.extend(rows.iter().map(|r| line(r.iter().map(String::as_str).collect())));
+    out.join("\n")
+}
+
+/// How a run ended: its assay's outcome, else ended or interrupted (killed, power lost, or
+/// still open in a console).
+fn end(r: &RunSummary) -> &str {
+    match (&r.outcome, r.ended_ms) {
+        (Some(o), _) => o,
+        (None, Some(_)) => "ended",
+        (None, None) => "interrupted",
+    }
 }
 
 /// Exports one run.

@@ -349,7 +349,36 @@ pub fn run(args: TrainArgs) -> Result<(), CmdError> {
         last.success * 100.0,
         last.path_ratio
     );
+    if last.success < USABLE_SUCCESS {
+        eprintln!("{}", not_usable(&args, last.success));
+    }
     Ok(())
+}
+
+/// Held-out greedy success below which a trained model is said not to be ready to route.
+const USABLE_SUCCESS: f64 = 0.9;
+
+/// The warning for a model that did not learn its size: what it scored and what a shipped
+/// model of the size took to train (its sidecar's command), if there is one.
+fn not_usable(args: &TrainArgs, success: f64) -> String {
+    let shipped = std::path::PathBuf::from(format!("models/rl-{0}x{0}.json", args.size));
+    let took = std::fs::read_to_string(&shipped)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| Some((v["steps"].as_u64()?, v["command"].as_str()?.to_string())));
+    let hint = match took {
+        Some((steps, command)) => format!(
+            "the shipped {} learnt this size in {steps} steps: {command}",
+            shipped.display()
+        ),
+        None => "train longer: a larger --steps, --imitate-steps for a warm start, or --resume to go on".into(),
+    };
+    format!(
+        "warning: this model is not ready to route: it reaches {:.1}% of held-out tasks greedily \
+         (below {:.0}%); {hint}",
+        success * 100.0,
+        USABLE_SUCCESS * 100.0
+    )
 }
 
 /// `--out` (and the checkpoint written beside it) must be a file in an existing folder and not

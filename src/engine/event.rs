@@ -100,6 +100,8 @@ pub enum Event {
     HeldBack(Refusal),
     /// Anything else worth a log line.
     Note(String),
+    /// A line of the assay's own log (a step started, done or failed), kept with the cycles.
+    Assay(String),
 }
 
 /// Why a routed droplet waits.
@@ -195,7 +197,7 @@ impl fmt::Display for Event {
             Event::Drained { id, port } => write!(f, "droplet #{id} drawn into the reservoir at {port}"),
             Event::Refused(r) => write!(f, "interlock refused: {r}"),
             Event::HeldBack(r) => write!(f, "interlock refused: plan held back a cycle: {r}"),
-            Event::Note(n) => f.write_str(n),
+            Event::Note(n) | Event::Assay(n) => f.write_str(n),
         }
     }
 }
@@ -216,6 +218,7 @@ impl Event {
             Event::Refused(_) => "Refused",
             Event::HeldBack(_) => "HeldBack",
             Event::Note(_) => "Note",
+            Event::Assay(_) => "Assay",
         }
     }
 }

@@ -55,4 +55,31 @@ pub trait Journal: Send {
     fn ready(&self) -> Result<(), JournalError>;
     /// Keeps a drive voltage the operator set.
     fn voltage(&mut self, electrode: usize, vpp: f64) -> Result<(), JournalError>;
+    /// Keeps that the run switched to router `kind`.
+    fn router(&mut self, kind: &str) -> Result<(), JournalError>;
+    /// Keeps how the run's assay ended.
+    fn outcome(&mut self, outcome: RunOutcome) -> Result<(), JournalError>;
+}
+
+/// How a run's assay ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunOutcome {
+    /// Every step done.
+    Completed,
+    /// A step failed.
+    Failed,
+    /// The operator aborted it.
+    Aborted,
+}
+
+impl RunOutcome {
+    /// The word the store keeps.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunOutcome::Completed => "completed",
+            RunOutcome::Failed => "failed",
+            RunOutcome::Aborted => "aborted",
+        }
+    }
 }

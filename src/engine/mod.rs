@@ -19,7 +19,7 @@ use crate::interlock::{Allowance, CheckedFrame, Interlock, Refusal};
 use crate::profile::{MoveModel, Profile};
 use crate::route::{DropletView, LearningStats, RouteError, RouteView, Router, RouterKind};
 pub use event::{Event, RECENT_TASKS, StallReason, Stats};
-pub use journal::{CycleRecord, Journal, JournalError, MoveOutcome};
+pub use journal::{CycleRecord, Journal, JournalError, MoveOutcome, RunOutcome};
 pub use plan::CyclePlan;
 pub use request::RequestError;
 use serde::Serialize;
@@ -358,8 +358,26 @@ impl Engine {
                 reason: "it needs the simulator's true health".into(),
             });
         }
+        if let Some(j) = self.journal.as_mut() {
+            // A store that cannot keep this fails the next cycle's record, which stops the run.
+            let _ = j.router(&router.kind().to_string());
+        }
         self.router = router;
         Ok(())
+    }
+
+    /// Logs a line of the assay's own log as an event, so the store keeps it with the cycles
+    /// (it is recorded with the next cycle).
+    pub fn assay_note(&mut self, line: String) {
+        self.log(Event::Assay(line));
+    }
+
+    /// Keeps in the store how the run's assay ended (nothing without a store).
+    pub fn keep_outcome(&mut self, outcome: RunOutcome) -> Result<(), EngineError> {
+        match self.journal.as_mut() {
+            Some(j) => Ok(j.outcome(outcome)?),
+            None => Ok(()),
+        }
     }
 
     /// Sets the concurrent modules of the running task (they join the fixed modules).

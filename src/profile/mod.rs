@@ -432,6 +432,28 @@ pub struct SimulatorSpec {
     /// RNG seed.
     #[serde(default)]
     pub seed: u64,
+    /// The drive at which the simulated chip's healthy electrodes move every droplet, Vpp
+    /// (absent: [`FULL_FORCE_VPP`]); the EWOD force goes with (V / this)², so the profile's
+    /// drive.vpp and any lowered drive act on the simulated chip as on a real one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub full_force_vpp: Option<f64>,
+}
+
+/// The simulated chip's full-force drive unless a profile says otherwise: the paper's bench,
+/// 200 Vpp.
+pub const FULL_FORCE_VPP: f64 = 200.0;
+
+impl SimulatorSpec {
+    /// The drive at which the simulated chip moves every droplet on a healthy electrode, Vpp.
+    pub fn full_force(&self) -> f64 {
+        self.full_force_vpp.unwrap_or(FULL_FORCE_VPP)
+    }
+
+    /// The share of full force a drive of `vpp` gives on the simulated chip: (V / full)², at
+    /// most 1.
+    pub fn force(&self, vpp: f64) -> f64 {
+        (vpp / self.full_force()).powi(2).clamp(0.0, 1.0)
+    }
 }
 
 fn default_tau() -> [f64; 2] {
@@ -457,6 +479,7 @@ impl Default for SimulatorSpec {
             degradation: DegradationModel::default(),
             move_model: MoveModel::default(),
             seed: 0,
+            full_force_vpp: None,
         }
     }
 }

@@ -484,5 +484,8 @@ fn check_simulator(p: &Profile, ck: &Checker) -> Result<(), ProfileError> {
     if !(0.0..=1.0).contains(&s.degrade_frac) {
         return Err(ck.fail("simulator.degrade_frac", s.degrade_frac, "must be between 0 and 1"));
     }
+    if let Some(v) = s.full_force_vpp.filter(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(ck.fail("simulator.full_force_vpp", v, "must be a positive number of Vpp"));
+    }
     Ok(())
 }

@@ -52,6 +52,8 @@ pub struct Simulator {
     move_model: MoveModel,
     /// (V/Va)² per electrode; 1.0 at nominal drive.
     force: Vec<f64>,
+    /// The nominal drive as a share of the full-force drive (ratios are given to the nominal).
+    nominal: f64,
     droplets: Vec<SimDroplet>,
     next_id: DropletId,
     ports: Vec<Coord>,
@@ -83,8 +85,11 @@ impl Simulator {
         let grid = profile.grid();
         let wear = Wear::draw(grid.len(), spec, stream_seed(seed, 1));
         let ports = (0..profile.reservoirs.len()).filter_map(|i| profile.port(i)).collect();
+        // The profile's nominal drive against the simulated chip's full-force drive.
+        let nominal = profile.drive.vpp / spec.full_force();
         Self {
-            force: vec![1.0; grid.len()],
+            force: vec![spec.force(profile.drive.vpp); grid.len()],
+            nominal,
             grid,
             wear,
             move_model: spec.move_model,
@@ -134,11 +139,13 @@ impl Simulator {
         self.wear.is_degrading(i)
     }
 
-    /// Sets the drive of electrode `c` to `ratio` = V/Va (force scales by ratio²).
+    /// Sets the drive of electrode `c` to `ratio` = V / the nominal drive (force scales by
+    /// (V / the full-force drive)²).
     pub fn set_voltage_ratio(&mut self, c: Coord, ratio: f64) {
         if self.grid.is_electrode(c) {
             let i = self.grid.index(c);
-            self.force[i] = (ratio * ratio).clamp(0.0, 1.0);
+            let of_full = ratio * self.nominal;
+            self.force[i] = (of_full * of_full).clamp(0.0, 1.0);
         }
     }
 

@@ -3,7 +3,7 @@
 
 use super::chip::{OpenedChip, encode_posterior};
 use super::{Store, StoreError, now_ms, short_hash};
-use crate::engine::{CycleRecord, Engine, Event, Journal, JournalError};
+use crate::engine::{CycleRecord, Engine, Event, Journal, JournalError, RunOutcome};
 use crate::health::RestoreError;
 use crate::profile::Profile;
 use rusqlite::{Connection, params};
@@ -73,8 +73,8 @@ impl Store {
         let profile_json = serde_json::to_string(profile).unwrap_or_default();
         self.conn
             .execute(
-                "INSERT INTO runs (chip, command, router, model, model_hash, protocol, seed, backend, profile, started_ms)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                "INSERT INTO runs (chip, command, router, model, model_hash, protocol, seed, backend, profile, started_ms, routers)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?3)",
                 params![
                     chip.key,
                     info.command,
@@ -246,6 +246,30 @@ impl Journal for StoreJournal {
             cycle: seq as u64,
             source: Box::new(StoreError::sql(&self.path, e)),
         })
+    }
+
+    fn router(&mut self, kind: &str) -> Result<(), JournalError> {
+        self.update(
+            "UPDATE runs SET routers = COALESCE(routers || ',', '') || ?1 WHERE id = ?2",
+            kind,
+        )
+    }
+
+    fn outcome(&mut self, outcome: RunOutcome) -> Result<(), JournalError> {
+        self.update("UPDATE runs SET outcome = ?1 WHERE id = ?2", outcome.name())
+    }
+}
+
+impl StoreJournal {
+    /// Runs `sql` with `value` and this run's id.
+    fn update(&mut self, sql: &str, value: &str) -> Result<(), JournalError> {
+        self.conn
+            .execute(sql, params![value, self.run])
+            .map(drop)
+            .map_err(|e| JournalError {
+                cycle: self.seq as u64,
+                source: Box::new(StoreError::sql(&self.path, e)),
+            })
     }
 }
 

@@ -29,10 +29,16 @@ pub struct RunSummary {
     pub seed: Option<i64>,
     /// Start, ms since 1970.
     pub started_ms: i64,
+    /// Start as `YYYY-MM-DD HH:MM` UTC.
+    pub started: String,
     /// End, ms since 1970; none when the run was interrupted (killed, power lost).
     pub ended_ms: Option<i64>,
     /// Frames sent.
     pub cycles: i64,
+    /// How it ended: `completed`, `failed` or `aborted` for an assay; none otherwise.
+    pub outcome: Option<String>,
+    /// Every router it used, in order (the operator may switch in the console).
+    pub routers: Vec<String>,
 }
 
 /// A droplet in the log: id, row, col, destination `[row, col]` (none when idle), cycles on
@@ -59,6 +65,9 @@ pub struct CycleRow {
     pub refused: Option<String>,
     /// The cycle's events, as stored (exports write them as they are).
     pub events: Vec<serde_json::Value>,
+    /// Drive voltages the operator set since the row before, so in force for this cycle:
+    /// `[row, col, vpp]`.
+    pub voltages: Vec<(usize, usize, f64)>,
 }
 
 impl CycleRow {
@@ -95,7 +104,8 @@ pub enum ExportFormat {
 }
 
 /// The CSV header of an export (README: "Exporting a run").
-pub const CSV_HEADER: &str = "run,seq,cycle,electrodes_on,droplet,from_row,from_col,to_row,to_col,moved,refused";
+pub const CSV_HEADER: &str =
+    "run,seq,cycle,electrodes_on,droplet,from_row,from_col,to_row,to_col,moved,refused,voltages_set,assay";
 
 impl Store {
     /// Opens a store to read, without its lock (a console may be writing it).
@@ -119,8 +129,14 @@ impl Store {
                 supported: schema::LATEST,
             });
         }
-        if found < schema::LATEST {
+        if found == 0 {
             return Err(not_a_store(path, found));
+        }
+        if found < schema::LATEST {
+            // An older store is brought up to date once (as any writer would), then read.
+            drop(conn);
+            drop(Store::open(path)?);
+            return Self::open_read(path);
         }
         Ok(conn)
     }
@@ -138,7 +154,8 @@ pub fn runs(conn: &Connection, path: &Path) -> Result<Vec<RunSummary>, StoreErro
     let sql = |e| StoreError::sql(path, e);
     let mut stmt = conn
         .prepare(
-            "SELECT r.id, c.id, r.command, r.router, r.model, r.model_hash, r.protocol, r.seed, r.started_ms, r.ended_ms, r.cycles
+            "SELECT r.id, c.id, r.command, r.router, r.model, r.model_hash, r.protocol, r.seed, r.started_ms, r.ended_ms, r.cycles,
+                    r.outcome, r.routers, strftime('%Y-%m-%d %H:%M', r.started_ms / 1000, 'unixepoch')
              FROM runs r JOIN chips c ON c.key = r.chip ORDER BY r.id",
         )
         .map_err(sql)?;
@@ -156,6 +173,12 @@ pub fn runs(conn: &Connection, path: &Path) -> Result<Vec<RunSummary>, StoreErro
                 started_ms: r.get(8)?,
                 ended_ms: r.get(9)?,
                 cycles: r.get(10)?,
+                outcome: r.get(11)?,
+                started: r.get::<_, Option<String>>(13)?.unwrap_or_default(),
+                routers: r
+                    .get::<_, Option<String>>(12)?
+                    .map(|t| t.split(',').filter(|k| !k.is_empty()).map(str::to_string).collect())
+                    .unwrap_or_default(),
             })
         })
         .map_err(sql)?;
@@ -190,7 +213,38 @@ pub fn cycles(conn: &Connection, path: &Path, run: i64) -> Result<Vec<CycleRow>,
         let (seq, cycle, cols, refused) = row.map_err(sql)?;
         out.push(parse_row(path, seq, cycle, &cols, refused)?);
     }
+    attach_voltages(conn, path, run, &mut out)?;
     Ok(out)
+}
+
+/// Gives each row the drive voltages set since the row before it (a change after the last
+/// row drove no cycle and is left out).
+fn attach_voltages(conn: &Connection, path: &Path, run: i64, rows: &mut [CycleRow]) -> Result<(), StoreError> {
+    let sql = |e| StoreError::sql(path, e);
+    let cols: i64 = conn
+        .query_row(
+            "SELECT c.cols FROM runs r JOIN chips c ON c.key = r.chip WHERE r.id = ?1",
+            [run],
+            |r| r.get(0),
+        )
+        .map_err(sql)?;
+    let cols = cols.max(1) as usize;
+    let mut stmt = conn
+        .prepare("SELECT after_seq, idx, vpp FROM voltage_log WHERE run = ?1 ORDER BY rowid")
+        .map_err(sql)?;
+    let changes = stmt
+        .query_map([run], |r| {
+            Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, f64>(2)?))
+        })
+        .map_err(sql)?;
+    for change in changes {
+        let (after, idx, vpp) = change.map_err(sql)?;
+        let idx = idx.max(0) as usize;
+        if let Some(row) = rows.iter_mut().find(|r| r.seq > after) {
+            row.voltages.push((idx / cols, idx % cols, vpp));
+        }
+    }
+    Ok(())
 }
 
 fn parse_row(
@@ -213,6 +267,7 @@ fn parse_row(
         moves: serde_json::from_str(&cols[3]).map_err(bad)?,
         refused,
         events: serde_json::from_str(&cols[4]).map_err(bad)?,
+        voltages: Vec::new(),
     })
 }
 
@@ -239,11 +294,24 @@ fn csv_rows(row: &CycleRow, run: i64, out: &mut dyn Write) -> std::io::Result<()
     let on: Vec<String> = row.electrodes.iter().map(|[r, c]| format!("{r}:{c}")).collect();
     let head = format!("{run},{},{},{}", row.seq, row.cycle, on.join(" "));
     let refused = row.refused.as_deref().map(csv_quote).unwrap_or_default();
+    let set: Vec<String> = row.voltages.iter().map(|(r, c, v)| format!("{r}:{c}={v}")).collect();
+    let assay: Vec<String> = row
+        .typed_events()
+        .into_iter()
+        .filter(|e| e.kind() == "Assay")
+        .map(|e| e.to_string())
+        .collect();
+    let assay = if assay.is_empty() {
+        String::new()
+    } else {
+        csv_quote(&assay.join("; "))
+    };
+    let tail = format!("{refused},{},{assay}", set.join(" "));
     if row.moves.is_empty() {
-        return writeln!(out, "{head},,,,,,,{refused}");
+        return writeln!(out, "{head},,,,,,,{tail}");
     }
     for (id, fr, fc, tr, tc, moved) in &row.moves {
-        writeln!(out, "{head},{id},{fr},{fc},{tr},{tc},{},{refused}", u8::from(*moved))?;
+        writeln!(out, "{head},{id},{fr},{fc},{tr},{tc},{},{tail}", u8::from(*moved))?;
     }
     Ok(())
 }

@@ -76,6 +76,11 @@ const MIGRATIONS: &[&str] = &[
         events TEXT NOT NULL,
         PRIMARY KEY (run, seq)
     ) WITHOUT ROWID;",
+    // 2: how a run ended (completed, failed, aborted; none: it ended without an assay's
+    // outcome) and every router it used, in order, comma-separated.
+    "ALTER TABLE runs ADD COLUMN outcome TEXT;
+    ALTER TABLE runs ADD COLUMN routers TEXT;
+    UPDATE runs SET routers = router;",
 ];
 
 /// `PRAGMA application_id` of a dmfb store: "DMFB" in ASCII.

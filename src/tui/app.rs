@@ -241,8 +241,11 @@ impl App {
 
     /// Logs an engine event; a completed task's cycles join this run's chart.
     fn on_event(&mut self, e: Event) {
-        if let Event::Arrived { cycles, .. } = e {
-            self.run_tasks.push(cycles);
+        match e {
+            Event::Arrived { cycles, .. } => self.run_tasks.push(cycles),
+            // The assay's lines reach the log from its driver already.
+            Event::Assay(_) => return,
+            _ => {}
         }
         self.say(e.to_string());
     }

@@ -39,11 +39,11 @@ pub fn draw(f: &mut TermFrame, app: &App) {
     } else {
         rows.div_ceil(2)
     };
-    let side_rows = if snap.driver.is_some() { 18 } else { 14 };
+    let side_rows = if snap.driver.is_some() { 20 } else { 14 };
     let log_h = area
         .height
         .saturating_sub(2 + (grid_rows + 2).max(side_rows))
-        .clamp(3, 8);
+        .clamp(3, 6);
     let [title, body, log, status] = Layout::vertical([
         Constraint::Length(1),
         Constraint::Min(6),

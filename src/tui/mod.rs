@@ -178,7 +178,8 @@ fn open_store(
         router: Some(opts.router.to_string()),
         model: opts.model.map(Path::to_path_buf),
         protocol: opts.plan.as_ref().map(|p| std::path::PathBuf::from(&p.file)),
-        seed: None,
+        // On the simulator the run is the profile's seeded chip.
+        seed: (opts.backend.board == BackendKind::Sim).then_some(engine.profile().simulator.seed),
     };
     let (engine, session) = crate::store::attach(choice, &opts.backend.board.to_string(), &info, engine)?;
     let mut notes = vec![session.describe()];

@@ -5,6 +5,7 @@
 use super::ConsoleError;
 use super::app::{App, Mode};
 use super::draw;
+use crate::engine::bench_state::BenchState;
 use crate::store::ReplayCursor;
 use futures_util::StreamExt;
 use ratatui::crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
@@ -132,11 +133,19 @@ fn show(app: &mut App, p: &Player) {
     snap.backend = format!("REPLAY run {} row {at}/{len}", p.cursor.replay().run);
     snap.running = p.playing;
     snap.period_ms = (1000.0 / p.cps).round() as u64;
+    snap.state = if p.playing {
+        BenchState::Running
+    } else {
+        BenchState::Paused
+    };
     app.snap = Some(snap);
     app.log.clear();
+    // The log the live console showed up to this cycle: its events in its words.
     let rows = &p.cursor.replay().rows;
-    for row in &rows[at.saturating_sub(8)..at] {
-        app.say(summary(row));
+    for row in &rows[at.saturating_sub(LOG_ROWS)..at] {
+        for line in log_lines(row) {
+            app.say(line);
+        }
     }
     app.mode = Mode::Replay(match &p.seek {
         Some(d) => format!("seek to row: {d}_  (Enter, Esc)"),
@@ -148,19 +157,20 @@ fn show(app: &mut App, p: &Player) {
     });
 }
 
-/// One logged cycle as a log line.
-fn summary(row: &crate::store::CycleRow) -> String {
-    let on: Vec<String> = row.electrodes.iter().map(|[r, c]| format!("({r},{c})")).collect();
-    let failed = row.moves.iter().filter(|m| !m.5).count();
-    let mut line = format!("row {} cycle {}: {} on", row.seq, row.cycle, on.join(" "));
-    if failed > 0 {
-        line.push_str(&format!(", {failed} failed"));
+/// Rows back from the current one whose events the log shows.
+const LOG_ROWS: usize = 50;
+
+/// One logged cycle's lines as the live console logged them: each event, and a refusal that
+/// logged no event of its own.
+fn log_lines(row: &crate::store::CycleRow) -> Vec<String> {
+    let events = row.typed_events();
+    let mut lines: Vec<String> = events.iter().map(ToString::to_string).collect();
+    if let Some(r) = row
+        .refused
+        .as_ref()
+        .filter(|_| !events.iter().any(|e| e.kind() == "Refused"))
+    {
+        lines.push(format!("cycle {}: frame refused: {r}", row.cycle));
     }
-    if let Some(r) = &row.refused {
-        line.push_str(&format!(", refused: {r}"));
-    }
-    for e in row.typed_events() {
-        line.push_str(&format!(", {}", e.kind()));
-    }
-    line
+    lines
 }

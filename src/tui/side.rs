@@ -23,7 +23,7 @@ pub fn draw_side(f: &mut TermFrame, app: &App, s: &Snapshot, area: Rect) {
     let pal = Palette::new(app.truecolor);
     let width = area.width as usize;
     let cursor = cursor_lines(app, s, pal);
-    let drops = droplet_lines(s);
+    let drops = droplet_lines(s, matches!(app.mode, super::app::Mode::Replay(_)));
     let key = legend_lines(s, width);
     // Each section's rule and its lines as they wrap at the panel's width.
     let h = |lines: &[Line]| {
@@ -112,10 +112,16 @@ fn cursor_lines(app: &App, s: &Snapshot, pal: Palette) -> Vec<Line<'static>> {
     lines
 }
 
-/// One line per droplet (at most [`DROPLET_LINES`]), or a hint on an empty chip.
-fn droplet_lines(s: &Snapshot) -> Vec<Line<'static>> {
+/// One line per droplet (at most [`DROPLET_LINES`]), or on an empty chip a hint (in a replay,
+/// which has no keys that dispense, only that there is none).
+fn droplet_lines(s: &Snapshot, replay: bool) -> Vec<Line<'static>> {
     if s.droplets.is_empty() {
-        return vec![Line::from("none on the chip: 'd' dispenses, 't' a random task")];
+        let hint = if replay {
+            "none on the chip at this cycle"
+        } else {
+            "none on the chip: 'd' dispenses, 't' a random task"
+        };
+        return vec![Line::from(hint)];
     }
     let mut lines: Vec<Line> = s
         .droplets

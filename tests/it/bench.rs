@@ -11,9 +11,18 @@ use dmfb::vision::sensor::CameraSensor;
 use dmfb::vision::synth::Conditions;
 use std::process::Command;
 
+/// `dmfb` with `args`, its default bench store in a data directory of this test run's own.
 fn dmfb(args: &[&str]) -> std::process::Output {
+    dmfb_in(
+        args,
+        &std::env::temp_dir().join(format!("dmfb-bench-data-{}", std::process::id())),
+    )
+}
+
+fn dmfb_in(args: &[&str], data: &std::path::Path) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_dmfb"))
         .args(args)
+        .env("XDG_DATA_HOME", data)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("run")
@@ -37,6 +46,7 @@ fn actuate_adds_exactly_n_counts() {
         "7,1",
         "--times",
         "37",
+        "--no-store",
         "--json",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -48,6 +58,52 @@ fn actuate_adds_exactly_n_counts() {
     assert!(String::from_utf8_lossy(&module.stderr).contains("module"));
     let off = dmfb(&["actuate", "--electrode", "12,0"]);
     assert_eq!(off.status.code(), Some(2));
+}
+
+/// `actuate` drives a chip, so it keeps the chip's wear by default (issue 48: two runs of 200
+/// both said `0 -> 200`); `--no-store` keeps nothing. The period and the lowered drive are said.
+#[test]
+fn actuate_keeps_the_chips_wear_by_default_and_says_its_period() {
+    let data = std::env::temp_dir().join(format!("dmfb-actuate-default-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let fire = |extra: &[&str]| {
+        let mut args = vec![
+            "actuate",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--electrode",
+            "3,4",
+            "--times",
+            "20",
+        ];
+        args.extend(extra);
+        let out = dmfb_in(&args, &data);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    assert!(fire(&[]).contains("electrode (3,4): 0 -> 20 actuations"));
+    let second = fire(&["--period-ms", "1", "--lower", "3,4:150"]);
+    assert!(second.contains("electrode (3,4): 20 -> 40 actuations"), "{second}");
+    assert!(
+        second.contains("every 1 ms") && second.contains("driven at 150 Vpp"),
+        "{second}"
+    );
+    assert!(fire(&["--no-store"]).contains("0 -> 20"), "--no-store starts unworn");
+    assert!(fire(&["--no-store"]).contains("back to back"));
+    let refused = dmfb_in(
+        &[
+            "actuate",
+            "--profile",
+            "profiles/fabricated-6x6.toml",
+            "--electrode",
+            "0,0",
+            "--lower",
+            "0,0:150",
+        ],
+        &data,
+    );
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("no rail relay"));
 }
 
 /// The droplets `dmfb detect --json` found in `image` on the fabricated chip, as (row, col).

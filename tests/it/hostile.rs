@@ -16,6 +16,11 @@ fn run(args: &[&str], env: &[(&str, &str)]) -> (Option<i32>, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_dmfb"))
         .args(args)
         .envs(env.iter().copied())
+        // Commands that keep wear by default keep it here, not in the user's store.
+        .env(
+            "XDG_DATA_HOME",
+            std::env::temp_dir().join(format!("dmfb-hostile-data-{}", std::process::id())),
+        )
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdin(Stdio::null())
         .stdout(Stdio::null())

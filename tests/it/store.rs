@@ -670,3 +670,85 @@ fn a_chips_task_history_spans_its_runs() {
     assert_eq!(history.len(), 8, "{tasks:?}");
     assert!(history.iter().all(|&c| c >= 1), "{history:?}");
 }
+
+/// NuIP on the fabricated chip through the console's worker with the store attached: run to
+/// the end (`abort_at` none) or aborted after that many cycles, the router switched to
+/// `switch` first when given.
+fn assay_run(store: &Path, mut abort_at: Option<usize>, switch: Option<RouterKind>) {
+    use dmfb::assay::{Executor, Plan, Protocol};
+    use dmfb::engine::worker::{self, Command};
+    let p = fabricated();
+    let plan = Plan::new(&Protocol::load(&root().join("protocols/nuip.toml")).expect("nuip"), &p).expect("plan");
+    let router = RouterKind::Adaptive.build(None, 6, 6, false).expect("router");
+    let engine = backend::simulated(p.clone(), &p.simulator, 1, router)
+        .expect("engine")
+        .0;
+    let info = RunInfo {
+        command: "tui".into(),
+        router: Some("adaptive".into()),
+        seed: Some(p.simulator.seed),
+        ..RunInfo::default()
+    };
+    let (engine, _) = dmfb::store::attach(&choice(store), "sim", &info, engine).expect("attach");
+    let driver = Box::new(Executor::new(&plan, &engine, Some(1)));
+    let mut handle = worker::spawn_with(engine, 1, Some(driver));
+    if let Some(kind) = switch {
+        handle.send(Command::SetRouter(kind, None)).expect("send");
+    }
+    handle.send(Command::DriveStart).expect("send");
+    let mut log: Vec<String> = Vec::new();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let mut cycles = 0;
+    loop {
+        assert!(std::time::Instant::now() < deadline, "assay never ended: {log:?}");
+        match handle.telemetry.try_recv() {
+            Ok(dmfb::engine::telemetry::Telemetry::Log(l)) => log.extend(l),
+            Ok(dmfb::engine::telemetry::Telemetry::Update(u)) => cycles = u.stats.cycles,
+            _ => std::thread::sleep(std::time::Duration::from_millis(1)),
+        }
+        if abort_at.is_some_and(|n| cycles as usize >= n) && !log.iter().any(|l| l.contains("aborted")) {
+            handle.send(Command::DriveAbort).expect("send");
+            abort_at = None;
+        }
+        if log.iter().any(|l| l.contains("assay aborted")) {
+            break;
+        }
+        if log.iter().any(|l| l.contains("complete in")) {
+            break;
+        }
+    }
+    handle.shutdown();
+}
+
+#[test]
+fn runs_lists_a_header_the_date_the_seed_every_router_and_how_each_assay_ended() {
+    let dir = temp("outcomes");
+    let store = dir.join("bench.sqlite");
+    assay_run(&store, None, Some(RouterKind::Static));
+    assay_run(&store, Some(20), None);
+    let out = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["runs", "--store", store.to_str().expect("utf-8")])
+        .output()
+        .expect("dmfb runs");
+    let listing = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = listing.lines().collect();
+    assert_eq!(lines.len(), 3, "{listing}");
+    for column in ["run", "chip", "started (UTC)", "routers", "seed", "end"] {
+        assert!(lines[0].contains(column), "header: {listing}");
+    }
+    let year = |l: &str| {
+        l.split_whitespace()
+            .any(|w| w.len() == 10 && w.starts_with("20") && w.as_bytes()[4] == b'-')
+    };
+    assert!(lines[1..].iter().all(|l| year(l)), "a date on every run: {listing}");
+    assert!(
+        lines[1].contains("adaptive→static") && lines[1].ends_with("completed"),
+        "{listing}"
+    );
+    assert!(
+        lines[2].contains("adaptive ") && lines[2].ends_with("aborted"),
+        "{listing}"
+    );
+    let seed = fabricated().simulator.seed.to_string();
+    assert!(lines[1].split_whitespace().any(|w| w == seed), "the seed: {listing}");
+}

@@ -190,7 +190,11 @@ fn the_console_remembers_the_chip_it_drove() {
         .output()
         .expect("dmfb runs");
     let listing = String::from_utf8_lossy(&listing.stdout);
-    assert_eq!(listing.matches("sim:sim-10x10  tui adaptive").count(), 2, "{listing}");
+    let tui_runs = listing
+        .lines()
+        .filter(|l| l.contains("sim:sim-10x10") && l.contains(" tui ") && l.contains("adaptive"))
+        .count();
+    assert_eq!(tui_runs, 2, "{listing}");
 }
 
 #[test]

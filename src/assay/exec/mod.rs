@@ -163,6 +163,8 @@ pub struct Executor {
     priority: Option<usize>,
     /// Whether the end of the run has been told (once) in the log.
     announced: bool,
+    /// Whether the store has been told how the run ended.
+    outcome_kept: bool,
 }
 
 /// Seen droplets of the engine.
@@ -274,6 +276,7 @@ impl Executor {
             pending_eviction: None,
             priority: None,
             announced: false,
+            outcome_kept: false,
         }
     }
 
@@ -352,6 +355,11 @@ impl Executor {
     /// Stops the run now: all-off, the running steps failed, every droplet reported where it is.
     pub fn abort(&mut self, engine: &mut Engine, why: &str) -> AssayReport {
         let _ = engine.all_off();
+        if !self.finished() && !self.outcome_kept {
+            self.outcome_kept = true;
+            // The board is off already; a store that cannot keep this shows at the next cycle.
+            let _ = engine.keep_outcome(crate::engine::RunOutcome::Aborted);
+        }
         for r in self.runs.iter_mut().filter(|r| r.state == StepState::Running) {
             r.state = StepState::Failed;
             r.failure = Some(why.to_string());
@@ -365,6 +373,26 @@ impl Executor {
     /// One cycle: starts the steps that are ready, collects what each running step's stage
     /// wants, runs the cycle on the engine, and moves the stages on.
     pub fn step(&mut self, engine: &mut Engine) -> Result<(), EngineError> {
+        let logged = self.log.len();
+        let cycled = self.cycle_once(engine);
+        for line in &self.log[logged.min(self.log.len())..] {
+            engine.assay_note(line.clone());
+        }
+        cycled?;
+        if self.finished() && !self.outcome_kept {
+            self.outcome_kept = true;
+            let outcome = if self.failure.is_some() {
+                crate::engine::RunOutcome::Failed
+            } else {
+                crate::engine::RunOutcome::Completed
+            };
+            engine.keep_outcome(outcome)?;
+        }
+        Ok(())
+    }
+
+    /// [`Self::step`] without keeping the outcome.
+    fn cycle_once(&mut self, engine: &mut Engine) -> Result<(), EngineError> {
         if self.finished() {
             return Ok(());
         }

@@ -29,7 +29,8 @@ pub struct DropletArgs {
     /// The neighbour the droplet shuttles to (default: the first free neighbour).
     #[arg(long)]
     partner: Option<Coord>,
-    /// Drive of the studied electrode, Vpp (default: nominal).
+    /// Drive of the studied electrode, Vpp (default: the profile's drive.vpp; the simulated
+    /// chip answers to either through simulator.full_force_vpp).
     #[arg(long, allow_negative_numbers = true)]
     vpp: Option<f64>,
     /// Moves off (or onto) the electrode to observe, 20 to 1 000 000.
@@ -117,7 +118,8 @@ pub fn run(a: DropletArgs) -> Result<(), CmdError> {
     engine.resync()?;
     let obs = shuttle(&mut engine, a.electrode, partner, a.moves as usize, 50 * a.moves).map_err(shuttle_error)?;
     drop(engine);
-    let force = (vpp / profile.drive.vpp).powi(2).min(1.0);
+    // The simulated chip answers to the drive itself, the profile's or --vpp (one source).
+    let force = profile.simulator.force(vpp);
     let points: Vec<(u64, bool)> = obs.iter().map(|o| (o.count, o.moved)).collect();
     let fit = fit_moves(&points, force, a.c).map_err(ShuttleError::from)?;
     let study = DropletStudy {
@@ -189,9 +191,12 @@ fn write_outputs(dir: &output::OutDir, obs: &[Observation], s: &DropletStudy) ->
         title: format!("Droplet study: electrode {} at {} Vpp", s.electrode, s.vpp),
         x_label: "actuation count".into(),
         y_label: "moves that succeeded".into(),
-        points: success_rates(obs, 25),
-        points_label: "observed rate (25 bins)".into(),
+        series: vec![crate::study::plot::Points {
+            label: format!("electrode {}: observed rate (25 bins)", s.electrode),
+            points: success_rates(obs, 25),
+        }],
         curve: output::curve(&s.fit, s.force, top),
+        fit_note: output::fit_note(&s.fit),
     };
     output::write_plot(dir, &plot)
 }

@@ -199,13 +199,20 @@ fn write_outputs(dir: &output::OutDir, readings: &[Reading], s: &MeasurementStud
             counted(s.electrodes.len(), "electrode")
         ),
         x_label: "actuations since the healthy reading".into(),
-        y_label: "relative EWOD force (V/Va)^2".into(),
-        points: readings
-            .iter()
-            .map(|r| ((r.count - base[&r.electrode]) as f64, r.force))
+        y_label: "relative EWOD force (V/Vₐ)²".into(),
+        series: base
+            .keys()
+            .map(|e| crate::study::plot::Points {
+                label: format!("electrode {e}"),
+                points: readings
+                    .iter()
+                    .filter(|r| r.electrode == *e)
+                    .map(|r| ((r.count - base[&r.electrode]) as f64, r.force))
+                    .collect(),
+            })
             .collect(),
-        points_label: "readings".into(),
         curve: output::curve(&s.pooled, 1.0, top),
+        fit_note: output::fit_note(&s.pooled),
     };
     output::write_plot(dir, &plot)
 }

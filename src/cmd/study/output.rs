@@ -94,6 +94,36 @@ pub fn write_plot(dir: &OutDir, plot: &Plot) -> Result<(), CmdError> {
     Ok(())
 }
 
+/// The fit as written on the figure: the rate with its interval, and τ at c.
+pub fn fit_note(f: &DecayFit) -> String {
+    format!(
+        "fit: k = {} per actuation (95% {} … {}); τ = {:.3} at c = {}",
+        sci(f.k),
+        sci(f.k_ci[0]),
+        sci(f.k_ci[1]),
+        f.tau,
+        f.c
+    )
+}
+
+/// `v` as `a.bc×10ⁿ`, with the exponent in superscript digits.
+fn sci(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let e = v.abs().log10().floor() as i32;
+    let m = v / 10f64.powi(e);
+    let sup: String = e
+        .to_string()
+        .chars()
+        .map(|c| match c {
+            '-' => '⁻',
+            d => ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'][d.to_digit(10).unwrap_or(0) as usize],
+        })
+        .collect();
+    format!("{m:.2}×10{sup}")
+}
+
 /// The fit's line for the terminal.
 pub fn fit_line(f: &DecayFit) -> String {
     format!(
