@@ -110,6 +110,14 @@ pub fn render_table(r: &EvalReport) -> String {
         }
         s.push('\n');
     }
+    s.push_str(&footnotes(r));
+    s
+}
+
+/// The lines under the table: what the games' two means are, and discarded updates.
+fn footnotes(r: &EvalReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
     if r.agents.is_some() {
         let _ = writeln!(
             s,

@@ -155,8 +155,12 @@ fn draw(plot: &Plot, buf: &mut [u8], size: (u32, u32), text: bool) -> Result<(),
             .map_err(|e| err(&e))?;
         // Bottom left: a decay leaves it empty.
         let note = ("sans-serif", px(16)).into_font().color(&BLUE);
-        root.draw(&Text::new(plot.fit_note.clone(), (px(90) as i32, (size.1 - px(96)) as i32), note))
-            .map_err(|e| err(&e))?;
+        root.draw(&Text::new(
+            plot.fit_note.clone(),
+            (px(90) as i32, (size.1 - px(96)) as i32),
+            note,
+        ))
+        .map_err(|e| err(&e))?;
     }
     root.present().map_err(|e| err(&e))
 }

@@ -126,7 +126,10 @@ pub fn wrap_text(text: &str, width: usize) -> Vec<String> {
 
 /// The log lines that fit in `area`, wrapped, ending `app.log_scroll` entries above the newest.
 fn draw_log(f: &mut TermFrame, app: &App, area: Rect) {
-    let title = if app.log_scroll > 0 {
+    let title = if matches!(app.mode, Mode::Replay(_)) {
+        // In a replay PgUp and PgDn seek; the log shows the cycles before the current one.
+        " log ".to_string()
+    } else if app.log_scroll > 0 {
         format!(" log: {} newer below (PgDn, End) ", app.log_scroll)
     } else {
         " log (PgUp: older) ".to_string()

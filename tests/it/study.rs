@@ -209,10 +209,15 @@ fn a_measurement_study_plots_and_writes_its_law_into_a_profile() {
     }
     let png = image::open(out_dir.join("fit.png")).expect("a PNG").to_rgb8();
     assert_eq!(png.dimensions(), (900, 600));
-    assert!(
-        png.pixels().filter(|p| p.0 == [255, 0, 0]).count() > 50,
-        "the readings are drawn"
-    );
+    // Each electrode's readings in its own colour (antialiased, so within a few levels).
+    for e in 0..2 {
+        let c = dmfb::study::plot::series_colour(e);
+        let near = |p: &image::Rgb<u8>| p.0.iter().zip([c.0, c.1, c.2]).all(|(a, b)| a.abs_diff(b) <= 12);
+        assert!(
+            png.pixels().filter(|p| near(p)).count() > 50,
+            "electrode {e}'s readings are drawn"
+        );
+    }
     let points = std::fs::read_to_string(out_dir.join("points.csv")).expect("points");
     assert_eq!(points.lines().count(), 1 + 2 * 11);
     let p = dmfb::profile::Profile::load(&profile).expect("the edited profile loads");

@@ -235,7 +235,13 @@ fn a_recorded_run_replays_in_a_real_terminal() {
     s.wait_for(&format!("row {total}/{total}"));
     s.keys(&["g", "7", "Enter"]);
     let at7 = s.wait_for("row 7/");
-    assert!(at7.contains("row 7 cycle 7:"), "the log ends at row 7:\n{at7}");
+    // The log is the live console's event lines up to row 7, not raw rows (issue 48), and
+    // names no key that replay lacks.
+    assert!(at7.contains("droplet #"), "the events before row 7:\n{at7}");
+    assert!(
+        !at7.contains("row 7 cycle 7:") && !at7.contains("'d' dispenses"),
+        "{at7}"
+    );
     s.keys(&["Left", "Left"]);
     s.wait_for("row 5/");
     s.keys(&["q"]);
@@ -398,7 +404,7 @@ fn nuip_runs_to_the_end_in_the_console() {
     );
     assert!(!screen.contains("failed  "), "no step failed:\n{screen}");
     // Each step once by its operation: a label of the file's own after it, "mix" not twice.
-    assert!(screen.contains("10 dispense: detection complex"), "{screen}");
+    assert!(screen.contains("14 dispense: resuspension buffer"), "{screen}");
     assert!(screen.contains("12 incubate with detection complex"), "{screen}");
     assert!(
         !screen.contains("incubate incubate") && !screen.contains("mix: mix"),
