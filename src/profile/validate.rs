@@ -5,6 +5,9 @@ use crate::chip::Coord;
 
 /// Largest array a profile may describe, per side.
 pub const MAX_SIDE: usize = 64;
+/// Most relays one reservoir drives (PurpleDrop's open-top inputs have seven electrodes).
+pub const MAX_RESERVOIR_RELAYS: usize = 8;
+
 /// Highest drive voltage any profile may set, Vpp (a safety ceiling for the relays).
 pub const MAX_VPP: f64 = 400.0;
 
@@ -150,8 +153,12 @@ fn check_reservoirs(p: &Profile, ck: &Checker, grid: &crate::chip::Grid) -> Resu
                 format!("is also reservoir {other}'s port"),
             ));
         }
-        if !(1..=4).contains(&r.relays) {
-            return Err(ck.fail(format!("reservoirs[{i}].relays"), r.relays, "must be between 1 and 4"));
+        if !(1..=MAX_RESERVOIR_RELAYS).contains(&r.relays) {
+            return Err(ck.fail(
+                format!("reservoirs[{i}].relays"),
+                r.relays,
+                format!("must be between 1 and {MAX_RESERVOIR_RELAYS}"),
+            ));
         }
     }
     Ok(())

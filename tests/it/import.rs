@@ -57,7 +57,9 @@ fn a_purpledrop_board_becomes_a_profile_with_pins_a_reservoir_and_camera_corners
     assert!(w.electrode_bits.contains(&[2, 3, 12]) && w.electrode_bits.len() == 19);
     assert_eq!(w.reservoir_bits["R1"], vec![20, 21]);
     let corners = p.camera.as_ref().expect("camera").corners;
-    let want = [[75.0, 25.0], [325.0, 25.0], [325.0, 225.0], [75.0, 225.0]];
+    // A whole grid coordinate is an electrode's top-left corner (PurpleDrop's own layout
+    // code), so the array's outer edge runs from (0, 0) to (5, 4) in grid units.
+    let want = [[100.0, 50.0], [350.0, 50.0], [350.0, 250.0], [100.0, 250.0]];
     for (c, w) in corners.iter().zip(want) {
         assert!((c[0] - w[0]).abs() < 1e-6 && (c[1] - w[1]).abs() < 1e-6, "{corners:?}");
     }
@@ -159,8 +161,8 @@ fn malformed_and_unmappable_chip_files_exit_2_naming_the_place() {
         ("purpledrop", "{\n\"layout\": [1,", "line 2"),
         (
             "purpledrop",
-            "{\"layout\": {\"grids\": [{\"pitch\": 1, \"pins\": [[1,2]]}, {\"pitch\": 2, \"origin\": [0, 2], \"pins\": [[3,4]]}]}}",
-            "not mapped",
+            "{\"layout\": {\"grids\": [{\"pitch\": 1, \"pins\": [[1,2]]}, {\"pitch\": 1, \"origin\": [1, 0], \"pins\": [[3,4]]}]}}",
+            "both have an electrode at grid cell (0, 1)",
         ),
         ("bioviz", "grid\n(1,1) (4,4)\n", "has no `end`"),
         ("bioviz", "grid\n(1,1) (1000,4)\nend\n", "more than 64x64"),
@@ -351,5 +353,183 @@ fn every_imported_fixture_passes_profile_check_and_runs_a_simulation() {
             }
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A board in the shape of PurpleDrop's v4 and v4.1 files: reservoirs beside the array (their
+/// origins half a pitch outside its edge, as the boards' files put them), one with five
+/// electrodes, and rows of no electrode below.
+const PD_V4_LIKE: &str = r#"{"layout": {"grid": [
+  [null, null, 30, 31, null, null],
+  [0, 1, 2, 3, 4, 5],
+  [6, 7, 8, 9, 10, 11],
+  [12, 13, 14, 15, 16, 17],
+  [null, null, null, null, null, null]
+ ],
+ "peripherals": [
+  {"class": "reservoir", "type": "t", "id": 1, "origin": [-0.5, 1.5], "rotation": 180.0,
+   "electrodes": [{"id": "A", "pin": 40}, {"id": "B", "pin": 41}, {"id": "C", "pin": 42}, {"id": "D", "pin": 43}, {"id": "E", "pin": 44}]},
+  {"class": "reservoir", "type": "t", "id": 2, "origin": [6.5, 3.5],
+   "electrodes": [{"id": "A", "pin": 45}, {"id": "B", "pin": 46}]},
+  {"class": "reservoir", "type": "t", "id": 3, "origin": [20.0, 20.0], "electrodes": [{"id": "A", "pin": 47}]}
+ ]}}"#;
+
+/// A board in the shape of PurpleDrop's v5 file: -1 for no electrode, padding columns, and
+/// open-top inputs of seven electrodes on a corner cell.
+const PD_V5_LIKE: &str = r#"{"layout": {"grid": [
+  [-1,  7, -1, -1, 20, -1],
+  [-1,  0,  8,  9, 21, -1],
+  [-1,  1, -1, -1, 22, -1]
+ ],
+ "peripherals": [
+  {"class": "reservoir", "type": "OpenTopInputA", "id": 1, "origin": [0.5, 0.5], "rotation": 180.0,
+   "electrodes": [{"id": "COM", "pin": 30}, {"id": "S1", "pin": 31}, {"id": "S2", "pin": 32}, {"id": "S3", "pin": 33},
+                  {"id": "S4", "pin": 34}, {"id": "S5", "pin": 35}, {"id": "S6", "pin": 36}]}
+ ]}}"#;
+
+/// A board in the shape of PurpleDrop's v6 files: grids in millimetres, the main grid's origin
+/// not on its own pitch's lattice, a second grid of another pitch, and reservoirs beside each.
+const PD_V6_LIKE: &str = r#"{"layout": {"grids": [
+   {"origin": [7.5, 4.5], "pitch": 3.75, "pins": [
+     [null, null, null, null, null],
+     [null, 1, 2, 3, null],
+     [null, 4, 5, 6, null],
+     [null, 7, 8, 9, null]]},
+   {"origin": [4.375, 30.75], "pitch": 2.5, "pins": [[50, 51, 52], [53, null, 54]]}
+  ],
+  "peripherals": [
+   {"class": "reservoir", "type": "dispense1", "id": 6, "origin": [11.25, 10.125], "rotation": 90.0,
+    "electrodes": [{"id": "A", "pin": 13}, {"id": "B", "pin": 12}, {"id": "C", "pin": 11}]},
+   {"class": "reservoir", "type": "chevron1", "id": 1, "origin": [6.875, 38.25],
+    "electrodes": [{"id": "A", "pin": 44}]}
+  ]},
+ "registration": {"control_points": [
+   {"grid": [11.25, 8.25], "image": [100.0, 100.0]},
+   {"grid": [22.5, 8.25], "image": [400.0, 100.0]},
+   {"grid": [22.5, 19.5], "image": [400.0, 400.0]},
+   {"grid": [11.25, 19.5], "image": [100.0, 400.0]}]}}"#;
+
+/// Imports `text` as a PurpleDrop board: the profile and the notes on stderr.
+fn purpledrop(tag: &str, text: &str, extra: &[&str]) -> (Profile, String) {
+    let dir = out_dir(tag);
+    let file = dir.join("board.json");
+    std::fs::write(&file, text).expect("write");
+    let out = dir.join("board.toml");
+    let run = import(&file, "purpledrop", &out, extra);
+    let err = String::from_utf8_lossy(&run.stderr).to_string();
+    assert!(run.status.success(), "{tag}: {err}");
+    let check = Command::new(env!("CARGO_BIN_EXE_dmfb"))
+        .args(["profile", "check", out.to_str().expect("utf-8")])
+        .output()
+        .expect("profile check");
+    assert!(
+        check.status.success(),
+        "{tag}: profile check: {}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    (Profile::load(&out).expect("loads"), err)
+}
+
+#[test]
+fn purpledrop_reservoirs_beside_the_array_are_kept_and_five_electrode_ones_load() {
+    let (p, err) = purpledrop("pd-v4", PD_V4_LIKE, &[]);
+    // The empty bottom row is left out; the top row keeps its two electrodes.
+    assert_eq!((p.grid.rows, p.grid.cols), (4, 6));
+    let ports: Vec<([usize; 2], usize)> = p.reservoirs.iter().map(|r| (r.port, r.relays)).collect();
+    assert_eq!(ports, vec![([1, 0], 5), ([3, 5], 2)], "{err}");
+    assert!(
+        err.contains("reservoir 3 at (20, 20) is not beside an edge electrode of the imported grid: not mapped"),
+        "{err}"
+    );
+}
+
+#[test]
+fn purpledrop_minus_one_is_no_electrode_and_padding_columns_are_left_out() {
+    let (p, err) = purpledrop("pd-v5", PD_V5_LIKE, &[]);
+    assert_eq!((p.grid.rows, p.grid.cols), (3, 4), "{err}");
+    assert_eq!(p.grid.missing, vec![[0, 1], [0, 2], [2, 1], [2, 2]]);
+    assert_eq!(p.reservoirs.len(), 1);
+    assert_eq!((p.reservoirs[0].port, p.reservoirs[0].relays), ([0, 0], 7));
+}
+
+#[test]
+fn purpledrop_grids_of_two_pitches_import_the_larger_lattice_and_name_the_other() {
+    let (p, err) = purpledrop("pd-v6", PD_V6_LIKE, &["--resolution", "640x480"]);
+    assert_eq!((p.grid.rows, p.grid.cols), (3, 3), "{err}");
+    assert!(p.grid.missing.is_empty());
+    assert_eq!(p.reservoirs.len(), 1);
+    assert_eq!((p.reservoirs[0].id.as_str(), p.reservoirs[0].port), ("R6", [0, 0]));
+    assert!(
+        err.contains(
+            "layout.grids[1] (5 electrodes, pitch 2.5): not mapped: a profile is one square lattice, and layout.grids[0]'s pitch 3.75 has the most electrodes"
+        ),
+        "{err}"
+    );
+    assert!(
+        err.contains("reservoir 1 at (6.875, 38.25) is not beside an edge electrode"),
+        "{err}"
+    );
+    // The control points are the array's own corners: (11.25, 8.25) is electrode (0,0)'s
+    // top-left corner, (22.5, 19.5) the far corner of (2,2).
+    let corners = p.camera.as_ref().expect("camera").corners;
+    let want = [[100.0, 100.0], [400.0, 100.0], [400.0, 400.0], [100.0, 400.0]];
+    for (c, w) in corners.iter().zip(want) {
+        assert!((c[0] - w[0]).abs() < 1e-6 && (c[1] - w[1]).abs() < 1e-6, "{corners:?}");
+    }
+}
+
+/// A Puddle arch in the shape of its purpledrop-thermocycle and purpledrop-nanopore files: a
+/// YAML flow mapping with bare keys (`location: {y, x}`), peripherals as a list, inputs and
+/// outputs without pins.
+const PUDDLE_FLOW: &str = r#"{
+    "board": [
+        [ " ", " ",   0,   1,   2 ],
+        [   4,   5,   6,   7, " " ],
+        [   8,   9,  10,  11,  12 ],
+        [  13, " ", " ",  14,  15 ]
+    ],
+    "peripherals": [
+        { location: {y: 1, x: 3}, "type": "Input", "pwm_channel": 8, "name": "water" },
+        { location: {y: 3, x: 0}, "type": "Output", "name": "minion" },
+        { location: {y: 3, x: 4}, "type": "Heater", "pwm_channel": 9, "spi_channel": 0 },
+        { location: {y: 0, x: 2}, "type": "Magnet" }
+    ]
+}
+"#;
+
+/// Block YAML with integer map keys (a driver's pin table), as Puddle's own parser reads.
+const PUDDLE_INT_KEYS: &str = "board:\n  - [0, 1, 2]\n  - [3, 4, 5]\nperipherals:\n  \"1, 0\": {type: Input, name: buffer}\npi:\n  pins: {0: 17, 1: 27}\n";
+
+#[test]
+fn puddle_arches_in_flow_yaml_with_listed_peripherals_and_integer_keys_import() {
+    let dir = out_dir("puddle-real");
+    let file = dir.join("thermocycle.yaml");
+    std::fs::write(&file, PUDDLE_FLOW).expect("write");
+    let out = dir.join("thermocycle.toml");
+    let run = import(&file, "puddle", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    let p = Profile::load(&out).expect("loads");
+    let reservoirs: Vec<(&str, [usize; 2])> = p.reservoirs.iter().map(|r| (r.id.as_str(), r.port)).collect();
+    assert_eq!(reservoirs, vec![("water", [1, 3]), ("minion", [3, 0])]);
+    assert_eq!(p.modules.len(), 1);
+    assert_eq!(
+        (p.modules[0].kind, p.modules[0].origin),
+        (dmfb::profile::ModuleKind::Heater, [3, 4])
+    );
+    for note in [
+        "note: peripheral [3] of type Magnet: not mapped",
+        "note: peripheral [0]: its PWM/SPI channels are not mapped",
+        "note: peripheral [2]: its PWM/SPI channels are not mapped",
+        "note: 2 reservoir(s) have no pin in the file: each is given the chain's next bit after pin 15",
+    ] {
+        assert!(err.contains(note), "'{note}' in:\n{err}");
+    }
+    let file = dir.join("keys.yaml");
+    std::fs::write(&file, PUDDLE_INT_KEYS).expect("write");
+    let run = import(&file, "puddle", &dir.join("keys.toml"), &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "integer keys are read: {err}");
+    assert!(err.contains("pi (the high-voltage driver's pins"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -230,12 +230,19 @@ impl Draft {
             .chain(self.reservoirs.iter().flat_map(|r| r.3.iter().copied()))
             .max()
             .unwrap_or(0);
+        // Reservoirs the file gives no pins take the chain's next bits, after the highest pin.
+        let pinless: usize = self.reservoirs.iter().filter(|r| r.3.is_empty()).map(|_| 1).sum();
+        let registers = (top + 1 + pinless).div_ceil(8);
         self.notes.push(format!(
-            "driver pins are written as 74HC595 chain bits one to one ({} registers); check them against the bench's wiring",
-            top / 8 + 1
+            "driver pins are written as 74HC595 chain bits one to one ({registers} registers); check them against the bench's wiring"
         ));
+        if pinless > 0 {
+            self.notes.push(format!(
+                "{pinless} reservoir(s) have no pin in the file: each is given the chain's next bit after pin {top}"
+            ));
+        }
         Some(Wiring {
-            registers: top / 8 + 1,
+            registers,
             bit_order: super::BitOrder::default(),
             electrode_bits: self.pins.iter().map(|(c, b)| [c.row, c.col, *b]).collect(),
             reservoir_bits: self

@@ -1,9 +1,13 @@
-//! PurpleDrop board definitions (JSON). `layout.grid` is a 2-D array of pin numbers (`null` for
-//! no electrode), or `layout.grids` a list of `{origin, pitch, pins}`; several grids are merged
-//! when they share a pitch and sit on its lattice, else refused. Peripherals of class
-//! `reservoir` become reservoirs whose port is the grid electrode nearest the peripheral's
-//! origin (grid units, electrode centres at whole numbers); `registration.control_points`
-//! (grid → image) give the camera corners through a fitted homography.
+//! PurpleDrop board definitions (JSON). `layout.grid` is a 2-D array of pin numbers (`null` or
+//! -1 for no electrode), or `layout.grids` a list of `{origin, pitch, pins}` in board units
+//! (mm). As in PurpleDrop's own layout code, cell (row, col) of a grid spans
+//! `(col, row) * pitch + origin` to one pitch further: a whole coordinate is an electrode's
+//! top-left corner, its centre half a pitch in. A profile is one square lattice, so the grids
+//! of the pitch with the most electrodes that sit on one lattice are imported and every other
+//! grid is named as not mapped; rows and columns with no electrode at the array's edges are
+//! left out. Peripherals of class `reservoir` become reservoirs whose port is the edge
+//! electrode nearest the peripheral's origin; `registration.control_points` (board → image)
+//! give the camera corners (the array's outer edge) through a fitted homography.
 
 use super::{Draft, ImportError};
 use crate::chip::Coord;
@@ -12,6 +16,26 @@ use serde_json::Value;
 
 /// Rows of optional pin numbers (`None`: no electrode there).
 type PinRows = Vec<Vec<Option<usize>>>;
+
+/// Where the imported array lies on the board: the outer corner of its cell (0, 0) and the
+/// pitch, in board units.
+#[derive(Debug, Clone, Copy)]
+struct Lattice {
+    origin: [f64; 2],
+    pitch: f64,
+}
+
+impl Lattice {
+    /// Board point (x, y) in cells of the array (its cell (r, c) spans c..c+1, r..r+1).
+    fn cells(&self, [x, y]: [f64; 2]) -> [f64; 2] {
+        [(x - self.origin[0]) / self.pitch, (y - self.origin[1]) / self.pitch]
+    }
+
+    /// Cell coordinates (x, y) as a board point.
+    fn board(&self, [u, v]: [f64; 2]) -> [f64; 2] {
+        [self.origin[0] + u * self.pitch, self.origin[1] + v * self.pitch]
+    }
+}
 
 pub(super) fn parse(text: &str, file: &str, resolution: Option<[u32; 2]>) -> Result<Draft, ImportError> {
     let bad = |at: &str, reason: String| ImportError::Malformed {
@@ -23,10 +47,13 @@ pub(super) fn parse(text: &str, file: &str, resolution: Option<[u32; 2]>) -> Res
     let layout = doc
         .get("layout")
         .ok_or_else(|| bad("layout", "missing: not a PurpleDrop board definition".into()))?;
-    let (pins, pitch) = grid_pins(layout, file)?;
+    let mut notes = Vec::new();
+    let (pins, lattice) = grid_pins(layout, file, &mut notes)?;
+    let (pins, lattice) = trim(pins, lattice);
     let mut d = Draft {
         rows: pins.len(),
         cols: pins.iter().map(Vec::len).max().unwrap_or(0),
+        notes,
         ..Draft::default()
     };
     let side = crate::profile::validate::MAX_SIDE;
@@ -44,7 +71,18 @@ pub(super) fn parse(text: &str, file: &str, resolution: Option<[u32; 2]>) -> Res
             }
         }
     }
-    reservoirs(layout, pitch, &mut d, file)?;
+    reservoirs(layout, lattice, &mut d, file)?;
+    note_extras(&doc, &mut d);
+    d.camera = camera(&doc, &d, lattice, resolution, file)?;
+    if d.camera.is_none() && doc.pointer("/registration/control_points").is_some() {
+        d.notes
+            .push("registration control points found: give --resolution WxH to write [camera] corners".into());
+    }
+    Ok(d)
+}
+
+/// The parts of a board file a profile has no place for.
+fn note_extras(doc: &Value, d: &mut Draft) {
     if doc
         .get("oversized_electrodes")
         .and_then(Value::as_array)
@@ -53,21 +91,39 @@ pub(super) fn parse(text: &str, file: &str, resolution: Option<[u32; 2]>) -> Res
         d.notes
             .push("oversized_electrodes (capacitance gain hints): not mapped".into());
     }
-    d.camera = camera(&doc, &d, resolution, file)?;
-    if d.camera.is_none() && doc.pointer("/registration/control_points").is_some() {
-        d.notes
-            .push("registration control points found: give --resolution WxH to write [camera] corners".into());
-    }
     if doc.pointer("/registration/fiducials").is_some() {
         d.notes.push("fiducials (April tags): not mapped".into());
     }
-    Ok(d)
 }
 
-/// The merged pin array (rows of optional pins) and the grid pitch.
-fn grid_pins(layout: &Value, file: &str) -> Result<(PinRows, f64), ImportError> {
+/// Leaves out the rows and columns with no electrode at the array's edges (a board's grid is
+/// often padded), moving the lattice's origin with them.
+fn trim(pins: PinRows, lattice: Lattice) -> (PinRows, Lattice) {
+    let cols = pins.iter().map(Vec::len).max().unwrap_or(0);
+    let has = |r: usize, c: usize| pins.get(r).and_then(|row| row.get(c)).copied().flatten().is_some();
+    let used_rows: Vec<usize> = (0..pins.len()).filter(|&r| (0..cols).any(|c| has(r, c))).collect();
+    let used_cols: Vec<usize> = (0..cols).filter(|&c| (0..pins.len()).any(|r| has(r, c))).collect();
+    let (Some(&r0), Some(&r1), Some(&c0), Some(&c1)) =
+        (used_rows.first(), used_rows.last(), used_cols.first(), used_cols.last())
+    else {
+        return (pins, lattice);
+    };
+    let trimmed = (r0..=r1)
+        .map(|r| (c0..=c1).map(|c| pins[r].get(c).copied().flatten()).collect())
+        .collect();
+    let origin = lattice.board([c0 as f64, r0 as f64]);
+    (trimmed, Lattice { origin, ..lattice })
+}
+
+/// The merged pin array (rows of optional pins) and where it lies; grids that are not on its
+/// lattice are noted.
+fn grid_pins(layout: &Value, file: &str, notes: &mut Vec<String>) -> Result<(PinRows, Lattice), ImportError> {
     if let Some(grid) = layout.get("grid") {
-        return Ok((pin_rows(grid, "layout.grid", file)?, 1.0));
+        let lattice = Lattice {
+            origin: [0.0, 0.0],
+            pitch: 1.0,
+        };
+        return Ok((pin_rows(grid, "layout.grid", file)?, lattice));
     }
     let grids = layout
         .get("grids")
@@ -77,26 +133,92 @@ fn grid_pins(layout: &Value, file: &str) -> Result<(PinRows, f64), ImportError> 
             at: "layout".into(),
             reason: "has neither `grid` nor `grids`".into(),
         })?;
-    let mut placed = Vec::new();
-    let mut pitch: Option<f64> = None;
+    let mut read = Vec::new();
     for (k, g) in grids.iter().enumerate() {
         let at = format!("layout.grids[{k}]");
-        let p = grid_pitch(g, &at, file)?;
-        if pitch.is_some_and(|q| (q - p).abs() > 1e-9) {
-            return Err(ImportError::NotMapped {
-                path: file.into(),
-                reason: format!("{at} has pitch {p}, another grid {}", pitch.unwrap_or(p)),
-            });
-        }
-        pitch = Some(p);
-        let (dx, dy) = grid_offset(g, p, &at, file)?;
-        placed.push((
-            dy,
-            dx,
-            pin_rows(g.get("pins").unwrap_or(&Value::Null), &format!("{at}.pins"), file)?,
-        ));
+        let pitch = grid_pitch(g, &at, file)?;
+        let origin = grid_origin(g, &at, file)?;
+        let pins = pin_rows(g.get("pins").unwrap_or(&Value::Null), &format!("{at}.pins"), file)?;
+        read.push(Grid { pitch, origin, pins });
     }
-    Ok((merge(&placed, file)?, pitch.unwrap_or(1.0)))
+    let (chosen, lattice) = choose_lattice(&read, notes);
+    let placed: Vec<(usize, usize, PinRows)> = chosen
+        .iter()
+        .map(|&(k, dx, dy)| (dy, dx, read[k].pins.clone()))
+        .collect();
+    Ok((merge(&placed, file)?, lattice))
+}
+
+/// One grid as read.
+struct Grid {
+    pitch: f64,
+    origin: [f64; 2],
+    pins: PinRows,
+}
+
+impl Grid {
+    fn electrodes(&self) -> usize {
+        self.pins.iter().flatten().filter(|p| p.is_some()).count()
+    }
+}
+
+/// The grids imported, as (index, column and row offset in pitches), and their lattice: the
+/// pitch with the most electrodes, the grid with the most of them as the reference, and every
+/// grid of that pitch whose origin is on the reference's lattice. The rest are noted.
+fn choose_lattice(grids: &[Grid], notes: &mut Vec<String>) -> (Vec<(usize, usize, usize)>, Lattice) {
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-6 * a.abs().max(b.abs()).max(1.0);
+    let total = |p: f64| {
+        grids
+            .iter()
+            .filter(|g| same(g.pitch, p))
+            .map(Grid::electrodes)
+            .sum::<usize>()
+    };
+    let pitch = grids.iter().map(|g| g.pitch).max_by_key(|&p| total(p)).unwrap_or(1.0);
+    let reference = (0..grids.len())
+        .filter(|&k| same(grids[k].pitch, pitch))
+        .max_by_key(|&k| grids[k].electrodes());
+    let Some(reference) = reference else {
+        return (
+            Vec::new(),
+            Lattice {
+                origin: [0.0, 0.0],
+                pitch,
+            },
+        );
+    };
+    let base = grids[reference].origin;
+    let mut on = Vec::new();
+    for (k, g) in grids.iter().enumerate() {
+        let steps = [(g.origin[0] - base[0]) / pitch, (g.origin[1] - base[1]) / pitch];
+        let whole = steps.iter().all(|s| (s - s.round()).abs() < 1e-6);
+        match (same(g.pitch, pitch), whole) {
+            (true, true) => on.push((k, steps[0].round() as i64, steps[1].round() as i64)),
+            (false, _) => notes.push(format!(
+                "layout.grids[{k}] ({} electrodes, pitch {}): not mapped: a profile is one square lattice, and layout.grids[{reference}]'s pitch {pitch} has the most electrodes",
+                g.electrodes(),
+                g.pitch
+            )),
+            (true, false) => notes.push(format!(
+                "layout.grids[{k}] ({} electrodes): not mapped: its origin {:?} is off layout.grids[{reference}]'s lattice (pitch {pitch} from {base:?})",
+                g.electrodes(),
+                g.origin
+            )),
+        }
+    }
+    let (min_x, min_y) = (
+        on.iter().map(|o| o.1).min().unwrap_or(0),
+        on.iter().map(|o| o.2).min().unwrap_or(0),
+    );
+    let lattice = Lattice {
+        origin: [base[0] + min_x as f64 * pitch, base[1] + min_y as f64 * pitch],
+        pitch,
+    };
+    let placed = on
+        .into_iter()
+        .map(|(k, x, y)| (k, (x - min_x) as usize, (y - min_y) as usize))
+        .collect();
+    (placed, lattice)
 }
 
 /// A grid's `pitch` (a number, or its first element): finite and positive; 1 when absent.
@@ -116,29 +238,21 @@ fn grid_pitch(g: &Value, at: &str, file: &str) -> Result<f64, ImportError> {
         })
 }
 
-/// A grid's `origin` in whole pitches (column, row) from the array's corner: on the pitch's
-/// lattice, not negative, and inside the largest array a profile holds.
-fn grid_offset(g: &Value, pitch: f64, at: &str, file: &str) -> Result<(usize, usize), ImportError> {
-    let origin: Vec<f64> = g
-        .get("origin")
-        .and_then(Value::as_array)
-        .map(|o| o.iter().filter_map(Value::as_f64).collect())
-        .unwrap_or_else(|| vec![0.0, 0.0]);
-    let side = crate::profile::validate::MAX_SIDE as f64;
-    let steps = |v: f64| {
-        let s = v / pitch;
-        ((s - s.round()).abs() < 1e-6 && (0.0..side).contains(&s.round())).then_some(s.round() as usize)
+/// A grid's `origin` [x, y] in board units: two finite numbers ([0, 0] when absent).
+fn grid_origin(g: &Value, at: &str, file: &str) -> Result<[f64; 2], ImportError> {
+    let Some(v) = g.get("origin") else {
+        return Ok([0.0, 0.0]);
     };
-    match (
-        origin.first().copied().and_then(steps),
-        origin.get(1).copied().and_then(steps),
-    ) {
-        (Some(dx), Some(dy)) if origin.len() == 2 => Ok((dx, dy)),
-        _ => Err(ImportError::NotMapped {
+    let o: Vec<f64> = v
+        .as_array()
+        .map(|o| o.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    match o[..] {
+        [x, y] if x.is_finite() && y.is_finite() && x.abs() < 1e9 && y.abs() < 1e9 => Ok([x, y]),
+        _ => Err(ImportError::Malformed {
             path: file.into(),
-            reason: format!(
-                "{at}'s origin {origin:?} is not a point [x, y] on the pitch's lattice within {side}x{side} pitches"
-            ),
+            at: format!("{at}.origin"),
+            reason: format!("{}: an origin is a point [x, y]", crate::profile::shown(&v.to_string())),
         }),
     }
 }
@@ -196,11 +310,16 @@ fn pin_rows(v: &Value, at: &str, file: &str) -> Result<PinRows, ImportError> {
                 .enumerate()
                 .map(|(c, pin)| match pin {
                     Value::Null => Ok(None),
+                    p if p.as_i64() == Some(-1) => Ok(None),
                     p => p
                         .as_u64()
                         .filter(|&n| n < 4096)
                         .map(|n| Some(n as usize))
-                        .ok_or_else(|| bad(format!("[{r}][{c}] = {p}: a pin is a number 0..4095 or null"))),
+                        .ok_or_else(|| {
+                            bad(format!(
+                                "[{r}][{c}] = {p}: a pin is a number 0..4095, or null or -1 for no electrode"
+                            ))
+                        }),
                 })
                 .collect()
         })
@@ -208,7 +327,7 @@ fn pin_rows(v: &Value, at: &str, file: &str) -> Result<PinRows, ImportError> {
 }
 
 /// Reservoir peripherals; other classes are noted.
-fn reservoirs(layout: &Value, pitch: f64, d: &mut Draft, file: &str) -> Result<(), ImportError> {
+fn reservoirs(layout: &Value, lattice: Lattice, d: &mut Draft, file: &str) -> Result<(), ImportError> {
     let Some(list) = layout.get("peripherals").and_then(Value::as_array) else {
         return Ok(());
     };
@@ -225,9 +344,9 @@ fn reservoirs(layout: &Value, pitch: f64, d: &mut Draft, file: &str) -> Result<(
         let origin: Vec<f64> = p
             .get("origin")
             .and_then(Value::as_array)
-            .map(|o| o.iter().filter_map(Value::as_f64).map(|v| v / pitch).collect())
+            .map(|o| o.iter().filter_map(Value::as_f64).collect())
             .unwrap_or_default();
-        let [x, y] = origin[..] else {
+        let [bx, by] = origin[..] else {
             return Err(ImportError::Malformed {
                 path: file.into(),
                 at: format!("layout.peripherals[{k}].origin"),
@@ -244,30 +363,41 @@ fn reservoirs(layout: &Value, pitch: f64, d: &mut Draft, file: &str) -> Result<(
                     .collect()
             })
             .unwrap_or_default();
+        let [x, y] = lattice.cells([bx, by]);
         match nearest_edge_electrode(d, x, y) {
             Some(port) => d.reservoirs.push((format!("R{id}"), String::new(), port, pins, false)),
             None => d.notes.push(format!(
-                "reservoir {id} at ({x}, {y}) is not beside an edge electrode of the grid: not mapped"
+                "reservoir {id} at ({bx}, {by}) is not beside an edge electrode of the imported grid: not mapped"
             )),
         }
     }
     Ok(())
 }
 
-/// The edge electrode whose centre is nearest (x, y), if within one and a half pitches.
+/// The edge electrode whose centre (half a cell in from its corner) is nearest (x, y) in cells,
+/// if within one and a half pitches.
 fn nearest_edge_electrode(d: &Draft, x: f64, y: f64) -> Option<Coord> {
     let edge = |c: &Coord| c.row == 0 || c.col == 0 || c.row + 1 == d.rows || c.col + 1 == d.cols;
     (0..d.rows)
         .flat_map(|r| (0..d.cols).map(move |c| Coord::new(r, c)))
         .filter(|c| edge(c) && !d.missing.contains(c))
-        .map(|c| (((c.col as f64 - x).powi(2) + (c.row as f64 - y).powi(2)).sqrt(), c))
+        .map(|c| {
+            let (cx, cy) = (c.col as f64 + 0.5, c.row as f64 + 0.5);
+            (((cx - x).powi(2) + (cy - y).powi(2)).sqrt(), c)
+        })
         .filter(|(dist, _)| *dist <= 1.5)
         .min_by(|a, b| a.0.total_cmp(&b.0))
         .map(|(_, c)| c)
 }
 
 /// Camera corners from the control points, when there are four or more and a resolution.
-fn camera(doc: &Value, d: &Draft, resolution: Option<[u32; 2]>, file: &str) -> Result<Option<Camera>, ImportError> {
+fn camera(
+    doc: &Value,
+    d: &Draft,
+    lattice: Lattice,
+    resolution: Option<[u32; 2]>,
+    file: &str,
+) -> Result<Option<Camera>, ImportError> {
     let Some(points) = doc.pointer("/registration/control_points").and_then(Value::as_array) else {
         return Ok(None);
     };
@@ -296,8 +426,9 @@ fn camera(doc: &Value, d: &Draft, resolution: Option<[u32; 2]>, file: &str) -> R
     let Some(resolution) = resolution else {
         return Ok(None);
     };
-    let (w, hgt) = (d.cols as f64 - 0.5, d.rows as f64 - 0.5);
-    let corners = [[-0.5, -0.5], [w, -0.5], [w, hgt], [-0.5, hgt]].map(|p| apply(&h, p));
+    // The array's outer edge: cell (0, 0)'s corner to the far corner of the last cell.
+    let (w, hgt) = (d.cols as f64, d.rows as f64);
+    let corners = [[0.0, 0.0], [w, 0.0], [w, hgt], [0.0, hgt]].map(|p| apply(&h, lattice.board(p)));
     Ok(Some(Camera {
         device: "/dev/video0".into(),
         resolution,
