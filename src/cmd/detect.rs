@@ -7,7 +7,7 @@ use crate::chip::Coord;
 use crate::profile::Profile;
 use crate::vision::VisionError;
 use crate::vision::camera_or_default;
-use crate::vision::detect::{Detection, Detector};
+use crate::vision::detect::{Detection, Detector, ThresholdFrom};
 use crate::vision::register::Registration;
 use crate::vision::source::load_image;
 use clap::Args;
@@ -29,19 +29,17 @@ pub struct DetectArgs {
     json: JsonArg,
 }
 
-/// The detector for `profile`'s camera (with its calibrated threshold), against `reference`
-/// when given.
+/// The detector for `profile`'s camera: against `reference` with its calibrated threshold
+/// when given, else single-frame with each frame's own; its missing electrodes left out.
 pub fn detector(profile: &Profile, reference: Option<&RgbImage>) -> Result<Detector, VisionError> {
     let cam = camera_or_default(profile);
     let reg = Registration::from_corners(cam.corners, profile.grid.rows, profile.grid.cols)?;
-    let d = match reference {
-        Some(r) => Detector::with_reference(reg, r),
-        None => Detector::single_frame(reg),
-    };
-    Ok(match cam.threshold {
-        Some(t) => d.with_threshold(t),
-        None => d,
-    })
+    Ok(Detector::for_board(
+        reg,
+        reference,
+        cam.threshold,
+        profile.grid().missing_mask(),
+    ))
 }
 
 /// Runs detection on an image file.
@@ -113,5 +111,10 @@ pub fn run(args: DetectArgs) -> Result<(), CmdError> {
         let cells: Vec<String> = d.ambiguous.iter().map(|c| c.to_string()).collect();
         println!("ambiguous: {}", cells.join(" "));
     }
+    let from = match d.threshold_from {
+        ThresholdFrom::Default => "dmfb's default",
+        ThresholdFrom::Calibrated => "the board's calibration, against the reference",
+    };
+    println!("threshold {:.2} ({from})", d.threshold);
     Ok(())
 }

@@ -164,7 +164,8 @@ pub fn simulated_camera(
     let reg = Registration::from_corners(cam.corners, size.0, size.1)?;
     let frames = SimFrames::new(chip.clone(), reg, cam.resolution, conditions);
     let reference = frames.reference();
-    let sensor = CameraSensor::new(frames, cam.corners, size, Some(reference), None)?;
+    let sensor = CameraSensor::new(frames, cam.corners, size, Some(reference), None)?
+        .with_missing(profile.grid().missing_mask());
     let engine =
         Engine::new(profile, Box::new(chip.clone()), Box::new(sensor), router)?.with_truth(Box::new(chip.clone()));
     Ok((engine, chip))
@@ -271,7 +272,8 @@ fn sensor_of(profile: &Profile, spec: &BackendSpec, sensor: SensorKind) -> Resul
         SensorKind::Frames => {
             let cam = camera_or_default(profile);
             let files = ImageFiles::open(spec.frames.as_deref().unwrap_or_else(|| std::path::Path::new(".")))?;
-            let sensor = CameraSensor::new(files, cam.corners, size, None, cam.threshold)?;
+            let sensor = CameraSensor::new(files, cam.corners, size, None, cam.threshold)?
+                .with_missing(profile.grid().missing_mask());
             Ok(Seen::Sensor(Box::new(sensor)))
         }
         SensorKind::Camera => Ok(Seen::Sensor(v4l2_camera(profile)?)),
@@ -322,7 +324,8 @@ fn v4l2_camera(profile: &Profile) -> Result<Box<dyn DropletSensor>, BackendError
         .map_err(|e| BackendError::Hardware(format!("cannot open the camera {} ({e})", cam.device)))?;
     let size = (profile.grid.rows, profile.grid.cols);
     let sensor = CameraSensor::new(source, cam.corners, size, None, cam.threshold)
-        .map_err(|e| BackendError::Hardware(e.to_string()))?;
+        .map_err(|e| BackendError::Hardware(e.to_string()))?
+        .with_missing(profile.grid().missing_mask());
     Ok(Box::new(sensor))
 }
 

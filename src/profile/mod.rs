@@ -374,8 +374,8 @@ pub struct Camera {
     /// Image points `[x, y]` of the array's top-left, top-right, bottom-right, bottom-left corners.
     pub corners: [[f64; 2]; 4],
     /// The occupancy score from which detection against a reference frame calls an electrode
-    /// occupied on this board, learnt by `dmfb calibrate --droplet` (default 1.0, tuned for
-    /// dyed droplets).
+    /// occupied on this board, learnt by `dmfb calibrate --droplet` against one (default 1.0,
+    /// tuned for dyed droplets); single-frame detection keeps the default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub threshold: Option<f32>,
 }

@@ -15,7 +15,7 @@ use serde::Serialize;
 use std::sync::OnceLock;
 
 /// Score above which an electrode is called occupied, unless a calibration learnt the board's
-/// own (`camera.threshold`).
+/// own (`camera.threshold`, used against a reference frame).
 pub const THRESHOLD: f32 = 1.0;
 /// Most cells the single-frame template is counted over (an even spread of them).
 const TEMPLATE_CELLS: usize = 400;
@@ -90,6 +90,20 @@ pub struct Detection {
     /// Electrodes whose score is too near the threshold to decide, or whose patch the sensor
     /// clipped (glare).
     pub ambiguous: Vec<Coord>,
+    /// The threshold the electrodes were called at.
+    pub threshold: f32,
+    /// Where it came from.
+    pub threshold_from: ThresholdFrom,
+}
+
+/// Where a detection's threshold came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ThresholdFrom {
+    /// dmfb's default, [`THRESHOLD`] (tuned for dyed droplets).
+    Default,
+    /// The board's calibration (`camera.threshold`, learnt against a reference frame).
+    Calibrated,
 }
 
 /// The samples a frame is compared with, as logs: a reference frame's (one run per cell) or the
@@ -223,11 +237,13 @@ fn median(v: &[f32]) -> f32 {
 /// in memory order fills every position's histograms; past [`TEMPLATE_CELLS`] cells, an even
 /// spread of that many stands for the chip (the median of hundreds of cells moves by less than
 /// a grey level, and counting every cell of a 35×35 chip cost more than the rest of detection).
-fn template(live: &[[u8; 3]], n: usize, cells: usize) -> Vec<[u8; 3]> {
+fn template(live: &[[u8; 3]], n: usize, cells: usize, missing: &[bool]) -> Vec<[u8; 3]> {
     let stride = cells.div_ceil(TEMPLATE_CELLS).max(1);
-    let cells = cells.div_ceil(stride);
+    let electrode = |i: &usize| !missing.get(*i).copied().unwrap_or(false);
+    let kept: Vec<usize> = (0..cells).step_by(stride).filter(electrode).collect();
+    let cells = kept.len().max(1);
     let mut counts = vec![0u16; n * 3 * 256];
-    for cell in live.chunks_exact(n).step_by(stride).take(cells) {
+    for cell in kept.iter().filter_map(|&i| live.get(i * n..(i + 1) * n)) {
         for (j, v) in cell.iter().enumerate() {
             for (k, &x) in v.iter().enumerate() {
                 counts[(j * 3 + k) * 256 + usize::from(x)] += 1;
@@ -258,7 +274,10 @@ pub struct Detector {
     map: OnceLock<SampleMap>,
     /// The reference frame's samples, as logs.
     reference: Option<BaseLog>,
-    threshold: f32,
+    /// The calibrated threshold, if any (else [`THRESHOLD`]).
+    threshold: Option<f32>,
+    /// Cells with no electrode (never scored or reported), row-major; empty: none.
+    missing: Vec<bool>,
 }
 
 impl Detector {
@@ -269,7 +288,8 @@ impl Detector {
             pattern: cell_pattern(sample_step(&reg)),
             map: OnceLock::new(),
             reference: None,
-            threshold: THRESHOLD,
+            threshold: None,
+            missing: Vec::new(),
         }
     }
 
@@ -283,7 +303,8 @@ impl Detector {
             pattern: cell_pattern(sample_step(&reg)),
             map: OnceLock::from(map),
             reference: Some(BaseLog::of(&samples, true)),
-            threshold: THRESHOLD,
+            threshold: None,
+            missing: Vec::new(),
         }
     }
 
@@ -292,14 +313,48 @@ impl Detector {
     /// leaves the default.
     pub fn with_threshold(mut self, threshold: f32) -> Self {
         if threshold.is_finite() && threshold > 0.0 {
-            self.threshold = threshold;
+            self.threshold = Some(threshold);
         }
         self
     }
 
+    /// The same detector leaving out the cells `missing` marks (row-major): no electrode there,
+    /// so nothing is scored, reported or learnt from them. A mask of another size is ignored.
+    pub fn with_missing(mut self, missing: &[bool]) -> Self {
+        let (rows, cols) = self.reg.size();
+        if missing.len() == rows * cols {
+            self.missing = missing.to_vec();
+        }
+        self
+    }
+
+    /// The board's detector: against `reference` with the board's `calibrated` threshold
+    /// (learnt against a reference frame, so it belongs to that mode), or single-frame with
+    /// each frame's own threshold; the cells `missing` marks left out.
+    pub fn for_board(
+        reg: Registration,
+        reference: Option<&RgbImage>,
+        calibrated: Option<f32>,
+        missing: &[bool],
+    ) -> Self {
+        let d = match reference {
+            Some(r) => Detector::with_reference(reg, r),
+            None => Detector::single_frame(reg),
+        };
+        let d = match (reference, calibrated) {
+            (Some(_), Some(t)) => d.with_threshold(t),
+            _ => d,
+        };
+        d.with_missing(missing)
+    }
+
     /// The occupancy threshold in use.
     pub fn threshold(&self) -> f32 {
-        self.threshold
+        self.threshold.unwrap_or(THRESHOLD)
+    }
+
+    fn is_missing(&self, i: usize) -> bool {
+        self.missing.get(i).copied().unwrap_or(false)
     }
 
     /// The registration in use.
@@ -325,18 +380,24 @@ impl Detector {
         let live = self.samples(frame);
         let n = self.pattern.len();
         let patch = self.pattern.iter().filter(|p| p.2 == Part::Centre).count();
-        let ratios = match &self.reference {
+        let mut ratios = match &self.reference {
             Some(reference) => cell_ratios(&live, reference, patch, rows * cols),
             None => {
-                let t = BaseLog::of(&template(&live, n, rows * cols), false);
+                let t = BaseLog::of(&template(&live, n, rows * cols, &self.missing), false);
                 cell_ratios(&live, &t, patch, rows * cols)
             }
         };
-        let t = self.threshold;
-        let score = cell_scores(&ratios, rows, cols, t);
-        let occupied: Vec<bool> = score.iter().map(|s| *s >= t).collect();
+        for (i, r) in ratios.iter_mut().enumerate() {
+            if self.is_missing(i) {
+                *r = None;
+            }
+        }
+        let (t, from, score) = self.scores(&ratios, rows, cols);
+        let scored = |i: usize| !self.is_missing(i);
+        let occupied: Vec<bool> = (0..rows * cols).map(|i| scored(i) && score[i] >= t).collect();
         let mut ambiguous: Vec<Coord> = (0..rows * cols)
-            .filter(|i| ratios[*i].is_none() || (score[*i] > t / AMBIGUITY && score[*i] < t * AMBIGUITY))
+            .filter(|&i| scored(i))
+            .filter(|&i| ratios[i].is_none() || (score[i] > t / AMBIGUITY && score[i] < t * AMBIGUITY))
             .map(|i| Coord::new(i / cols, i % cols))
             .collect();
         let droplets = occupied_groups(&occupied, rows, cols)
@@ -355,7 +416,24 @@ impl Detector {
             occupied,
             droplets,
             ambiguous,
+            threshold: t,
+            threshold_from: from,
         }
+    }
+
+    /// The cells' scores (none for missing cells) and the threshold they are called at.
+    fn scores(&self, ratios: &[Option<Ratios>], rows: usize, cols: usize) -> (f32, ThresholdFrom, Vec<f32>) {
+        let (t, from) = match self.threshold {
+            Some(t) => (t, ThresholdFrom::Calibrated),
+            None => (THRESHOLD, ThresholdFrom::Default),
+        };
+        let mut score = cell_scores(ratios, rows, cols, t);
+        for (i, s) in score.iter_mut().enumerate() {
+            if self.is_missing(i) {
+                *s = 0.0;
+            }
+        }
+        (t, from, score)
     }
 }
 

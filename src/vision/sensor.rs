@@ -19,6 +19,10 @@ pub struct CameraSensor<S: FrameSource> {
     corners: [[f64; 2]; 4],
     /// The empty chip's frame, kept so that moved corners get a detector against it too.
     reference: Option<RgbImage>,
+    /// The board's calibrated threshold (used against the reference).
+    calibrated: Option<f32>,
+    /// Cells with no electrode, row-major.
+    missing: Vec<bool>,
     last: Option<Detection>,
     last_frame: Option<RgbImage>,
 }
@@ -26,7 +30,8 @@ pub struct CameraSensor<S: FrameSource> {
 impl<S: FrameSource> CameraSensor<S> {
     /// A sensor over `source` for an array of `rows` × `cols` whose corners sit at `corners` in
     /// the frame, detecting against `reference` (a frame of the empty chip) when given, else each
-    /// frame on its own, with the board's occupancy `threshold` when it has one.
+    /// frame on its own; against the reference with the board's occupancy `threshold` when it
+    /// has one (a calibration learns it against a reference), else with each frame's own.
     pub fn new(
         source: S,
         corners: [[f64; 2]; 4],
@@ -40,22 +45,25 @@ impl<S: FrameSource> CameraSensor<S> {
             detector: Detector::single_frame(reg),
             corners,
             reference,
+            calibrated: threshold,
+            missing: Vec::new(),
             last: None,
             last_frame: None,
         };
-        sensor.detector = sensor.detector_for(reg, threshold);
+        sensor.detector = sensor.detector_for(reg);
         Ok(sensor)
     }
 
-    fn detector_for(&self, reg: Registration, threshold: Option<f32>) -> Detector {
-        let d = match &self.reference {
-            Some(r) => Detector::with_reference(reg, r),
-            None => Detector::single_frame(reg),
-        };
-        match threshold {
-            Some(t) => d.with_threshold(t),
-            None => d,
-        }
+    /// The same sensor leaving out the cells `missing` marks (the profile's missing
+    /// electrodes), row-major.
+    pub fn with_missing(mut self, missing: &[bool]) -> Self {
+        self.missing = missing.to_vec();
+        self.detector = self.detector_for(*self.detector.registration());
+        self
+    }
+
+    fn detector_for(&self, reg: Registration) -> Detector {
+        Detector::for_board(reg, self.reference.as_ref(), self.calibrated, &self.missing)
     }
 
     /// The last detection (for the console's overlay).
@@ -125,7 +133,7 @@ impl<S: FrameSource> Camera for CameraSensor<S> {
             corner + 1
         ));
         let reg = Registration::from_corners(corners, size.0, size.1).map_err(|_| folded)?;
-        self.detector = self.detector_for(reg, Some(self.detector.threshold()));
+        self.detector = self.detector_for(reg);
         self.corners = corners;
         Ok(corners)
     }

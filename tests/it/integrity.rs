@@ -286,7 +286,7 @@ fn importers_refuse_what_they_cannot_map_in_bounded_time() {
         &d,
         "purpledrop",
         &grid("[18446744073709551616, 0]", "1"),
-        "not a point [x, y] on the pitch",
+        "an origin is a point [x, y]",
     );
     for pitch in ["-2", "\"NaN\"", "\"2\"", "0"] {
         import_refused(&d, "purpledrop", &grid("[0, 0]", pitch), "a pitch is a positive number");

@@ -393,8 +393,56 @@ fn calibrate_learns_a_gold_boards_threshold_that_detect_then_uses() {
     for d in json["droplets"].as_array().expect("droplets") {
         assert!(d["confidence"].as_f64().expect("confidence") >= 0.5, "{d}");
     }
+    assert_eq!(json["threshold_from"], "calibrated", "{json}");
+    // The threshold was learnt against a reference, so single-frame detection does not use it
+    // (issue 46 §1: it reported four false droplets with it), and says which it used.
+    let out = dmfb(&["detect", "--profile", &cal, "--image", &two, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(json["threshold_from"], "default", "{json}");
+    assert_eq!(json["threshold"], 1.0, "{json}");
     // A "droplet" frame without the droplet is refused.
     let out = calibrate(&empty, &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not twice as high"));
+}
+
+/// Cells the profile marks missing are never scored or reported: an imported board's heater
+/// serpentine between the electrodes (here a dark stripe across cell (5,5)) read as a droplet
+/// before (issue 46 §1).
+#[test]
+fn missing_electrodes_are_never_scored_or_reported() {
+    let b = &benches()[0];
+    let reg = Registration::from_corners(b.corners, b.rows, b.cols).expect("registration");
+    let cond = Conditions {
+        noise: 3.0,
+        ..Conditions::default()
+    };
+    let mut frame = render_scene(&reg, b.resolution, &Scene::empty(BoardLook::Gold), &cond);
+    // A stripe pattern over every pixel of cell (5,5), found through the registration.
+    let cell = dmfb::vision::register::CELL_PX as f32;
+    for y in 0..b.resolution[1] {
+        for x in 0..b.resolution[0] {
+            let (u, v) = reg.image_to_chip(x as f32, y as f32);
+            if (u / cell).floor() == 5.0 && (v / cell).floor() == 5.0 && (y / 3) % 2 == 0 {
+                frame.put_pixel(x, y, image::Rgb([60, 40, 20]));
+            }
+        }
+    }
+    let plain = Detector::single_frame(reg).detect(&frame);
+    let i = 5 * b.cols + 5;
+    assert!(
+        plain.occupied[i] || plain.ambiguous.contains(&Coord::new(5, 5)),
+        "the stripe reads as something unmasked"
+    );
+    let mut missing = vec![false; b.rows * b.cols];
+    missing[i] = true;
+    let masked = Detector::single_frame(reg).with_missing(&missing).detect(&frame);
+    assert!(!masked.occupied[i] && masked.score[i] == 0.0);
+    assert!(
+        masked.droplets.is_empty() && masked.ambiguous.is_empty(),
+        "{:?} {:?}",
+        masked.droplets,
+        masked.ambiguous
+    );
 }
