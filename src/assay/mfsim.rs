@@ -32,9 +32,19 @@ struct Dag {
 /// Most nodes an imported graph may have (MFSim's published assays have a few hundred).
 pub const MAX_NODES: usize = 10_000;
 
+/// An imported graph: the protocol TOML and what of the graph it could not map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Imported {
+    /// The protocol, as TOML.
+    pub toml: String,
+    /// What the protocol leaves out, one line each (also written atop the TOML as comments).
+    pub notes: Vec<String>,
+}
+
 /// Converts the MFSim graph in `text` (from `file`) into protocol TOML for `profile`'s chip.
-pub fn import(text: &str, file: &str, profile: &Profile) -> Result<String, AssayError> {
+pub fn import(text: &str, file: &str, profile: &Profile) -> Result<Imported, AssayError> {
     let dag = parse(text, file)?;
+    let notes = unmapped(&dag);
     let order = topological(&dag, file)?;
     let mut w = Writer {
         file,
@@ -51,11 +61,34 @@ pub fn import(text: &str, file: &str, profile: &Profile) -> Result<String, Assay
         w.out,
         "# Imported from {file} (MFSim assay graph) by dmfb assay import."
     );
+    for note in &notes {
+        let _ = writeln!(w.out, "# not mapped: {note}");
+    }
     let _ = writeln!(w.out, "name = {}", quote(&dag.name));
     for id in order {
         w.node(&dag.nodes[&id])?;
     }
-    Ok(w.out)
+    Ok(Imported { toml: w.out, notes })
+}
+
+/// What the graph says that a protocol cannot: DISPENSE volumes (a chip dispenses one unit
+/// droplet at a time; metering several units is not modelled).
+fn unmapped(dag: &Dag) -> Vec<String> {
+    let mut volumes: Vec<&str> = dag
+        .nodes
+        .values()
+        .filter(|n| n.kind == "DISPENSE")
+        .filter_map(|n| n.args.get(1).map(String::as_str))
+        .collect();
+    volumes.sort_unstable();
+    volumes.dedup();
+    if volumes.is_empty() {
+        return Vec::new();
+    }
+    vec![format!(
+        "DISPENSE volumes ({}): each dispense makes one unit droplet",
+        volumes.join(", ")
+    )]
 }
 
 fn err(file: &str, line: usize, reason: impl Into<String>) -> AssayError {

@@ -322,10 +322,13 @@ fn import(a: ImportArgs) -> Result<(), CmdError> {
     let profile = a.profile.load()?;
     let text = std::fs::read_to_string(&a.file).map_err(CmdError::read(&a.file))?;
     let source = a.file.display().to_string();
-    let toml = mfsim::import(&text, &source, &profile)?;
-    let protocol = Protocol::from_toml(&toml, &format!("{source} (as imported)"))?;
+    let imported = mfsim::import(&text, &source, &profile)?;
+    let protocol = Protocol::from_toml(&imported.toml, &format!("{source} (as imported)"))?;
     Plan::new(&protocol, &profile)?;
-    out.write_bytes(toml.as_bytes())?;
+    out.write_bytes(imported.toml.as_bytes())?;
+    for note in &imported.notes {
+        eprintln!("note: not mapped: {note}");
+    }
     eprintln!("wrote {} ({} steps)", a.out.display(), protocol.steps.len());
     Ok(())
 }

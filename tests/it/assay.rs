@@ -505,3 +505,70 @@ fn nuip_through_the_shift_register_chain_and_the_camera_takes_the_truth_runs_cyc
         assert_eq!(got.readings, want.readings, "{router}");
     }
 }
+
+/// An in-vitro diagnostic of `samples` × `reagents` in MFSim's graph format (each pair
+/// dispensed, mixed, detected and put out), as MFSim's in-vitro benchmarks are built.
+fn in_vitro_graph(samples: usize, reagents: usize) -> String {
+    let mut text = format!("DAGNAME (in-vitro {samples}x{reagents})\n");
+    let mut edges = String::new();
+    let mut id = 1;
+    for i in 1..=samples {
+        for j in 1..=reagents {
+            let (a, b, m, d, o) = (id, id + 1, id + 2, id + 3, id + 4);
+            id += 5;
+            text += &format!(
+                "NODE ({a}, DISPENSE, sample{i}, 10, S{i}_{j})\nNODE ({b}, DISPENSE, reagent{j}, 10, R{i}_{j})\n\
+                 NODE ({m}, MIX, 2, 5, MIX{i}_{j})\nNODE ({d}, DETECT, 1, 5, DET{i}_{j})\nNODE ({o}, OUTPUT, waste, OUT{i}_{j})\n"
+            );
+            edges += &format!("EDGE ({a}, {m})\nEDGE ({b}, {m})\nEDGE ({m}, {d})\nEDGE ({d}, {o})\n");
+        }
+    }
+    text + &edges
+}
+
+/// The 12×12 lab chip with four samples and four reagents in its reservoirs.
+fn in_vitro_chip() -> Profile {
+    let text = std::fs::read_to_string(root().join("profiles/lab-12x12.toml")).expect("profile");
+    let renamed = [
+        ("tris-hcl", "sample1"),
+        ("kcl", "sample2"),
+        ("bovine serum albumin", "sample3"),
+        ("gelatin", "sample4"),
+        ("primer", "reagent1"),
+        ("dntp", "reagent2"),
+        ("amplitaq", "reagent3"),
+        ("lambda dna", "reagent4"),
+    ]
+    .iter()
+    .fold(text, |t, (from, to)| {
+        t.replace(&format!("reagent = \"{from}\""), &format!("reagent = \"{to}\""))
+    });
+    Profile::from_toml(&renamed, "in-vitro 12x12").expect("the renamed chip loads")
+}
+
+/// The executor admits dispenses by the chip's room (issue 46 §4: a 4 × 4 in-vitro assay on
+/// the 12×12 chip failed on every seed, "no free site (Approach) for 481 cycles" with 22
+/// droplets on it): 3 × 3, 4 × 3 and 4 × 4 all complete, and the volumes are named as not mapped.
+#[test]
+fn in_vitro_assays_up_to_4_by_4_complete_on_the_12x12_chip() {
+    let chip = in_vitro_chip();
+    for (samples, reagents) in [(3, 3), (4, 3), (4, 4)] {
+        let imported =
+            dmfb::assay::mfsim::import(&in_vitro_graph(samples, reagents), "in-vitro.txt", &chip).expect("imports");
+        assert_eq!(
+            imported.notes,
+            vec!["DISPENSE volumes (10): each dispense makes one unit droplet".to_string()]
+        );
+        let protocol = Protocol::from_toml(&imported.toml, "in-vitro.toml").expect("protocol");
+        let plan = Plan::new(&protocol, &chip).expect("plan");
+        for seed in [1, 2] {
+            let (mut e, _) = engine(&chip, RouterKind::Adaptive, 0.0, seed);
+            let report = Executor::new(&plan, &e, Some(seed)).run(&mut e).expect("run");
+            assert!(
+                report.completed,
+                "{samples}x{reagents} seed {seed}: {:?}",
+                report.failure
+            );
+        }
+    }
+}

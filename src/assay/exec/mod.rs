@@ -165,6 +165,8 @@ pub struct Executor {
     announced: bool,
     /// Whether the store has been told how the run ended.
     outcome_kept: bool,
+    /// Droplets the chip holds with room left to move them: dispenses wait beyond it.
+    working_room: usize,
 }
 
 /// Seen droplets of the engine.
@@ -229,6 +231,16 @@ fn program(op: &Op) -> VecDeque<Stage> {
     stages.into()
 }
 
+/// Share of the static rule's packing (one droplet per 2×2 block) that a running assay fills
+/// before its dispenses wait: the rest is room to move, park and merge.
+const WORKING_SHARE: f64 = 0.4;
+
+/// The droplets `profile`'s chip holds with room to move them (at least two).
+fn working_room(profile: &crate::profile::Profile) -> usize {
+    let packed = profile.grid.rows.div_ceil(2) * profile.grid.cols.div_ceil(2);
+    ((packed as f64 * WORKING_SHARE).floor() as usize).max(2)
+}
+
 impl Executor {
     /// An executor for `plan` on `engine`'s chip; `sim_seed` gives simulated detector readings
     /// a seeded noise (None on a bench: readings carry the reagent shares only).
@@ -277,6 +289,7 @@ impl Executor {
             priority: None,
             announced: false,
             outcome_kept: false,
+            working_room: working_room(profile),
         }
     }
 
@@ -396,7 +409,7 @@ impl Executor {
         if self.finished() {
             return Ok(());
         }
-        self.start_ready();
+        self.start_ready(engine.droplets().len());
         let mut plan = CyclePlan::default();
         let mut acting = Vec::new();
         for s in 0..self.runs.len() {
@@ -435,7 +448,8 @@ impl Executor {
 
     /// Starts, in file order, each waiting step whose dependencies are done and whose module
     /// is free.
-    fn start_ready(&mut self) {
+    fn start_ready(&mut self, on_chip: usize) {
+        let mut live = on_chip + self.dispensing();
         for s in 0..self.runs.len() {
             let step = &self.plan.steps[s];
             let ready = self.runs[s].state == StepState::Waiting
@@ -444,6 +458,11 @@ impl Executor {
             if !ready {
                 continue;
             }
+            let dispense = matches!(step.op, Op::Dispense { .. });
+            if dispense && live >= self.working_room && !self.completes_a_pair(s) {
+                continue;
+            }
+            live += usize::from(dispense);
             let module = match step.module {
                 Some(kind) => {
                     match (0..self.held.len()).find(|&m| self.module_kinds[m] == kind && self.held[m].is_none()) {
@@ -494,6 +513,25 @@ impl Executor {
         self.plan.steps[consumer].deps.iter().all(|&d| {
             d == s || self.runs[d].state == StepState::Done || matches!(self.plan.steps[d].op, Op::Dispense { .. })
         })
+    }
+
+    /// Dispenses under way (each adds a droplet to the chip).
+    fn dispensing(&self) -> usize {
+        self.runs
+            .iter()
+            .zip(&self.plan.steps)
+            .filter(|(r, p)| r.state == StepState::Running && matches!(p.op, Op::Dispense { .. }))
+            .count()
+    }
+
+    /// Whether dispense `s` gives the step that uses its droplet the last input it waits for
+    /// (so it frees room soon, and holding it back could leave that step waiting for good).
+    fn completes_a_pair(&self, s: usize) -> bool {
+        let Some(consumer) = self.plan.steps[s].outputs.first().and_then(|&d| self.next_user(d)) else {
+            return false;
+        };
+        let deps = &self.plan.steps[consumer].deps;
+        deps.len() > 1 && deps.iter().all(|&d| d == s || self.runs[d].state == StepState::Done)
     }
 
     /// The first step after the one that makes droplet `d` that uses it.
