@@ -572,3 +572,28 @@ fn in_vitro_assays_up_to_4_by_4_complete_on_the_12x12_chip() {
         }
     }
 }
+
+/// Each line of a headless run's log once: the assay's lines noted to the engine (for the
+/// store) came back through its events and were logged again, each cycle nesting the last
+/// ("cycle 3: cycle 2: cycle 0: step 1 … started"), found trying `assay run --log`.
+#[test]
+fn a_headless_runs_log_says_each_line_once() {
+    let (p, plan) = load("profiles/fabricated-6x6.toml", "protocols/nuip.toml");
+    let (mut e, _) = engine(&p, RouterKind::Adaptive, 0.0, 1);
+    let mut ex = Executor::new(&plan, &e, Some(1));
+    let mut log = Vec::new();
+    while !ex.finished() {
+        ex.step(&mut e).expect("cycle");
+        log.extend(ex.take_log());
+    }
+    assert!(
+        log.iter().all(|l| !l.contains(": cycle ")),
+        "nested: {:?}",
+        &log[..log.len().min(8)]
+    );
+    let started = log
+        .iter()
+        .filter(|l| l.contains("step 1 (") && l.ends_with("started"))
+        .count();
+    assert_eq!(started, 1, "{log:?}");
+}

@@ -704,7 +704,12 @@ impl Executor {
 
     /// Counts the engine's events against the steps whose droplets they concern, and logs them.
     fn absorb_events(&mut self, engine: &mut Engine) {
-        for e in engine.take_events() {
+        // Its own lines, noted to the engine for the store, are in the log already.
+        for e in engine
+            .take_events()
+            .into_iter()
+            .filter(|e| !matches!(e, Event::Assay(_)))
+        {
             let id = match &e {
                 Event::MoveFailed { id, .. } | Event::Stalled { id, .. } | Event::Abandoned { id, .. } => Some(*id),
                 _ => None,
