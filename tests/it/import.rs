@@ -533,3 +533,27 @@ fn puddle_arches_in_flow_yaml_with_listed_peripherals_and_integer_keys_import() 
     assert!(err.contains("pi (the high-voltage driver's pins"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A board in the shape of PurpleDrop's v7.0 file: one grid whose origin is off its pitch's
+/// lattice (refused before), and reservoirs below interior columns, beside cells with no
+/// electrode.
+const PD_V7_LIKE: &str = r#"{"layout": {"grids": [
+   {"origin": [11.25, 8.5], "pitch": 2.5, "pins": [
+     [1, 2, 3, 4, 5],
+     [6, null, 7, null, 8],
+     [9, null, 10, null, 11],
+     [12, 13, 14, 15, 16]]}],
+  "peripherals": [
+   {"class": "reservoir", "type": "fourtier", "id": 1, "origin": [16.25, 12.25],
+    "electrodes": [{"id": "A", "pin": 20}, {"id": "B", "pin": 21}, {"id": "C", "pin": 22}, {"id": "D", "pin": 23}, {"id": "E", "pin": 24}]}
+  ]}}"#;
+
+#[test]
+fn purpledrop_a_single_grid_off_its_lattice_imports_with_ports_beside_missing_cells() {
+    let (p, err) = purpledrop("pd-v7", PD_V7_LIKE, &[]);
+    assert_eq!((p.grid.rows, p.grid.cols), (4, 5), "{err}");
+    assert_eq!(p.reservoirs.len(), 1, "{err}");
+    // (16.25, 12.25) is half a pitch left of (1,2)'s centre, inside the array: (1,2) is no
+    // edge electrode, but it is beside the missing (1,1) and (1,3), as a port may be.
+    assert_eq!((p.reservoirs[0].port, p.reservoirs[0].relays), ([1, 2], 5));
+}

@@ -374,10 +374,17 @@ fn reservoirs(layout: &Value, lattice: Lattice, d: &mut Draft, file: &str) -> Re
     Ok(())
 }
 
-/// The edge electrode whose centre (half a cell in from its corner) is nearest (x, y) in cells,
-/// if within one and a half pitches.
+/// The edge electrode (on the array's edge or beside a cell with no electrode, as a profile's
+/// port must be) whose centre, half a cell in from its corner, is nearest (x, y) in cells, if
+/// within one and a half pitches.
 fn nearest_edge_electrode(d: &Draft, x: f64, y: f64) -> Option<Coord> {
-    let edge = |c: &Coord| c.row == 0 || c.col == 0 || c.row + 1 == d.rows || c.col + 1 == d.cols;
+    let beside_missing = |c: &Coord| {
+        [(0, 1), (2, 1), (1, 0), (1, 2)].iter().any(|&(dr, dc)| {
+            let (r, k) = ((c.row + dr).checked_sub(1), (c.col + dc).checked_sub(1));
+            r.zip(k).is_some_and(|(r, k)| d.missing.contains(&Coord::new(r, k)))
+        })
+    };
+    let edge = |c: &Coord| c.row == 0 || c.col == 0 || c.row + 1 == d.rows || c.col + 1 == d.cols || beside_missing(c);
     (0..d.rows)
         .flat_map(|r| (0..d.cols).map(move |c| Coord::new(r, c)))
         .filter(|c| edge(c) && !d.missing.contains(c))
